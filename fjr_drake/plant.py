@@ -1,0 +1,84 @@
+"""The flexible-joint arm as a Drake LeafSystem (a thin wrapper over `dynamics`).
+
+Ports:
+  input  "tau"          motor torques (2), N m
+  input  "disturbance"  link-side external torques (2), N m; optional, zero if unconnected
+  output "state"        x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2]
+
+The physical parameters live in the Context as a numeric parameter (in
+`PARAM_FIELDS` order), so a Monte Carlo sweep can change them without
+rebuilding the diagram. The system supports scalar conversion to AutoDiffXd
+and symbolic Expression.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.containers import namedview
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from fjr_drake import dynamics
+from fjr_drake.params import PARAM_FIELDS, ArmParams
+
+STATE_FIELDS = ("q1", "q2", "theta1", "theta2", "dq1", "dq2", "dtheta1", "dtheta2")
+ArmState = namedview("ArmState", STATE_FIELDS)
+ParamsView = namedview("ParamsView", PARAM_FIELDS)
+
+
+@TemplateSystem.define("FlexibleJointArm_")
+def FlexibleJointArm_(T):
+    class Impl(LeafSystem_[T]):
+        """Equations (13)-(14) of the paper."""
+
+        def _construct(self, params: ArmParams | None = None, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.params = ArmParams() if params is None else params
+            if not isinstance(self.params, ArmParams):
+                raise TypeError(f"params must be an ArmParams, got {type(self.params).__name__}")
+            self._param_index = self.DeclareNumericParameter(
+                BasicVector_[T](np.array(self.params.to_vector()))
+            )
+            # Default state: at rest at the static equilibrium of q = 0 (NOTES.md scenario).
+            self._state_index = self.DeclareContinuousState(
+                BasicVector_[T](dynamics.static_equilibrium(np.zeros(2), self.params)), 4, 4, 0
+            )
+            self.tau_port = self.DeclareVectorInputPort("tau", 2)
+            self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
+            self.state_port = self.DeclareVectorOutputPort(
+                "state", 8, self._calc_state, prerequisites_of_calc={self.all_state_ticket()}
+            )
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.params, converter=converter)
+
+        def params_view(self, context):
+            """The parameters held in `context`, as attributes (scalar type T)."""
+            return ParamsView(context.get_numeric_parameter(self._param_index).get_value())
+
+        def set_params(self, context, params: ArmParams) -> None:
+            """Write `params` into `context` (no rebuild needed)."""
+            context.get_mutable_numeric_parameter(self._param_index).SetFromVector(
+                np.array(params.to_vector())
+            )
+
+        def set_state(self, context, x) -> None:
+            context.SetContinuousState(np.asarray(x))
+
+        def DoCalcTimeDerivatives(self, context, derivatives):  # noqa: N802
+            x = context.get_continuous_state_vector().CopyToVector()
+            tau = self.tau_port.Eval(context)
+            if self.disturbance_port.HasValue(context):
+                tau_ext = self.disturbance_port.Eval(context)
+            else:
+                tau_ext = None
+            xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext)
+            derivatives.get_mutable_vector().SetFromVector(xdot)
+
+        def _calc_state(self, context, output):
+            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
+
+    return Impl
+
+
+FlexibleJointArm = FlexibleJointArm_[None]
