@@ -1,4 +1,4 @@
-"""fjr_drake: robust recursive (backstepping) H-infinity control of flexible-joint arms, on Drake."""
+"""fjr_drake: robust backstepping H-infinity control of flexible-joint arms, on Drake."""
 
 from fjr_drake.params import ArmParams
 from fjr_drake.plant import FlexibleJointArm, FlexibleJointArm_

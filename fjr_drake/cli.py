@@ -7,10 +7,18 @@ import sys
 
 
 def _add_lmi(sub) -> None:
-    p = sub.add_parser("lmi", help="solve the vertex LMIs (19) and write the certified design as JSON")
+    p = sub.add_parser(
+        "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
+    )
     p.add_argument("--scenario", help="YAML file with a `design:` section (optional)")
     p.add_argument("--gamma", type=float, help="override the design's gamma")
     p.add_argument("--solver", choices=["clarabel", "scs", "csdp"], help="override the solver")
+    p.add_argument(
+        "--backend",
+        choices=["drake", "cvxpy"],
+        default="drake",
+        help="formulate the SDPs in Drake's MathematicalProgram (default) or in cvxpy",
+    )
     p.add_argument("--out", required=True, help="path of the JSON file to write")
     p.set_defaults(func=_cmd_lmi)
 

@@ -6,9 +6,13 @@
 State order (NOTES.md): x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2].
 
 Every function works for float, AutoDiffXd and symbolic Expression scalars
-(numpy object arrays), so the Drake wrapper gets scalar conversion for free.
+(numpy object arrays), so the Drake wrapper gets scalar conversion for free,
+for `fjr_drake.jet.Jet` (time derivatives), and for batches: a vector is
+indexed v[0], v[1] and each entry may be an array over samples (shape (N,)),
+so one call evaluates N arms at once. That is why 2x2 algebra is written
+out with `matvec` instead of numpy's `@` (which would contract batch axes).
 `p` is any object with the attributes of `ArmParams` (the dataclass itself,
-or a view of a Drake numeric-parameter vector).
+a view of a Drake numeric-parameter vector, or arrays of parameters).
 """
 
 from __future__ import annotations
@@ -20,11 +24,60 @@ N_JOINTS = 2
 
 
 def _vec(*entries):
-    return np.array(entries)
+    try:
+        return np.array(entries)
+    except ValueError:  # a batch mixed with scalars
+        return np.array(np.broadcast_arrays(*entries))
 
 
 def _mat(a, b, c, d):
-    return np.array([[a, b], [c, d]])
+    try:
+        return np.array([[a, b], [c, d]])
+    except ValueError:
+        a, b, c, d = np.broadcast_arrays(a, b, c, d)
+        return np.array([[a, b], [c, d]])
+
+
+def cos(x):
+    """cos for every supported scalar (Jets carry their own rule)."""
+    return x.cos() if hasattr(x, "cos") else np.cos(x)
+
+
+def sin(x):
+    return x.sin() if hasattr(x, "sin") else np.sin(x)
+
+
+def sqrt(x):
+    return x.sqrt() if hasattr(x, "sqrt") else np.sqrt(x)
+
+
+def matvec(m, v):
+    """m v for a 2x2 matrix and a 2-vector of any scalar type or batch."""
+    return _vec(m[0, 0] * v[0] + m[0, 1] * v[1], m[1, 0] * v[0] + m[1, 1] * v[1])
+
+
+def matmul(a, b):
+    """a b for 2x2 matrices of any scalar type or batch."""
+    return _mat(
+        a[0, 0] * b[0, 0] + a[0, 1] * b[1, 0],
+        a[0, 0] * b[0, 1] + a[0, 1] * b[1, 1],
+        a[1, 0] * b[0, 0] + a[1, 1] * b[1, 0],
+        a[1, 0] * b[0, 1] + a[1, 1] * b[1, 1],
+    )
+
+
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1]
+
+
+def smul(f, v):
+    """f v for a scalar f (of any type) and a 2-vector, batch-safe."""
+    return _vec(f * v[0], f * v[1])
+
+
+def ew(d, v):
+    """diag(d) v: a per-joint constant times a 2-vector, batch-safe."""
+    return _vec(d[0] * v[0], d[1] * v[1])
 
 
 def inertia_terms(p):
@@ -38,38 +91,44 @@ def inertia_terms(p):
 def mass_matrix(q, p):
     """Link inertia matrix M(q) (NOTES.md)."""
     a1, a2, a3 = inertia_terms(p)
-    c2 = np.cos(q[1])
+    c2 = cos(q[1])
     m12 = a3 + a2 * c2
     return _mat(a1 + 2.0 * a2 * c2, m12, m12, a3)
 
 
 def coriolis_matrix(q, dq, p):
     """C(q, dq) with h = m2 l1 lc2 sin q2 (NOTES.md); C dq is the bias torque."""
-    h = p.m2 * p.l1 * p.lc2 * np.sin(q[1])
+    h = p.m2 * p.l1 * p.lc2 * sin(q[1])
     return _mat(-h * dq[1], -h * (dq[0] + dq[1]), h * dq[0], 0.0 * h)
 
 
 def gravity(q, p):
     """G(q) = dU/dq, q = 0 horizontal, counter-clockwise positive."""
-    g12 = p.m2 * p.lc2 * p.g * np.cos(q[0] + q[1])
-    return _vec((p.m1 * p.lc1 + p.m2 * p.l1) * p.g * np.cos(q[0]) + g12, g12)
+    g12 = p.m2 * p.lc2 * p.g * cos(q[0] + q[1])
+    return _vec((p.m1 * p.lc1 + p.m2 * p.l1) * p.g * cos(q[0]) + g12, g12)
 
 
 def potential_energy(q, p):
     """Gravity potential U(q), zero with both links horizontal."""
-    return (p.m1 * p.lc1 + p.m2 * p.l1) * p.g * np.sin(q[0]) + p.m2 * p.lc2 * p.g * np.sin(q[0] + q[1])
+    u1 = (p.m1 * p.lc1 + p.m2 * p.l1) * p.g * sin(q[0])
+    return u1 + p.m2 * p.lc2 * p.g * sin(q[0] + q[1])
 
 
 def stiffness_matrix(p):
-    return _mat(p.k1, 0.0, 0.0, p.k2)
+    return _mat(p.k1, 0.0 * p.k1, 0.0 * p.k2, p.k2)
 
 
-def motor_inertia_matrix(p):
-    return _mat(p.J1, 0.0, 0.0, p.J2)
+def stiffness(p):
+    """diag(K) as a 2-vector (K, J and B are diagonal)."""
+    return _vec(p.k1, p.k2)
 
 
-def damping_matrix(p):
-    return _mat(p.b1, 0.0, 0.0, p.b2)
+def motor_inertia(p):
+    return _vec(p.J1, p.J2)
+
+
+def damping(p):
+    return _vec(p.b1, p.b2)
 
 
 def inv2(m):
@@ -86,10 +145,10 @@ def split_state(x):
 
 def link_acceleration(q, dq, theta, p, tau_ext=None):
     """ddq from (13): M^-1 (K (theta - q) + tau_ext - C dq - G)."""
-    rhs = stiffness_matrix(p) @ (theta - q) - coriolis_matrix(q, dq, p) @ dq - gravity(q, p)
+    rhs = ew(stiffness(p), theta - q) - matvec(coriolis_matrix(q, dq, p), dq) - gravity(q, p)
     if tau_ext is not None:
         rhs = rhs + tau_ext
-    return inv2(mass_matrix(q, p)) @ rhs
+    return matvec(inv2(mass_matrix(q, p)), rhs)
 
 
 def motor_acceleration(q, theta, dtheta, tau, p):
@@ -111,7 +170,7 @@ def state_derivative(x, tau, p, tau_ext=None):
 def energy(x, p):
     """Total energy: link kinetic + motor kinetic + spring + gravity potential."""
     q, theta, dq, dtheta = split_state(x)
-    link_kinetic = 0.5 * dq @ mass_matrix(q, p) @ dq
+    link_kinetic = 0.5 * dot(dq, matvec(mass_matrix(q, p), dq))
     motor_kinetic = 0.5 * (p.J1 * dtheta[0] ** 2 + p.J2 * dtheta[1] ** 2)
     deflection = theta - q
     spring = 0.5 * (p.k1 * deflection[0] ** 2 + p.k2 * deflection[1] ** 2)
@@ -124,7 +183,7 @@ def static_equilibrium(q, p):
     if q.shape != (N_JOINTS,):
         raise ValueError(f"q must have shape (2,), got {q.shape}")
     gq = gravity(q, p)
-    theta = q + np.array([gq[0] / p.k1, gq[1] / p.k2])
+    theta = q + gq / stiffness(p)
     return np.concatenate([q, theta, np.zeros(N_JOINTS), np.zeros(N_JOINTS)])
 
 

@@ -82,7 +82,9 @@ class ArmParams:
             ("damping", damping),
         ):
             if not (math.isfinite(factor) and factor > 0.0):
-                raise ValueError(f"perturbation factor {name} must be finite and > 0, got {factor!r}")
+                raise ValueError(
+                    f"perturbation factor {name} must be finite and > 0, got {factor!r}"
+                )
         return dataclasses.replace(
             self,
             m1=self.m1 * mass,

@@ -54,7 +54,7 @@ def FlexibleJointArm_(T):
 
         def params_view(self, context):
             """The parameters held in `context`, as attributes (scalar type T)."""
-            return ParamsView(context.get_numeric_parameter(self._param_index).get_value())
+            return ParamsView(context.get_numeric_parameter(self._param_index).CopyToVector())
 
         def set_params(self, context, params: ArmParams) -> None:
             """Write `params` into `context` (no rebuild needed)."""
@@ -65,7 +65,7 @@ def FlexibleJointArm_(T):
         def set_state(self, context, x) -> None:
             context.SetContinuousState(np.asarray(x))
 
-        def DoCalcTimeDerivatives(self, context, derivatives):  # noqa: N802
+        def DoCalcTimeDerivatives(self, context, derivatives):
             x = context.get_continuous_state_vector().CopyToVector()
             tau = self.tau_port.Eval(context)
             if self.disturbance_port.HasValue(context):

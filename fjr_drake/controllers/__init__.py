@@ -1,0 +1,1 @@
+"""Controllers: the proposed backstepping H-infinity law and the PID + feedforward baseline."""

@@ -1,0 +1,66 @@
+"""Readable tables of metric rows (pure formatting; no simulation)."""
+
+from __future__ import annotations
+
+import math
+
+COLUMNS = (
+    ("rms_error", "RMS err [rad]"),
+    ("max_error_motion", "max err motion [rad]"),
+    ("peak_error_disturbance", "peak err dist. [rad]"),
+    ("final_error", "final err [rad]"),
+    ("recovery_time", "recovery [s]"),
+    ("oscillations", "osc."),
+    ("peak_torque", "peak tau [N m]"),
+    ("torque_variation", "tau var. [N m/s]"),
+    ("l2_gain", "L2 gain"),
+    ("gamma", "gamma"),
+)
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if value == 0.0:
+        return "0"
+    return f"{value:.3g}" if abs(value) >= 1e-3 else f"{value:.2e}"
+
+
+def metrics_markdown(rows: list[dict]) -> str:
+    """Proposed against baseline, case by case, with the targets' verdict."""
+    lines = [
+        "# The paper's experiment: metrics",
+        "",
+        "Metrics as defined in NOTES.md, on a 1 ms log over [0, 4] s. `proposed` is the",
+        "combined backstepping H-infinity law (Theorem 1 + the robust terms of III.C);",
+        "`paper_robust` is III.C as written; `baseline` is PID + flexible-joint feedforward.",
+        "The L2 gain is sqrt(int |z|^2 / int |w|^2) along the run, beside the certified gamma.",
+        "",
+        "| case | controller | " + " | ".join(title for _, title in COLUMNS) + " | targets |",
+        "|---|---|" + "---|" * len(COLUMNS) + "---|",
+    ]
+    for row in rows:
+        name = row["variant"] if row["controller"] == "proposed" else row["controller"]
+        name = "proposed" if name == "combined" else name
+        if "targets_met" in row:
+            verdict = (
+                "met" if row["targets_met"] else "MISSED: " + "; ".join(row["target_failures"])
+            )
+        else:
+            verdict = "(not a target)"
+        if not row.get("ok", True):
+            verdict = f"run failed: {row.get('error', '')}"
+        cells = " | ".join(_fmt(row.get(key)) for key, _ in COLUMNS)
+        lines.append(f"| {row['case']} | {name} | {cells} | {verdict} |")
+    lines += [
+        "",
+        "Targets (proposed): nominal: oscillations 0, recovery <= 0.3 s, final error <= 1e-4 rad,",
+        "max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery <= 0.6 s,",
+        "final error <= 0.01 rad; all: peak torque <= 300 N m.",
+        "",
+    ]
+    return "\n".join(lines)

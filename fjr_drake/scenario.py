@@ -1,0 +1,155 @@
+"""Typed scenarios: everything that defines one closed-loop run (STYLE.md item 5).
+
+A `Scenario` loads from YAML with Drake's `yaml_load_typed`, so an unknown or
+misspelt key is rejected with a message that names it. The paper's
+experiment is `paper_cases()`: two controllers on five plants.
+"""
+
+import math
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.systems.analysis import SimulatorConfig
+
+from fjr_drake.controllers.backstepping import BacksteppingConstants
+from fjr_drake.controllers.baseline import BaselineConstants
+from fjr_drake.disturbance import DisturbanceSpec
+from fjr_drake.params import ArmParams
+from fjr_drake.trajectory import TrajectorySpec
+
+CONTROLLERS = ("proposed", "baseline")
+
+
+@dataclass
+class PlantSpec:
+    """The true plant: the nominal ArmParams scaled by perturbation factors (NOTES.md)."""
+
+    mass: float = 1.0  # scales m1, m2, I1, I2
+    stiffness: float = 1.0  # scales k1, k2
+    motor_inertia: float = 1.0  # scales J1, J2
+    damping: float = 1.0  # scales b1, b2
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "stiffness", "motor_inertia", "damping"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"plant.{name} must be a finite factor > 0, got {v!r}")
+
+    def params(self, nominal: ArmParams | None = None) -> ArmParams:
+        nominal = ArmParams() if nominal is None else nominal
+        return nominal.perturbed(
+            mass=self.mass,
+            stiffness=self.stiffness,
+            motor_inertia=self.motor_inertia,
+            damping=self.damping,
+        )
+
+
+def default_simulator_config() -> SimulatorConfig:
+    # RK3 with error control; accuracy 1e-7 keeps the tracking error within
+    # 1e-6 rad of a 1e-10 reference (tests/test_closed_loop.py measures it).
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3",
+        max_step_size=1e-3,
+        accuracy=1e-7,
+        use_error_control=True,
+        target_realtime_rate=0.0,
+        publish_every_time_step=False,
+    )
+
+
+@dataclass
+class Scenario:
+    """One closed-loop run."""
+
+    name: str = "nominal"
+    controller: str = "proposed"  # "proposed" or "baseline"
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    backstepping: BacksteppingConstants = field(default_factory=BacksteppingConstants)
+    baseline: BaselineConstants = field(default_factory=BaselineConstants)
+    # Path of an LMI design JSON (`fjr lmi`); empty: the design stored in the package.
+    design: str = ""
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    simulator: SimulatorConfig = field(default_factory=default_simulator_config)
+    t_end: float = 4.0  # s
+    log_period: float = 1e-3  # s, uniform log used by the metrics
+    seed: int = 0
+    # A run stops as failed when any state exceeds this (rad, rad/s) ...
+    divergence_bound: float = 1e3
+    # ... or when it has taken this much wall-clock time (s).
+    max_wall_s: float = 300.0
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not (math.isfinite(self.t_end) and self.t_end > 0.0):
+            raise ValueError(f"t_end must be > 0, got {self.t_end!r}")
+        if not (math.isfinite(self.log_period) and 0.0 < self.log_period <= self.t_end):
+            raise ValueError(f"log_period must be in (0, t_end], got {self.log_period!r}")
+
+    @property
+    def label(self) -> str:
+        """`{controller}_{name}`, the run's file stem."""
+        ctrl = self.controller
+        if ctrl == "proposed" and self.backstepping.variant != "combined":
+            ctrl = self.backstepping.variant
+        return f"{ctrl}_{self.name}"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a Scenario from YAML; unknown keys raise with the key's name."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"scenario file not found: {path}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except RuntimeError as exc:  # Drake reports unknown keys and bad types this way
+        raise ValueError(f"{path}: {exc}") from None
+    try:
+        validate(scenario)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return scenario
+
+
+def validate(obj) -> None:
+    """Run every nested dataclass's checks (yaml_load_typed assigns fields directly)."""
+    if is_dataclass(obj):
+        for f in fields(obj):
+            validate(getattr(obj, f.name))
+        check = getattr(obj, "__post_init__", None)
+        if check is not None:
+            check()
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    return yaml_dump_typed(scenario)
+
+
+#: The paper's five plants (NOTES.md): factors on the true plant; the controllers keep nominal.
+PAPER_CASES = {
+    "nominal": PlantSpec(),
+    "mass_p20": PlantSpec(mass=1.2),
+    "mass_m20": PlantSpec(mass=0.8),
+    "stiffness_p20": PlantSpec(stiffness=1.2),
+    "stiffness_m20": PlantSpec(stiffness=0.8),
+}
+
+
+def paper_cases(base: Scenario | None = None, variants=("combined",)) -> list[Scenario]:
+    """The paper's experiment: both controllers (and the requested variants) on five plants."""
+    base = Scenario() if base is None else base
+    runs = []
+    for case, plant in PAPER_CASES.items():
+        for variant in variants:
+            if variant == "paper_robust":
+                constants = BacksteppingConstants.paper_robust_defaults()
+            else:
+                constants = replace(base.backstepping, variant=variant)
+            runs.append(
+                replace(base, name=case, controller="proposed", plant=plant, backstepping=constants)
+            )
+        runs.append(replace(base, name=case, controller="baseline", plant=plant))
+    return runs
