@@ -20,9 +20,9 @@ from tqdm import tqdm
 
 from fjr_drake.diagram import SimResult, build_diagram, load_gain, simulate
 from fjr_drake.l2gain import empirical_l2_gain, performance_signals
-from fjr_drake.metrics import compute_metrics
+from fjr_drake.metrics import METRIC_NAMES, compute_metrics
 from fjr_drake.params import ArmParams
-from fjr_drake.scenario import Scenario, paper_cases
+from fjr_drake.scenario import Scenario, dump_scenario, paper_cases, scenario_from_yaml
 
 #: Targets of the proposed controller (issue "paper's experiment"); never loosened here.
 NOMINAL_TARGETS = {
@@ -67,13 +67,22 @@ def evaluate(result: SimResult) -> dict:
         "error": result.error,
         "wall_s": result.wall_s,
     }
-    metrics = compute_metrics(
-        result.t, result.q, result.q_desired, result.tau, t_dist=sc.disturbance.start
-    )
+    t_dist = sc.disturbance.start
+    if result.ok and result.t[-1] >= t_dist:
+        metrics = compute_metrics(result.t, result.q, result.q_desired, result.tau, t_dist=t_dist)
+    elif result.ok:  # a short run that ends before the disturbance: no window after it
+        metrics = compute_metrics(
+            result.t, result.q, result.q_desired, result.tau, t_dist=result.t[-1]
+        )
+        for key in ("peak_error_disturbance", "recovery_time", "oscillations"):
+            metrics[key] = float("nan")
+        metrics["max_error_motion"] = float(np.max(np.abs(result.q - result.q_desired)))
+    else:  # a failed (diverged) run has no meaningful metrics; keep the row, mark it
+        metrics = dict.fromkeys(METRIC_NAMES, float("nan"))
     row.update(metrics)
     row["l2_gain"] = float("nan")
     row["gamma"] = float("nan")
-    if sc.controller == "proposed":
+    if sc.controller == "proposed" and result.ok:
         from fjr_drake import lmi
 
         design = lmi.LmiDesign.load(sc.design) if sc.design else lmi.default_design()
@@ -94,29 +103,36 @@ def evaluate(result: SimResult) -> dict:
         failures = target_failures(metrics, sc.name) if result.ok else ["run failed"]
         row["targets_met"] = not failures
         row["target_failures"] = failures
+    elif sc.controller == "proposed":
+        row["targets_met"] = False
+        row["target_failures"] = [f"run failed: {result.error}"]
     return row
 
 
-def _run_one(scenario: Scenario):
+def _run_one(scenario_yaml: str, runs_dir: str) -> dict:
+    """Worker: simulate, save the npz log, return the metric row (picklable)."""
+    scenario = scenario_from_yaml(scenario_yaml)
     result = simulate(scenario)
-    return result, evaluate(result)
+    result.save_npz(Path(runs_dir) / f"{scenario.label}.npz")
+    return evaluate(result)
 
 
 def run_cases(scenarios, out: Path, workers: int = 2, progress: bool = True):
     """Simulate `scenarios`, save their npz logs under out/runs, return the metric rows."""
-    runs_dir = out / "runs"
+    runs_dir = Path(out) / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
+    texts = [dump_scenario(sc) for sc in scenarios]
+    dirs = [str(runs_dir)] * len(texts)
     rows = []
     bar = tqdm(total=len(scenarios), desc="simulating", unit="run", disable=not progress)
     if workers <= 1:
-        results = map(_run_one, scenarios)
+        results = map(_run_one, texts, dirs)
         pool = None
     else:
         pool = ProcessPoolExecutor(max_workers=workers)
-        results = pool.map(_run_one, scenarios)
+        results = pool.map(_run_one, texts, dirs)
     try:
-        for result, row in results:
-            result.save_npz(runs_dir / f"{result.scenario.label}.npz")
+        for row in results:
             rows.append(row)
             bar.update()
     finally:

@@ -125,7 +125,16 @@ def validate(obj) -> None:
 
 
 def dump_scenario(scenario: Scenario) -> str:
+    """The scenario as YAML text (also the way scenarios travel between processes:
+    Drake's SimulatorConfig does not pickle)."""
     return yaml_dump_typed(scenario)
+
+
+def scenario_from_yaml(text: str) -> Scenario:
+    """Inverse of `dump_scenario`."""
+    scenario = yaml_load_typed(schema=Scenario, data=text)
+    validate(scenario)
+    return scenario
 
 
 #: The paper's five plants (NOTES.md): factors on the true plant; the controllers keep nominal.

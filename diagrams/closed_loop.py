@@ -1,0 +1,37 @@
+"""Closed-loop diagram of the paper: trajectory source -> controller -> arm, with the
+disturbance source and 1 ms loggers. A thin layer over `fjr_drake.diagram`.
+
+    python diagrams/closed_loop.py --controller proposed --t-end 4.0 --out out/closed_loop
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from fjr_drake.diagram import simulate
+from fjr_drake.experiment import evaluate, write_block_diagram
+from fjr_drake.plotting import paper_figures
+from fjr_drake.scenario import Scenario
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--controller", choices=["proposed", "baseline"], default="proposed")
+    parser.add_argument("--t-end", type=float, default=4.0)
+    parser.add_argument("--out", default="out/closed_loop")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    scenario = replace(Scenario(), controller=args.controller, t_end=args.t_end)
+    result = simulate(scenario)
+    result.save_npz(out / "runs" / f"{scenario.label}.npz")
+    write_block_diagram(scenario, out)
+    paper_figures(out / "runs", out)
+    row = evaluate(result)
+    print(f"{scenario.label}: ok={result.ok} rms_error={row['rms_error']:.3g} rad -> {out}")
+    return 0 if result.ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
