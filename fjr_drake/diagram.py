@@ -21,7 +21,6 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
-from fjr_drake import dynamics as dyn
 from fjr_drake.controllers.backstepping import BacksteppingController, HinfGain
 from fjr_drake.controllers.baseline import BaselineController
 from fjr_drake.disturbance import make_disturbance
@@ -63,10 +62,17 @@ def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=N
     return BacksteppingController(nominal, gain, scenario.backstepping)
 
 
-def build_diagram(scenario: Scenario, gain: HinfGain | None = None) -> DiagramParts:
-    """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal)."""
+def build_diagram(
+    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+) -> DiagramParts:
+    """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
+
+    `params` overrides the true plant's parameters (Monte Carlo samples)."""
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("plant", FlexibleJointArm(scenario.plant.params()))
+    true_params = scenario.plant.params() if params is None else params
+    plant = builder.AddNamedSystem(
+        "plant", FlexibleJointArm(true_params, q0=np.asarray(scenario.trajectory.q0, float))
+    )
     controller = builder.AddNamedSystem("controller", make_controller(scenario, gain=gain))
     reference = builder.AddNamedSystem(
         "reference",
@@ -147,43 +153,63 @@ class SimResult:
         return path
 
 
-def simulate(scenario: Scenario, gain: HinfGain | None = None) -> SimResult:
-    """Run `scenario` and return its logs. A run that fails (diverges) returns ok=False
-    with the logs up to the failure, so sweeps can record it."""
-    parts = build_diagram(scenario, gain=gain)
+@dataclass
+class PreparedRun:
+    """A simulator ready to advance, with the handles needed to read its logs."""
+
+    scenario: Scenario
+    params: ArmParams
+    simulator: Simulator
+    parts: DiagramParts
+    stop_reasons: list
+    start: float = 0.0
+
+
+def make_simulator(
+    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+) -> PreparedRun:
+    """A configured Simulator of `scenario`; `params` overrides the true plant (sweeps).
+
+    All initial values are the systems' defaults (the plant starts at the
+    static equilibrium of q0), so Drake's `SetRandomContext`, which
+    `RandomSimulation` calls after the factory, leaves the run unchanged.
+    """
+    parts = build_diagram(scenario, gain=gain, params=params)
     simulator = Simulator(parts.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
-    context = simulator.get_mutable_context()
-    true_params = scenario.plant.params()
-    q0 = np.asarray(scenario.trajectory.q0, float)
-    parts.plant.set_state(
-        parts.plant.GetMyMutableContextFromRoot(context), dyn.static_equilibrium(q0, true_params)
-    )
-    start = time.perf_counter()
-    ok, error = True, ""
-    plant_ctx = parts.plant.GetMyContextFromRoot(context)
+    run = PreparedRun(scenario, parts.plant.params, simulator, parts, [])
 
     def monitor(root_context):
         # Stop a diverging run early instead of letting the integrator crawl.
-        x = plant_ctx.get_continuous_state_vector().CopyToVector()
+        x = parts.plant.GetMyContextFromRoot(root_context).get_continuous_state_vector()
+        x = x.CopyToVector()
         if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > scenario.divergence_bound:
-            stop_reason.append(f"diverged at t = {root_context.get_time():.4f} s")
-        elif time.perf_counter() - start > scenario.max_wall_s:
-            stop_reason.append(f"wall-clock budget of {scenario.max_wall_s:g} s spent")
+            run.stop_reasons.append(f"diverged at t = {root_context.get_time():.4f} s")
+        elif time.perf_counter() - run.start > scenario.max_wall_s:
+            run.stop_reasons.append(f"wall-clock budget of {scenario.max_wall_s:g} s spent")
         else:
             return EventStatus.Succeeded()
-        return EventStatus.ReachedTermination(parts.plant, stop_reason[-1])
+        return EventStatus.ReachedTermination(parts.plant, run.stop_reasons[-1])
 
-    stop_reason: list[str] = []
     simulator.set_monitor(monitor)
+    return run
+
+
+def advance(run: PreparedRun) -> None:
+    """Initialize and advance to the scenario's end; failures are recorded, not raised."""
+    run.start = time.perf_counter()
     try:
-        simulator.Initialize()
-        simulator.AdvanceTo(scenario.t_end)
+        run.simulator.Initialize()
+        run.simulator.AdvanceTo(run.scenario.t_end)
     except RuntimeError as exc:
-        stop_reason.append(str(exc).strip().splitlines()[-1][:300])
-    if stop_reason:
-        ok, error = False, stop_reason[-1]
-    wall = time.perf_counter() - start
+        run.stop_reasons.append(str(exc).strip().splitlines()[-1][:300])
+
+
+def collect(run: PreparedRun, context=None) -> SimResult:
+    """The logs of an advanced run as a SimResult."""
+    context = run.simulator.get_context() if context is None else context
+    wall = time.perf_counter() - run.start
+    parts = run.parts
 
     def data(sink):
         return sink.GetLog(sink.GetMyContextFromRoot(context))
@@ -194,8 +220,20 @@ def simulate(scenario: Scenario, gain: HinfGain | None = None) -> SimResult:
         data(s).data()[:, :n] for s in (parts.reference_log, parts.tau_log, parts.disturbance_log)
     ]
     x = state.data()
+    ok, error = (False, run.stop_reasons[-1]) if run.stop_reasons else (True, "")
     if ok and not np.all(np.isfinite(x)):
         ok, error = False, "non-finite state"
     return SimResult(
-        scenario, true_params, state.sample_times(), x, *logs, wall_s=wall, ok=ok, error=error
+        run.scenario, run.params, state.sample_times(), x, *logs, wall_s=wall, ok=ok, error=error
     )
+
+
+def simulate(
+    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+) -> SimResult:
+    """Run `scenario` and return its logs. A run that fails (diverges) returns ok=False
+    with the logs up to the failure, so sweeps can record it. `params` overrides
+    the scenario's true plant."""
+    run = make_simulator(scenario, gain=gain, params=params)
+    advance(run)
+    return collect(run)

@@ -5,6 +5,9 @@ Ports:
   input  "disturbance"  link-side external torques (2), N m; optional, zero if unconnected
   output "state"        x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2]
 
+The default state is at rest at the static equilibrium of the link pose `q0`
+(default 0, the paper's start).
+
 The physical parameters live in the Context as a numeric parameter (in
 `PARAM_FIELDS` order), so a Monte Carlo sweep can change them without
 rebuilding the diagram. The system supports scalar conversion to AutoDiffXd
@@ -31,17 +34,18 @@ def FlexibleJointArm_(T):
     class Impl(LeafSystem_[T]):
         """Equations (13)-(14) of the paper."""
 
-        def _construct(self, params: ArmParams | None = None, converter=None):
+        def _construct(self, params: ArmParams | None = None, q0=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.params = ArmParams() if params is None else params
+            self.q0 = np.zeros(2) if q0 is None else np.asarray(q0, dtype=float)
             if not isinstance(self.params, ArmParams):
                 raise TypeError(f"params must be an ArmParams, got {type(self.params).__name__}")
             self._param_index = self.DeclareNumericParameter(
                 BasicVector_[T](np.array(self.params.to_vector()))
             )
-            # Default state: at rest at the static equilibrium of q = 0 (NOTES.md scenario).
+            # Default state: at rest at the static equilibrium of q0 (NOTES.md scenario: 0).
             self._state_index = self.DeclareContinuousState(
-                BasicVector_[T](dynamics.static_equilibrium(np.zeros(2), self.params)), 4, 4, 0
+                BasicVector_[T](dynamics.static_equilibrium(self.q0, self.params)), 4, 4, 0
             )
             self.tau_port = self.DeclareVectorInputPort("tau", 2)
             self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
@@ -50,7 +54,7 @@ def FlexibleJointArm_(T):
             )
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.params, converter=converter)
+            Impl._construct(self, other.params, other.q0, converter=converter)
 
         def params_view(self, context):
             """The parameters held in `context`, as attributes (scalar type T)."""

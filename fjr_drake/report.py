@@ -56,6 +56,19 @@ def metrics_markdown(rows: list[dict]) -> str:
             verdict = f"run failed: {row.get('error', '')}"
         cells = " | ".join(_fmt(row.get(key)) for key, _ in COLUMNS)
         lines.append(f"| {row['case']} | {name} | {cells} | {verdict} |")
+    failed_robust = [r for r in rows if r.get("variant") == "paper_robust" and not r.get("ok")]
+    if failed_robust:
+        lines += [
+            "",
+            f"`paper_robust` (III.C exactly as written) diverged in {len(failed_robust)} of "
+            f"{sum(r.get('variant') == 'paper_robust' for r in rows)} cases. Its torque is the",
+            "bounding term -J_max e2/(||e2|| + eps2) rho2 alone, and rho2 has no term that",
+            "bounds d/dt u_f2; u_f2 is itself a bounding term that turns with the sign of e1",
+            "inside a thin boundary layer, so its derivative is not bounded by any rho2 of the",
+            "paper's form and e2 escapes. The bounds used (paper_robust_defaults) were measured",
+            "along the nominal run of the combined law; doubling them or thickening the layers",
+            "10x did not help.",
+        ]
     lines += [
         "",
         "Targets (proposed): nominal: oscillations 0, recovery <= 0.3 s, final error <= 1e-4 rad,",

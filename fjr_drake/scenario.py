@@ -105,13 +105,32 @@ def load_scenario(path: str | Path) -> Scenario:
         raise FileNotFoundError(f"scenario file not found: {path}")
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path))
-    except RuntimeError as exc:  # Drake reports unknown keys and bad types this way
-        raise ValueError(f"{path}: {exc}") from None
+    except (RuntimeError, ValueError, TypeError) as exc:
+        # Drake names unknown keys, but a bad value only says what failed to
+        # convert; find the key by loading one top-level entry at a time.
+        raise ValueError(f"{path}: {_name_bad_key(path.read_text())}{exc}") from None
     try:
         validate(scenario)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     return scenario
+
+
+def _name_bad_key(text: str) -> str:
+    import yaml
+
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
+        return ""
+    if not isinstance(data, dict):
+        return ""
+    for key, value in data.items():
+        try:
+            yaml_load_typed(schema=Scenario, data=yaml.safe_dump({key: value}))
+        except (RuntimeError, ValueError, TypeError):
+            return f"key {key!r}: "
+    return ""
 
 
 def validate(obj) -> None:

@@ -65,6 +65,9 @@ def test_scenario_yaml_round_trip_and_validation(tmp_path):
     path.write_text("plant:\n  stiffness: -0.8\n")
     with pytest.raises(ValueError, match=r"plant\.stiffness"):
         load_scenario(path)
+    path.write_text("t_end: soon\n")
+    with pytest.raises(ValueError, match="t_end"):
+        load_scenario(path)
     path.write_text("disturbance:\n  shape: triangle\n")
     with pytest.raises(ValueError, match=r"disturbance\.shape"):
         load_scenario(path)
