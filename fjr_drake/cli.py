@@ -33,6 +33,9 @@ def _add_run(sub) -> None:
     p = sub.add_parser("run", help="simulate one scenario (YAML) and write its logs and metrics")
     p.add_argument("--scenario", required=True, help="scenario YAML file (see scenarios/)")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--html", action="store_true", help="also write the Meshcat animation, OUT/animation.html"
+    )
     p.set_defaults(func=_cmd_run)
 
 
@@ -55,6 +58,10 @@ def _cmd_run(args) -> int:
     write_block_diagram(scenario, out)
     status = "ok" if result.ok else f"FAILED ({result.error})"
     print(f"{scenario.label}: {status}, {result.wall_s:.1f} s wall, log {path}")
+    if getattr(args, "html", False):
+        from fjr_drake.animation import write_animation
+
+        print(f"  animation {write_animation(path, out / 'animation.html')}")
     for key in (
         "rms_error",
         "peak_error_disturbance",
@@ -71,6 +78,11 @@ def _add_paper(sub) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--scenario", help="optional base scenario YAML (defaults: NOTES.md)")
+    p.add_argument(
+        "--html",
+        action="store_true",
+        help="also write the Meshcat animation of the nominal proposed run, OUT/animation.html",
+    )
     p.set_defaults(func=_cmd_paper)
 
 
@@ -87,11 +99,270 @@ def _cmd_paper(args) -> int:
     rows = run_paper(args.out, base=base, workers=args.workers)
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/metrics.md, metrics.json, fig1..fig4, runs/ in {elapsed:.0f} s")
+    if args.html:
+        from pathlib import Path
+
+        from fjr_drake.animation import write_animation
+
+        out = Path(args.out)
+        html = write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html")
+        print(f"wrote {html} (the nominal proposed run)")
     for row in rows:
         if "targets_met" in row:
             verdict = "targets met" if row["targets_met"] else "; ".join(row["target_failures"])
             print(f"  {row['label']:28s} {verdict}")
     return 0
+
+
+def _add_rates(sub) -> None:
+    from fjr_drake.rates import RATES_HZ
+
+    p = sub.add_parser(
+        "rates",
+        help="control-rate study: sampled-data controllers with realistic sensors, 5 plants",
+        description="Both controllers as sampled-data controllers with a realistic encoder and "
+        "sensor noise, on the nominal and +-20 %% plants, at several control rates. Writes "
+        "OUT/rates.json, rates.md, rates.png and runs/; prints the slowest stable rate.",
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--rates",
+        default=",".join(f"{r:g}" for r in RATES_HZ),
+        help="comma-separated control rates in Hz (default %(default)s)",
+    )
+    p.add_argument("--cases", help="comma-separated plants (default: all five paper cases)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--scenario", help="optional base scenario YAML (e.g. a torque limit)")
+    p.set_defaults(func=_cmd_rates)
+
+
+def _cmd_rates(args) -> int:
+    import time
+
+    from fjr_drake.rates import run_rates
+    from fjr_drake.scenario import PAPER_CASES, load_scenario
+
+    if args.workers < 1:
+        raise ValueError("--workers must be >= 1")
+    try:
+        rates = [float(r) for r in args.rates.split(",") if r.strip()]
+    except ValueError:
+        raise ValueError(f"--rates must be comma-separated numbers, got {args.rates!r}") from None
+    rates = [int(r) if r.is_integer() else r for r in rates]
+    if not rates or len(set(rates)) != len(rates):
+        raise ValueError(f"--rates must list distinct rates, got {args.rates!r}")
+    cases = tuple(PAPER_CASES) if not args.cases else tuple(args.cases.split(","))
+    start = time.perf_counter()
+    base = load_scenario(args.scenario) if args.scenario else None
+    summary = run_rates(args.out, base=base, rates=rates, cases=cases, workers=args.workers)
+    elapsed = time.perf_counter() - start
+    print(f"wrote {args.out}/rates.json, rates.md, rates.png, runs/ in {elapsed:.0f} s")
+    for controller, rate in summary["slowest_stable_hz"].items():
+        met = summary["slowest_targets_met_hz"][controller]
+        print(
+            f"  {controller:9s} slowest stable rate: {'none' if rate is None else f'{rate:g} Hz'};"
+            f" meeting the targets: {'none' if met is None else f'{met:g} Hz'}"
+        )
+    return 0
+
+
+def _add_sweep_source(p, curve: bool = False) -> None:
+    """Options shared by `fjr sweep` and `fjr sweep curve`."""
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=50 if curve else None,
+        help="samples N per level (default 50)" if curve else "number of samples N",
+    )
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--scenario", help="base scenario YAML (nominal plant; e.g. a short horizon)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=int,
+        help="local Dask cluster of W worker processes (default: one per CPU); 0: this process",
+    )
+    where.add_argument("--scheduler", help="existing Dask scheduler, e.g. tcp://HOST:8786")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="Monte Carlo robustness sweep over uncertain plants (Dask, SQLite, resumable)",
+        description="Run N samples of the plant drawn from an uncertainty model, store one row "
+        "per sample in an SQLite DB; re-running the same command resumes. Subcommands: "
+        "report, curve, replay.",
+    )
+    _add_sweep_source(p)
+    p.add_argument("--db", help="SQLite file of the sweep (created, or resumed)")
+    p.add_argument("--controller", choices=["proposed", "baseline"], default="proposed")
+    model = p.add_mutually_exclusive_group()
+    model.add_argument(
+        "--uncertainty", help="uncertainty model YAML (scenarios/uncertainty_20.yaml)"
+    )
+    model.add_argument(
+        "--level", type=float, help="every factor uniform within +-LEVEL (default 0.2)"
+    )
+    p.add_argument("--chunk-size", type=int, help="samples per Dask task (default: adaptive)")
+    p.set_defaults(func=_cmd_sweep)
+    verbs = p.add_subparsers(dest="sweep_command", required=False, metavar="{report,curve,replay}")
+
+    r = verbs.add_parser("report", help="markdown summary, quantiles, worst samples, plots")
+    r.add_argument("--db", required=True, help="sweep DB")
+    r.add_argument("--out", required=True, help="output directory")
+    r.set_defaults(func=_cmd_sweep_report)
+
+    c = verbs.add_parser(
+        "curve", help="success rate against the uncertainty level, both controllers"
+    )
+    _add_sweep_source(c, curve=True)
+    c.add_argument("--levels", default="0.1,0.2,0.3,0.4,0.5", help="comma-separated +-levels")
+    c.add_argument("--out", required=True, help="directory of the per-level DBs and the plot")
+    c.set_defaults(func=_cmd_sweep_curve)
+
+    k = verbs.add_parser("replay", help="re-run one sample; writes the same files as `fjr run`")
+    k.add_argument("--db", required=True, help="sweep DB")
+    k.add_argument("--sample", type=int, required=True, help="sample id K")
+    k.add_argument("--out", required=True, help="output directory")
+    k.set_defaults(func=_cmd_sweep_replay)
+
+
+def _cmd_sweep_scenario(args):
+    from fjr_drake.scenario import Scenario, load_scenario
+
+    return load_scenario(args.scenario) if args.scenario else Scenario()
+
+
+def _cmd_sweep(args) -> int:
+    from fjr_drake import sweep, sweep_report
+    from fjr_drake.uncertainty import Uncertainty, load_uncertainty
+
+    if args.samples is None or args.db is None:
+        raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
+    if args.uncertainty:
+        uncertainty = load_uncertainty(args.uncertainty)
+    else:
+        uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
+    config = sweep.SweepConfig(args.seed, args.controller, _cmd_sweep_scenario(args), uncertainty)
+    try:
+        done = sweep.run_sweep(
+            args.db,
+            args.samples,
+            config,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            chunk_size=args.chunk_size,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print(f"interrupted: finished samples are in {args.db}; re-run to resume", file=sys.stderr)
+        return 130
+    except sweep.SweepClusterError as exc:
+        print(f"fjr sweep: error: {exc}", file=sys.stderr)
+        return 1
+    where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
+    if done.ran:
+        print(
+            f"{args.db}: {done.ran} samples run ({done.failed} failed runs) in {done.wall_s:.1f} s,"
+            f" {done.rate:.3f} samples/s on {where}; {done.skipped} were already done"
+        )
+    else:
+        print(f"{args.db}: all {done.samples} samples were already done")
+    _, _, rows = sweep_report.load_sweep(args.db)
+    summary = sweep_report.summarize(rows)
+    print(f"success: {sweep_report.rate_text(summary)}  [{config.uncertainty.describe()}]")
+    return 0
+
+
+def _cmd_sweep_report(args) -> int:
+    from fjr_drake import sweep_report
+
+    summary = sweep_report.write_report(args.db, args.out)
+    print(f"wrote {args.out}/summary.md, summary.json, metrics_hist.png, metrics_vs_params.png")
+    print(f"success: {sweep_report.rate_text(summary)}")
+    return 0
+
+
+def _cmd_sweep_curve(args) -> int:
+    from fjr_drake import sweep, sweep_report
+    from fjr_drake.scenario import CONTROLLERS
+
+    levels = sweep.parse_levels(args.levels)
+    try:
+        summaries = sweep.run_curve(
+            args.out,
+            levels,
+            args.samples,
+            seed=args.seed,
+            scenario=_cmd_sweep_scenario(args),
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print(f"interrupted: finished samples are in {args.out}/*.db; re-run to resume")
+        return 130
+    except sweep.SweepClusterError as exc:
+        print(f"fjr sweep curve: error: {exc}", file=sys.stderr)
+        return 1
+    ran = sum(s.ran for s in summaries)
+    wall = sum(s.wall_s for s in summaries)
+    points = sweep_report.write_curve(args.out, levels, CONTROLLERS)
+    print(
+        f"wrote {args.out}/robustness_curve.png, curve.md, curve.json ({ran} samples run, "
+        f"{ran / wall if wall else 0:.3f} samples/s)"
+    )
+    for p in points:
+        lo, hi = p["wilson95"]
+        print(
+            f"  {p['controller']:9s} +-{100 * p['level']:4.0f} %: {100 * p['success_rate']:5.1f} % "
+            f"[{100 * lo:.1f}, {100 * hi:.1f}] of {p['samples']}"
+        )
+    return 0
+
+
+def _cmd_sweep_replay(args) -> int:
+    import json
+    from pathlib import Path
+
+    from fjr_drake.scenario import dump_scenario
+    from fjr_drake.sweep import replay_differences, replay_scenario
+
+    scenario, stored = replay_scenario(args.db, args.sample)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "scenario.yaml"
+    path.write_text(dump_scenario(scenario))
+    # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
+    _cmd_run(argparse.Namespace(scenario=str(path), out=str(out)))
+    if stored is None:
+        print(f"sample {args.sample} is not in {args.db} yet: nothing to compare")
+        return 0
+    row = json.loads((out / "metrics.json").read_text())[0]
+    diffs = replay_differences(stored, row)
+    if diffs:
+        print(f"replay differs from the stored sample: {'; '.join(diffs)}", file=sys.stderr)
+        return 1
+    print(f"replay of sample {args.sample} matches the stored row exactly")
+    return 0
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="time the closed loop side by side (Drake paths vs scipy)")
+    p.add_argument("--json", help="write the results as JSON to this path")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats per path (median)")
+    p.add_argument("--samples", type=int, default=100, help="samples for the sweep throughput")
+    p.add_argument("--python", action="store_true", help="also time the all-Python engine")
+    p.set_defaults(func=_cmd_bench)
+
+
+def _cmd_bench(args) -> int:
+    from fjr_drake.bench import cli_bench
+
+    if args.repeats < 1 or args.samples < 2:
+        raise ValueError("--repeats must be >= 1 and --samples >= 2")
+    return cli_bench(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -101,7 +372,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_run(sub)
     _add_paper(sub)
+    _add_rates(sub)
     _add_lmi(sub)
+    _add_sweep(sub)
+    _add_bench(sub)
     return parser
 
 

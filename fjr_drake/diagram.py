@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
-from pydrake.systems.primitives import TrajectorySource, VectorLogSink
+from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
 
 from fjr_drake.controllers.backstepping import BacksteppingController, HinfGain
 from fjr_drake.controllers.baseline import BaselineController
 from fjr_drake.disturbance import make_disturbance
 from fjr_drake.params import ArmParams
 from fjr_drake.plant import FlexibleJointArm
+from fjr_drake.realism import EncoderQuantizer, SampleAndHold, SensorNoise
 from fjr_drake.scenario import Scenario
 from fjr_drake.trajectory import REFERENCE_DERIVATIVES, make_trajectory
 
@@ -53,13 +54,29 @@ def load_gain(scenario: Scenario) -> HinfGain:
     return HinfGain.from_design(design)
 
 
+def use_compiled(scenario: Scenario) -> bool:
+    """Whether the run evaluates the equations through the compiled C functions."""
+    if scenario.engine == "python":
+        return False
+    if scenario.engine == "fused":
+        return True
+    from fjr_drake.codegen import compiler
+
+    if compiler() is None:
+        if scenario.engine == "compiled":
+            raise RuntimeError("engine 'compiled' needs a C compiler (set CC); use engine: python")
+        return False
+    return True
+
+
 def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=None):
     """The scenario's controller, on the nominal model (controllers never see the true plant)."""
     nominal = ArmParams() if nominal is None else nominal
+    compiled = use_compiled(scenario)
     if scenario.controller == "baseline":
-        return BaselineController(nominal, scenario.baseline)
+        return BaselineController(nominal, scenario.baseline, compiled=compiled)
     gain = load_gain(scenario) if gain is None else gain
-    return BacksteppingController(nominal, gain, scenario.backstepping)
+    return BacksteppingController(nominal, gain, scenario.backstepping, compiled=compiled)
 
 
 def build_diagram(
@@ -67,11 +84,20 @@ def build_diagram(
 ) -> DiagramParts:
     """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
 
-    `params` overrides the true plant's parameters (Monte Carlo samples)."""
+    `params` overrides the true plant's parameters (Monte Carlo samples).
+    `scenario.realism` inserts the sensor models between the plant's state and
+    the controller, and the sample-and-hold and the saturation between the
+    controller's torque and the plant (fjr_drake.realism); the "tau" log then
+    records the torque the plant receives."""
     builder = DiagramBuilder()
     true_params = scenario.plant.params() if params is None else params
     plant = builder.AddNamedSystem(
-        "plant", FlexibleJointArm(true_params, q0=np.asarray(scenario.trajectory.q0, float))
+        "plant",
+        FlexibleJointArm(
+            true_params,
+            q0=np.asarray(scenario.trajectory.q0, float),
+            compiled=use_compiled(scenario),
+        ),
     )
     controller = builder.AddNamedSystem("controller", make_controller(scenario, gain=gain))
     reference = builder.AddNamedSystem(
@@ -84,9 +110,37 @@ def build_diagram(
     disturbance = builder.AddNamedSystem(
         "disturbance", TrajectorySource(make_disturbance(scenario.disturbance, scenario.t_end))
     )
-    builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
+    realism = scenario.realism
+    # Sensor chain (fjr_drake.realism; nothing is added when it is off):
+    # state -> + noise -> encoder quantisation -> controller.
+    measured = plant.GetOutputPort("state")
+    if realism.noisy:
+        noise = builder.AddNamedSystem(
+            "sensor_noise",
+            SensorNoise(realism.noise_std(), realism.control_period, scenario.t_end, scenario.seed),
+        )
+        noisy = builder.AddNamedSystem("add_noise", Adder(2, measured.size()))
+        builder.Connect(measured, noisy.get_input_port(0))
+        builder.Connect(noise.get_output_port(), noisy.get_input_port(1))
+        measured = noisy.get_output_port()
+    if realism.encoder_resolution > 0.0:
+        encoder = builder.AddNamedSystem("encoder", EncoderQuantizer(realism.encoder_resolution))
+        builder.Connect(measured, encoder.get_input_port())
+        measured = encoder.get_output_port()
+    builder.Connect(measured, controller.GetInputPort("state"))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-    builder.Connect(controller.GetOutputPort("tau"), plant.GetInputPort("tau"))
+    # Actuator chain: controller.tau -> sample and hold -> saturation -> plant.tau.
+    applied = controller.GetOutputPort("tau")
+    if realism.sampled:
+        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
+        builder.Connect(applied, hold.get_input_port())
+        applied = hold.get_output_port()
+    if realism.limited:
+        limit = np.asarray(realism.torque_limit, float)
+        saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
+        builder.Connect(applied, saturation.get_input_port())
+        applied = saturation.get_output_port()
+    builder.Connect(applied, plant.GetInputPort("tau"))
     builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
 
     def log(name, port):
@@ -97,7 +151,8 @@ def build_diagram(
     parts = dict(
         state_log=log("state_log", plant.GetOutputPort("state")),
         reference_log=log("reference_log", reference.get_output_port()),
-        tau_log=log("tau_log", controller.GetOutputPort("tau")),
+        # the torque the plant receives (after the hold and the saturation)
+        tau_log=log("tau_log", applied),
         disturbance_log=log("disturbance_log", disturbance.get_output_port()),
     )
     diagram = builder.Build()
@@ -234,6 +289,11 @@ def simulate(
     """Run `scenario` and return its logs. A run that fails (diverges) returns ok=False
     with the logs up to the failure, so sweeps can record it. `params` overrides
     the scenario's true plant."""
+    if scenario.engine == "fused":
+        from fjr_drake.fused import simulate_batch
+
+        true_params = scenario.plant.params() if params is None else params
+        return simulate_batch(scenario, [true_params], gain=gain).result(0)
     run = make_simulator(scenario, gain=gain, params=params)
     advance(run)
     return collect(run)

@@ -9,7 +9,7 @@ product and chain rules, so one evaluation costs a small multiple of the
 plain equations.
 
 `Jet` is a scalar type: numpy object arrays of Jets go through the pure
-functions of `fjr_drake.dynamics` unchanged (`np.cos` calls `Jet.cos`, `@`
+functions of `fjr_drake.dynamics` unchanged (`dynamics.cos` calls `Jet.cos`, `@`
 uses `+` and `*`). Its components can be floats, AutoDiffXd or symbolic
 Expressions, so the same code yields numbers or expressions.
 """
@@ -17,6 +17,12 @@ Expressions, so the same code yields numbers or expressions.
 from __future__ import annotations
 
 import numpy as np
+
+
+def _apply(name, x):
+    """np.<name>(x), or x.<name>() for traced scalars that carry their own rule."""
+    method = getattr(x, name, None)
+    return method() if method is not None else getattr(np, name)(x)
 
 
 class Jet:
@@ -92,15 +98,15 @@ class Jet:
 
     # -- functions (called by numpy ufuncs on object arrays) -------------------
     def sin(self):
-        s, c = np.sin(self.v), np.cos(self.v)
+        s, c = _apply("sin", self.v), _apply("cos", self.v)
         return Jet(s, c * self.d1, c * self.d2 - s * self.d1 * self.d1)
 
     def cos(self):
-        s, c = np.sin(self.v), np.cos(self.v)
+        s, c = _apply("sin", self.v), _apply("cos", self.v)
         return Jet(c, -s * self.d1, -s * self.d2 - c * self.d1 * self.d1)
 
     def sqrt(self):
-        r = np.sqrt(self.v)
+        r = _apply("sqrt", self.v)
         return Jet(
             r, 0.5 * self.d1 / r, 0.5 * self.d2 / r - 0.25 * self.d1 * self.d1 / (r * self.v)
         )

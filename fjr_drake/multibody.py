@@ -11,13 +11,15 @@ q = 0 is horizontal, as in NOTES.md.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.geometry import Box, Cylinder
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
     FixedOffsetFrame,
     RevoluteJoint,
     RotationalInertia,
     SpatialInertia,
+    default_model_instance,
 )
 
 from fjr_drake.params import ArmParams
@@ -25,8 +27,11 @@ from fjr_drake.params import ArmParams
 JOINT_AXIS = np.array([0.0, -1.0, 0.0])
 
 
-def add_arm_links(plant: MultibodyPlant, params: ArmParams):
-    """Add the two links and joints to `plant`; returns (body1, body2, joint1, joint2)."""
+def add_arm_links(plant: MultibodyPlant, params: ArmParams, model_instance=None):
+    """Add the two links and joints to `plant` (in `model_instance`, default: the
+    plant's default instance); returns (body1, body2, joint1, joint2)."""
+    if model_instance is None:
+        model_instance = default_model_instance()
     bodies = []
     for name, mass, com, inertia in (
         ("link1", params.m1, params.lc1, params.I1),
@@ -37,7 +42,7 @@ def add_arm_links(plant: MultibodyPlant, params: ArmParams):
             p_PScm_E=np.array([com, 0.0, 0.0]),
             I_SScm_E=RotationalInertia(inertia, inertia, inertia),
         )
-        bodies.append(plant.AddRigidBody(name, spatial))
+        bodies.append(plant.AddRigidBody(name, model_instance, spatial))
     joint1 = plant.AddJoint(
         RevoluteJoint("joint1", plant.world_frame(), bodies[0].body_frame(), JOINT_AXIS)
     )
@@ -46,6 +51,33 @@ def add_arm_links(plant: MultibodyPlant, params: ArmParams):
     )
     joint2 = plant.AddJoint(RevoluteJoint("joint2", elbow, bodies[1].body_frame(), JOINT_AXIS))
     return bodies[0], bodies[1], joint1, joint2
+
+
+def add_arm_visuals(
+    plant: MultibodyPlant, bodies, params: ArmParams, rgba, width: float = 0.04, y: float = 0.0
+) -> None:
+    """Visual geometry for the links `bodies` (a box per link along its x axis, from
+    the joint to the next, and a cylinder on the joint axis), for a SceneGraph
+    registered with `plant`; `rgba` is one colour per link, `width` (m) the bars'
+    thickness, `y` (m) an offset along the joint axis (to draw one arm in front of
+    another). Visual only: no collision geometry, and the inertias are untouched."""
+    axis = RotationMatrix.MakeXRotation(np.pi / 2)  # a cylinder's z along the joint axis
+    for k, (body, length) in enumerate(zip(bodies, (params.l1, params.l2), strict=True)):
+        colour = np.asarray(rgba[k], float)
+        plant.RegisterVisualGeometry(
+            body,
+            RigidTransform([length / 2.0, y, 0.0]),
+            Box(length, width, width),
+            f"{body.name()}_bar",
+            colour,
+        )
+        plant.RegisterVisualGeometry(
+            body,
+            RigidTransform(axis, [0.0, y, 0.0]),
+            Cylinder(0.8 * width, 1.5 * width),
+            f"{body.name()}_joint",
+            colour,
+        )
 
 
 def make_multibody_plant(params: ArmParams | None = None) -> MultibodyPlant:

@@ -34,8 +34,17 @@ def FlexibleJointArm_(T):
     class Impl(LeafSystem_[T]):
         """Equations (13)-(14) of the paper."""
 
-        def _construct(self, params: ArmParams | None = None, q0=None, converter=None):
+        def _construct(
+            self, params: ArmParams | None = None, q0=None, compiled=False, converter=None
+        ):
             LeafSystem_[T].__init__(self, converter)
+            # The compiled C version of the same equations (float only; see `compiled`).
+            self._compiled = None
+            if compiled and T is float:
+                from fjr_drake.compiled import plant_function
+
+                self._compiled = plant_function()
+                self._buffer = np.zeros(self._compiled.n_in)
             self.params = ArmParams() if params is None else params
             self.q0 = np.zeros(2) if q0 is None else np.asarray(q0, dtype=float)
             if not isinstance(self.params, ArmParams):
@@ -76,6 +85,13 @@ def FlexibleJointArm_(T):
                 tau_ext = self.disturbance_port.Eval(context)
             else:
                 tau_ext = None
+            if self._compiled is not None:
+                buf = self._buffer
+                buf[0:8], buf[8:10] = x, tau
+                buf[10:12] = 0.0 if tau_ext is None else tau_ext
+                buf[12:] = context.get_numeric_parameter(self._param_index).get_value()
+                derivatives.get_mutable_vector().SetFromVector(self._compiled(buf))
+                return
             xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext)
             derivatives.get_mutable_vector().SetFromVector(xdot)
 

@@ -16,9 +16,11 @@ from fjr_drake.controllers.backstepping import BacksteppingConstants
 from fjr_drake.controllers.baseline import BaselineConstants
 from fjr_drake.disturbance import DisturbanceSpec
 from fjr_drake.params import ArmParams
+from fjr_drake.realism import RealismSpec
 from fjr_drake.trajectory import TrajectorySpec
 
 CONTROLLERS = ("proposed", "baseline")
+ENGINES = ("auto", "compiled", "python", "fused")
 
 
 @dataclass
@@ -47,12 +49,17 @@ class PlantSpec:
 
 
 def default_simulator_config() -> SimulatorConfig:
-    # RK3 with error control; accuracy 1e-7 keeps the tracking error within
-    # 1e-6 rad of a 1e-10 reference (tests/test_closed_loop.py measures it).
+    # RK3 with error control. The closed loop has modes near 2000 rad/s (the
+    # s-loop of the light second link), so the step is stability-limited to
+    # ~0.7 ms whatever the accuracy; at accuracy 1e-4 the tracking error stays
+    # within 3e-7 rad of an RK5 run at 1e-10 (docs/performance.md, measured by
+    # `fjr bench` and tests/test_fast.py), 2.5x cheaper than 1e-7.
     return SimulatorConfig(
         integration_scheme="runge_kutta3",
-        max_step_size=1e-3,
-        accuracy=1e-7,
+        # the modular diagram's 1 ms loggers stop the integrator at every sample
+        # anyway; the fused engine logs by dense output and may step further.
+        max_step_size=1e-2,
+        accuracy=1e-4,
         use_error_control=True,
         target_realtime_rate=0.0,
         publish_every_time_step=False,
@@ -72,10 +79,19 @@ class Scenario:
     design: str = ""
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    # Sampled-data controller, torque limits, encoder and noise (fjr_drake.realism);
+    # all off by default. The noise is seeded by `seed`.
+    realism: RealismSpec = field(default_factory=RealismSpec)
     simulator: SimulatorConfig = field(default_factory=default_simulator_config)
     t_end: float = 4.0  # s
     log_period: float = 1e-3  # s, uniform log used by the metrics
     seed: int = 0
+    # How the equations are evaluated: "auto" (compiled C when a C compiler is
+    # available, else Python), "compiled" or "python": the same equations in
+    # the same modular diagram. "fused": plant and controller in one compiled
+    # system (fjr_drake.fused), the fast path for sweeps and benchmarks.
+    # tests/test_fast.py checks that all of them agree.
+    engine: str = "auto"
     # A run stops as failed when any state exceeds this (rad, rad/s) ...
     divergence_bound: float = 1e3
     # ... or when it has taken this much wall-clock time (s).
@@ -84,10 +100,24 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
         if not (math.isfinite(self.t_end) and self.t_end > 0.0):
             raise ValueError(f"t_end must be > 0, got {self.t_end!r}")
         if not (math.isfinite(self.log_period) and 0.0 < self.log_period <= self.t_end):
             raise ValueError(f"log_period must be in (0, t_end], got {self.log_period!r}")
+        if self.realism.enabled and self.engine == "fused":
+            raise ValueError(
+                "realism (control_period, torque_limit, encoder, noise) is not supported by "
+                "engine 'fused'; use engine: auto, compiled or python"
+            )
+        if self.realism.control_period > self.t_end:
+            raise ValueError(
+                f"realism.control_period must be <= t_end = {self.t_end:g} s, "
+                f"got {self.realism.control_period!r}"
+            )
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
 
     @property
     def label(self) -> str:

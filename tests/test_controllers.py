@@ -34,9 +34,12 @@ def gain():
 
 @pytest.fixture(scope="module")
 def motion_log(gain):
-    """A nominal run without disturbance, logged at 1 ms, up to 1.5 s (inside the motion)."""
+    """A nominal run without disturbance, logged at 1 ms, up to 1.5 s (inside the motion),
+    integrated tightly so that finite differences of the log are accurate."""
     sc = Scenario(t_end=1.5)
     sc.disturbance.shape = "none"
+    sc.simulator.integration_scheme = "runge_kutta5"
+    sc.simulator.accuracy = 1e-10
     return simulate(sc, gain=gain)
 
 

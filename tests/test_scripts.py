@@ -73,6 +73,17 @@ def test_scenario_yaml_round_trip_and_validation(tmp_path):
         load_scenario(path)
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "scenarios").glob("*.yaml")))
+SCENARIO_FILES = sorted(
+    p.name for p in (ROOT / "scenarios").glob("*.yaml") if not p.name.startswith("uncertainty")
+)
+
+
+@pytest.mark.parametrize("name", SCENARIO_FILES)
 def test_shipped_scenarios_load(name):
     load_scenario(ROOT / "scenarios" / name)
+
+
+@pytest.mark.parametrize("path", ["auto", "fused", "scipy-LSODA"])
+def test_time_run_script(path):
+    proc = _run("scripts/time_run.py", "--path", path, "--t-end", "0.2")
+    assert proc.stdout.startswith(f"{path}: ")

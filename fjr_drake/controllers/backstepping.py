@@ -275,11 +275,23 @@ class BacksteppingController(LeafSystem):
     them), output "tau" (2).
     """
 
-    def __init__(self, nominal: ArmParams, gain: HinfGain, constants: BacksteppingConstants):
+    def __init__(
+        self,
+        nominal: ArmParams,
+        gain: HinfGain,
+        constants: BacksteppingConstants,
+        compiled: bool = False,
+    ):
         super().__init__()
         self.nominal = nominal
         self.gain = gain
         self.constants = constants
+        self._compiled = None
+        if compiled:  # the same law, traced and compiled to C (fjr_drake.compiled)
+            from fjr_drake.compiled import backstepping_function
+
+            self._compiled = backstepping_function(nominal, gain, constants)
+            self._buffer = np.zeros(self._compiled.n_in)
         self.state_port = self.DeclareVectorInputPort("state", 8)
         self.reference_port = self.DeclareVectorInputPort(
             "reference", 2 * (REFERENCE_DERIVATIVES + 1)
@@ -289,5 +301,9 @@ class BacksteppingController(LeafSystem):
     def _calc_tau(self, context, output):
         x = self.state_port.Eval(context)
         ref = self.reference_port.Eval(context)
+        if self._compiled is not None:
+            self._buffer[0:8], self._buffer[8:18] = x, ref
+            output.SetFromVector(self._compiled(self._buffer))
+            return
         tau, _ = backstepping_torque(x, ref, self.nominal, self.gain, self.constants)
         output.SetFromVector(tau)

@@ -145,10 +145,16 @@ class BaselineController(LeafSystem):
     Ports: input "state" (8), input "reference" (10), output "tau" (2).
     """
 
-    def __init__(self, nominal: ArmParams, constants: BaselineConstants):
+    def __init__(self, nominal: ArmParams, constants: BaselineConstants, compiled: bool = False):
         super().__init__()
         self.nominal = nominal
         self.constants = constants
+        self._compiled = None
+        if compiled:  # the same law, traced and compiled to C (fjr_drake.compiled)
+            from fjr_drake.compiled import baseline_function
+
+            self._compiled = baseline_function(nominal, constants)
+            self._buffer = np.zeros(self._compiled.n_in)
         self.state_port = self.DeclareVectorInputPort("state", 8)
         self.reference_port = self.DeclareVectorInputPort(
             "reference", 2 * (REFERENCE_DERIVATIVES + 1)
@@ -159,6 +165,13 @@ class BaselineController(LeafSystem):
         )
 
     def _law(self, context):
+        if self._compiled is not None:
+            buf = self._buffer
+            buf[0:8] = self.state_port.Eval(context)
+            buf[8:18] = self.reference_port.Eval(context)
+            buf[18:20] = context.get_continuous_state_vector().CopyToVector()
+            out = self._compiled(buf)
+            return out[0:2], out[2:4]
         return baseline_torque(
             self.state_port.Eval(context),
             self.reference_port.Eval(context),
