@@ -150,26 +150,25 @@ def run_bench(repeats: int = 3, include_python: bool = False, sweep_samples: int
 
 
 def sweep_throughput(n_samples: int) -> dict:
-    """Samples per second of the batched fused engine, with 1 and 2 worker processes."""
-    from concurrent.futures import ProcessPoolExecutor
+    """Samples per second of `fjr sweep --engine batched --level 0.2`, 1 and 2 workers.
 
-    rng = np.random.default_rng(0)
-    factors = rng.uniform(0.8, 1.2, size=(n_samples, 2))
-    params = [ArmParams().perturbed(mass=m, stiffness=k) for m, k in factors]
+    Everything a sweep does is included (local Dask cluster, SQLite, metrics),
+    except the process start; `docs/performance.md` has the whole-command time.
+    """
+    import tempfile
+
+    from fjr_drake.sweep import SweepConfig, run_sweep
+    from fjr_drake.uncertainty import Uncertainty
+
+    config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(0.2), engine="batched")
     out = {}
     for workers in (1, 2):
-        chunks = [params[i::workers] for i in range(workers)]
-        start = time.perf_counter()
-        with ProcessPoolExecutor(workers) as pool:
-            list(pool.map(_batch_chunk, chunks))
-        out[str(workers)] = n_samples / (time.perf_counter() - start)
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = run_sweep(
+                Path(tmp) / "bench.db", n_samples, config, workers=workers, progress=False
+            )
+        out[str(workers)] = summary.rate
     return out
-
-
-def _batch_chunk(params):
-    from fjr_drake.fused import simulate_batch
-
-    return simulate_batch(Scenario(), params).ok
 
 
 def print_table(results: dict) -> str:

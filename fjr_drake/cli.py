@@ -205,6 +205,14 @@ def _add_sweep(sub) -> None:
         "--level", type=float, help="every factor uniform within +-LEVEL (default 0.2)"
     )
     p.add_argument("--chunk-size", type=int, help="samples per Dask task (default: adaptive)")
+    p.add_argument(
+        "--engine",
+        choices=["drake", "batched"],
+        default="drake",
+        help="drake: each sample through RandomSimulation (default); batched: blocks of "
+        "--block samples in one fused simulation (fast; same parameters)",
+    )
+    p.add_argument("--block", type=int, default=64, help="samples per batched block (64)")
     p.set_defaults(func=_cmd_sweep)
     verbs = p.add_subparsers(dest="sweep_command", required=False, metavar="{report,curve,replay}")
 
@@ -244,7 +252,14 @@ def _cmd_sweep(args) -> int:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
-    config = sweep.SweepConfig(args.seed, args.controller, _cmd_sweep_scenario(args), uncertainty)
+    config = sweep.SweepConfig(
+        args.seed,
+        args.controller,
+        _cmd_sweep_scenario(args),
+        uncertainty,
+        engine=args.engine,
+        block=args.block,
+    )
     try:
         done = sweep.run_sweep(
             args.db,
@@ -352,7 +367,7 @@ def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="time the closed loop side by side (Drake paths vs scipy)")
     p.add_argument("--json", help="write the results as JSON to this path")
     p.add_argument("--repeats", type=int, default=3, help="timed repeats per path (median)")
-    p.add_argument("--samples", type=int, default=100, help="samples for the sweep throughput")
+    p.add_argument("--samples", type=int, default=256, help="samples for the sweep throughput")
     p.add_argument("--python", action="store_true", help="also time the all-Python engine")
     p.set_defaults(func=_cmd_bench)
 

@@ -182,6 +182,11 @@ def simulate_batch(
     """
     from fjr_drake.diagram import load_gain
 
+    if scenario.realism.enabled:
+        raise ValueError(
+            "the fused/batched engine models no sampling, saturation or sensors: "
+            "run realism scenarios with engine auto, compiled or python (sweep --engine drake)"
+        )
     if scenario.controller == "proposed" and gain is None:
         gain = load_gain(scenario)
     builder = DiagramBuilder()

@@ -23,12 +23,12 @@ which is static (direct feedthrough, no state), this is exactly the
 discrete-time law tau_k = f(y_k, r_k). The baseline's integral of the
 motor-angle error stays a continuous state driven by the (noisy, quantised)
 measurement, i.e. an exact integrator rather than the forward-Euler sum of
-a digital PID; its corner, Ki / Kp = omega / 10 = 5.25 rad/s, is more than
-two decades below the slowest rate studied (200 Hz = 1257 rad/s), so the
-difference is a phase lag of the integral term of at most omega T / 20 rad
-(measured: tests/test_realism.py runs both at 10 kHz against the continuous
-loop). Its proportional, derivative and feedforward terms are sampled and
-held like the proposed law's.
+a digital PID. The two differ by a phase of about w T / 2 at frequency w,
+and the integral term matters only below its corner Ki / Kp = omega / 10 =
+5.25 rad/s, 1.8 decades below the slowest rate studied (50 Hz = 314 rad/s):
+0.05 rad there at 50 Hz, 0.013 rad at 200 Hz. Its proportional, derivative
+and feedforward terms are sampled and held like the proposed law's
+(tests/test_realism.py runs both at 10 kHz against the continuous loop).
 
 Noise. Sample k of the noise (one per control period, held in between: the
 band-limited white noise a sampled sensor delivers) is row k of a table of

@@ -83,6 +83,11 @@ STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
 #: A task aims at about this much work (s): per-task overhead is then negligible,
 #: and a killed driver loses little.
 TARGET_CHUNK_S = 5.0
+SWEEP_ENGINES = ("drake", "batched")
+#: Samples per batched simulation. Blocks are fixed by sample id (block b holds
+#: ids b*B .. b*B+B-1), so a sample's numbers never depend on N, the chunking
+#: or the workers: the whole block is simulated even when fewer ids are asked.
+DEFAULT_BLOCK = 64
 MAX_CHUNK = 256
 #: Tasks kept in flight per worker (one running, one queued).
 IN_FLIGHT_PER_WORKER = 2
@@ -110,8 +115,21 @@ class SweepConfig:
     controller: str = "proposed"
     scenario: Scenario = field(default_factory=Scenario)  # the base run; its plant is nominal
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    # "drake": each sample through RandomSimulation (modular diagram);
+    # "batched": blocks of `block` samples advance together in the fused engine.
+    engine: str = "drake"
+    block: int = DEFAULT_BLOCK
 
     def __post_init__(self) -> None:
+        if self.engine not in SWEEP_ENGINES:
+            raise ValueError(f"--engine must be one of {SWEEP_ENGINES}, got {self.engine!r}")
+        if not (isinstance(self.block, int) and self.block >= 1):
+            raise ValueError(f"--block must be an integer >= 1, got {self.block!r}")
+        if self.engine == "batched" and self.scenario.realism.enabled:
+            raise ValueError(
+                "--engine batched models no sampling, saturation or sensors; "
+                "use --engine drake for a scenario with a realism section"
+            )
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
             raise ValueError(f"--seed must be an integer >= 0, got {self.seed!r}")
         if self.controller not in CONTROLLERS:
@@ -132,6 +150,8 @@ class SweepConfig:
                 "controller": self.controller,
                 "scenario": dump_scenario(self.scenario),
                 "uncertainty": dump_uncertainty(self.uncertainty),
+                "engine": self.engine,
+                "block": self.block,
             },
             sort_keys=True,
         )
@@ -146,6 +166,8 @@ class SweepConfig:
             controller=data["controller"],
             scenario=scenario_from_yaml(data["scenario"]),
             uncertainty=uncertainty_from_yaml(data["uncertainty"]),
+            engine=data.get("engine", "drake"),
+            block=data.get("block", DEFAULT_BLOCK),
         )
 
     def identity(self) -> dict:
@@ -156,6 +178,10 @@ class SweepConfig:
             "controller": self.controller,
             "scenario": yaml.safe_load(dump_scenario(self.scenario)),
             "uncertainty": self.uncertainty.to_plain(),
+            "engine": self.engine,
+            # the block fixes which samples share a batched simulation (and so
+            # the step sizes); it is no part of a per-sample sweep's identity
+            "block": self.block if self.engine == "batched" else None,
         }
 
     def sample_scenario(self, k: int, factors: dict[str, float]) -> Scenario:
@@ -255,7 +281,67 @@ def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
     """
     config = SweepConfig.from_json(config_json)
     gain = load_gain(config.scenario) if config.controller == "proposed" else None
+    if config.engine == "batched":
+        return [_jsonable(row) for row in run_blocks(config, sample_ids, gain)]
     return [_jsonable(run_sample(config, k, gain)) for k in sample_ids]
+
+
+def block_of(config: SweepConfig, k: int) -> int:
+    return k // config.block
+
+
+def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dict]:
+    """The batched engine: each block of `config.block` samples in one fused simulation.
+
+    The factors are drawn exactly as the per-sample path draws them (the same
+    generator, the same order), so the parameters are identical; the metrics
+    agree with the per-sample path within the integration tolerance (the step
+    sizes are shared within a block). If a block's simulation fails (one
+    sample diverges and stops it), each of its samples is re-run on its own in
+    the fused engine, so that one bad plant does not fail its neighbours.
+    """
+    from fjr_drake.fused import simulate_batch
+
+    wanted = set(sample_ids)
+    rows = []
+    for b in sorted({block_of(config, k) for k in sample_ids}):
+        ids = list(range(b * config.block, (b + 1) * config.block))
+        factors = [draw_factors(config, k) for k in ids]
+        scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
+        params = [sc.plant.params() for sc in scenarios]
+        start = time.perf_counter()
+        batch = simulate_batch(config.scenario, params, gain=gain)
+        per_sample = (time.perf_counter() - start) / len(ids)
+        for i, k in enumerate(ids):
+            if k not in wanted:
+                continue
+            if batch.ok:
+                result, wall = batch.result(i), per_sample
+            else:
+                t0 = time.perf_counter()
+                result = simulate_batch(scenarios[i], [params[i]], gain=gain).result(0)
+                wall = time.perf_counter() - t0
+            result.scenario = scenarios[i]
+            try:
+                ev = evaluate(result)
+                status = STATUS_OK if ev["ok"] else STATUS_FAILED
+                error, metrics = ev["error"], ev
+            except Exception as exc:
+                status, error, metrics = STATUS_FAILED, _failure_text(exc), {}
+            seed = sample_seed(config.seed, k)
+            rows.append(_row(config, k, seed, factors[i], status, error, metrics, wall))
+    return rows
+
+
+def chunk_ids(config: SweepConfig, pending: deque, size: int) -> list[int]:
+    """The next chunk from `pending`: `size` ids, or for the batched engine one block."""
+    if config.engine != "batched":
+        return [pending.popleft() for _ in range(min(size, len(pending)))]
+    first = pending.popleft()
+    ids = [first]
+    while pending and block_of(config, pending[0]) == block_of(config, first):
+        ids.append(pending.popleft())
+    return ids
 
 
 def failed_row(config: SweepConfig, k: int, error: str) -> dict:
@@ -588,8 +674,9 @@ def run_sweep(
                 pass
             elif client is None and not scheduler and workers == 0:
                 config_json = config.to_json()
-                for k in todo:
-                    commit(run_chunk(config_json, [k]))
+                queue = deque(todo)
+                while queue:
+                    commit(run_chunk(config_json, chunk_ids(config, queue, 1)))
             elif client is not None:
                 n_workers = _run_on_dask(client, config, todo, commit, chunk_size)
             else:
@@ -673,8 +760,7 @@ def _run_on_dask(client, config: SweepConfig, todo: list[int], commit, chunk_siz
 
     def top_up() -> None:
         while pending and len(live) < IN_FLIGHT_PER_WORKER * workers:
-            size = chunker.size(len(pending), workers)
-            submit([pending.popleft() for _ in range(min(size, len(pending)))])
+            submit(chunk_ids(config, pending, chunker.size(len(pending), workers)))
 
     try:
         top_up()

@@ -115,3 +115,10 @@ def test_a_diverging_batch_is_reported():
     sc = Scenario(t_end=0.5, backstepping=BacksteppingConstants.paper_robust_defaults())
     out = simulate_batch(sc, [NOMINAL])
     assert not out.ok and "diverged" in out.error
+
+
+def test_fused_engine_refuses_realism():
+    sc = Scenario(t_end=0.2)
+    sc.realism.torque_limit = [50.0, 50.0]
+    with pytest.raises(ValueError, match="realism"):
+        simulate_batch(sc, [NOMINAL])

@@ -440,3 +440,39 @@ def test_cli_parses_the_sweep_and_its_subcommands():
     with pytest.raises(ValueError, match="level"):
         sweep.parse_levels("0.1,1.5")
     assert main(["sweep", "--samples", "2", "--db", "x.db", "--level", "1.2"]) == 2
+
+
+def test_batched_engine_draws_the_same_plants_and_agrees(tmp_path, config, local_db):
+    """Issue 6's fast sweep path: same parameters as RandomSimulation, metrics within tolerance."""
+    batched = replace(config, engine="batched", block=3)
+    db = tmp_path / "batched.db"
+    sweep.run_sweep(db, N, batched, workers=0, progress=False)
+    fast = {r["sample_id"]: r for r in _db_rows(db)}
+    for ref in _db_rows(local_db):
+        row = fast[ref["sample_id"]]
+        assert row["params"] == ref["params"]
+        assert row["status"] == ref["status"] == "ok"
+        for key in ("rms_error", "peak_error_disturbance", "final_error"):
+            assert row["metrics"][key] == pytest.approx(ref["metrics"][key], rel=1e-4, abs=1e-6)
+        assert row["metrics"]["oscillations"] == ref["metrics"]["oscillations"]
+
+
+def test_batched_engine_rows_do_not_depend_on_n_or_chunks(tmp_path, config):
+    batched = replace(config, engine="batched", block=3)
+    small, large = tmp_path / "small.db", tmp_path / "large.db"
+    sweep.run_sweep(small, 2, batched, workers=0, progress=False)  # part of block 0
+    sweep.run_sweep(large, 5, batched, workers=0, progress=False)  # blocks 0 and 1
+    a = {r["sample_id"]: _identity(r) for r in _db_rows(small)}
+    b = {r["sample_id"]: _identity(r) for r in _db_rows(large)}
+    assert set(a) == {0, 1} and set(b) == set(range(5))
+    assert all(a[k] == b[k] for k in a)  # bit for bit
+
+
+def test_batched_engine_is_part_of_the_identity(tmp_path, config):
+    db = tmp_path / "s.db"
+    sweep.run_sweep(db, 1, replace(config, engine="batched", block=3), workers=0, progress=False)
+    with pytest.raises(ValueError, match="engine"):
+        sweep.run_sweep(db, 1, config, workers=0, progress=False)
+    other_block = replace(config, engine="batched", block=4)
+    with pytest.raises(ValueError, match="block"):
+        sweep.run_sweep(db, 1, other_block, workers=0, progress=False)
