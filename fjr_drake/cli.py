@@ -204,7 +204,12 @@ def _add_sweep(sub) -> None:
     model.add_argument(
         "--level", type=float, help="every factor uniform within +-LEVEL (default 0.2)"
     )
-    p.add_argument("--chunk-size", type=int, help="samples per Dask task (default: adaptive)")
+    p.add_argument(
+        "--chunk-size",
+        type=int,
+        help="samples per Dask task (default: adaptive; ignored by --engine batched, "
+        "whose task is one block)",
+    )
     p.add_argument(
         "--engine",
         choices=["drake", "batched"],

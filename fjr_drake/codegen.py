@@ -210,7 +210,9 @@ def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:
         cc = compiler()
         if cc is None:
             raise RuntimeError("no C compiler found (set CC): the compiled paths are unavailable")
-        with tempfile.TemporaryDirectory() as tmp:
+        # Build next to the cache and rename into place: os.replace is atomic on
+        # one filesystem, so a concurrent process never loads a half-written file.
+        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
             c_file = Path(tmp) / f"{name}.c"
             c_file.write_text(src)
             tmp_lib = Path(tmp) / lib.name
@@ -220,5 +222,5 @@ def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:
                 check=True,
                 capture_output=True,
             )
-            shutil.move(str(tmp_lib), lib)  # atomic enough: same filesystem as the cache
+            os.replace(tmp_lib, lib)
     return Compiled(lib, tape.n_inputs, len(outs), name)

@@ -197,13 +197,17 @@ PAPER_CASES = {
 
 
 def paper_cases(base: Scenario | None = None, variants=("combined",)) -> list[Scenario]:
-    """The paper's experiment: both controllers (and the requested variants) on five plants."""
+    """The paper's experiment: both controllers (and the requested variants) on five plants.
+
+    The base scenario's backstepping constants are kept, but its `variant` is
+    replaced by each of `variants` (and "paper_robust" takes its bounding
+    constants from `paper_robust_defaults`)."""
     base = Scenario() if base is None else base
     runs = []
     for case, plant in PAPER_CASES.items():
         for variant in variants:
             if variant == "paper_robust":
-                constants = BacksteppingConstants.paper_robust_defaults()
+                constants = BacksteppingConstants.paper_robust_defaults(base.backstepping)
             else:
                 constants = replace(base.backstepping, variant=variant)
             runs.append(

@@ -185,8 +185,16 @@ class SweepConfig:
         }
 
     def sample_scenario(self, k: int, factors: dict[str, float]) -> Scenario:
-        """Sample k as an ordinary scenario: the base run with the sampled plant factors."""
-        return replace(self.scenario, name=f"sample{k:06d}", plant=PlantSpec(**factors))
+        """Sample k as an ordinary scenario: the base run with the sampled plant factors.
+
+        Its `seed` (which drives the sensor noise of a realism section) is the
+        sample's own seed, so samples see independent noise."""
+        return replace(
+            self.scenario,
+            name=f"sample{k:06d}",
+            plant=PlantSpec(**factors),
+            seed=sample_seed(self.seed, k),
+        )
 
 
 def _differences(a, b, prefix: str = "") -> Iterator[str]:

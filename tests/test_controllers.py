@@ -22,7 +22,7 @@ from fjr_drake.controllers.baseline import (
 from fjr_drake.diagram import load_gain, simulate
 from fjr_drake.jet import Jet, deriv1, deriv2, jet_array, value
 from fjr_drake.scenario import Scenario
-from fjr_drake.trajectory import TrajectorySpec, make_trajectory, reference_at
+from fjr_drake.trajectory import P9, TrajectorySpec, make_trajectory, reference_at
 
 NOMINAL = ArmParams()
 
@@ -170,6 +170,13 @@ def test_trajectory_source_matches_closed_form():
         closed = reference_at(spec, t)
         drake = np.array([pp.EvalDerivative(t, k).ravel() for k in range(5)])
         np.testing.assert_allclose(drake, closed, rtol=1e-9, atol=1e-9)
-    # smooth to the 4th derivative at both ends
-    for t in (0.0, 2.0):
-        np.testing.assert_allclose(reference_at(spec, t)[1:], 0.0, atol=1e-12)
+    # smooth to the 4th derivative at both ends: p(s) itself, and Drake's
+    # polynomial just inside the motion (reference_at clamps outside it)
+    poly = np.polynomial.Polynomial(P9)
+    assert poly(0.0) == 0.0 and poly(1.0) == pytest.approx(1.0, abs=1e-12)
+    for k in range(1, 5):
+        assert poly.deriv(k)(0.0) == 0.0
+        assert poly.deriv(k)(1.0) == pytest.approx(0.0, abs=1e-9)
+        assert np.max(np.abs(pp.EvalDerivative(1e-12, k))) < 1e-6
+        assert np.max(np.abs(pp.EvalDerivative(2.0 - 1e-12, k))) < 1e-6
+    assert poly.deriv(5)(1.0) != 0.0  # and not smoother: the 9th-order rule is the minimal one

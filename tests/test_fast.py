@@ -90,10 +90,8 @@ def test_fast_paths_track_the_tight_reference(tight_reference, gain, engine):
 
 
 def test_python_and_compiled_engines_agree(gain):
-    base = Scenario(t_end=0.6)
     a = simulate(Scenario(t_end=0.6, engine="python"), gain=gain)
     b = simulate(Scenario(t_end=0.6, engine="compiled"), gain=gain)
-    assert base.t_end == 0.6
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-10)
     np.testing.assert_allclose(a.tau, b.tau, rtol=1e-9, atol=1e-8)
 

@@ -31,7 +31,7 @@ Variants (`BacksteppingConstants.variant`):
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
@@ -92,7 +92,7 @@ class BacksteppingConstants:
     storage_weight: float = 0.0
 
     @classmethod
-    def paper_robust_defaults(cls) -> "BacksteppingConstants":
+    def paper_robust_defaults(cls, base: "BacksteppingConstants | None" = None):
         """Constants for III.C as written (variant "paper_robust"), by its bounding rule.
 
         There u_f2 and tau are the robust terms alone, so rho1 and rho2 must
@@ -102,8 +102,10 @@ class BacksteppingConstants:
         ||s|| after the disturbance (d2 = 5, d1 = 2); J^-1 K (theta - q) is
         bounded by k_max / J_min ||theta - q|| (k1 = 1.0 * 1500 / 0.1), and
         ||d/dt u_f2|| <= 8.1 rad/s^2 in the motion (k3 = 10, c22 = alpha2).
+        `base` keeps its other constants (lam, alphas, smoothing).
         """
-        return cls(
+        return replace(
+            cls() if base is None else base,
             variant="paper_robust",
             c11=150.0,
             d1=2.0,

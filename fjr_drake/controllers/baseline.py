@@ -52,7 +52,7 @@ class BaselineConstants:
             raise ValueError(f"baseline.omega must be > 0, got {self.omega!r}")
 
     def gains(self, p: ArmParams):
-        """(Kp, Kd, Ki) per joint from the triple-pole rule."""
+        """(Kp, Kd, Ki) per joint from the critically damped PD rule of the module docstring."""
         J = np.array([p.J1, p.J2])
         B = np.array([p.b1, p.b2])
         w = self.omega
