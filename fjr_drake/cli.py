@@ -167,23 +167,40 @@ def _cmd_rates(args) -> int:
 
 
 def _add_sweep_source(p, curve: bool = False) -> None:
-    """Options shared by `fjr sweep` and `fjr sweep curve`."""
+    """Options shared by `fjr sweep` and `fjr sweep curve`.
+
+    On the `curve` subparser the defaults are SUPPRESS, so that an option given
+    before the subcommand (`fjr sweep --seed 5 curve ...`) is not overwritten
+    by the subparser's default; the parser's own defaults then apply.
+    """
+    keep = {"default": argparse.SUPPRESS} if curve else {}
     p.add_argument(
         "--samples",
         type=int,
-        default=50 if curve else None,
         help="samples N per level (default 50)" if curve else "number of samples N",
+        **keep,
     )
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    p.add_argument("--scenario", help="base scenario YAML (nominal plant; e.g. a short horizon)")
+    p.add_argument("--seed", type=int, help="master seed (default 0)", **(keep or {"default": 0}))
+    p.add_argument(
+        "--scenario", help="base scenario YAML (nominal plant; e.g. a short horizon)", **keep
+    )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
         type=int,
         help="local Dask cluster of W worker processes (default: one per CPU); 0: this process",
+        **keep,
     )
-    where.add_argument("--scheduler", help="existing Dask scheduler, e.g. tcp://HOST:8786")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    where.add_argument("--scheduler", help="existing Dask scheduler, e.g. tcp://HOST:8786", **keep)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar", **keep)
+
+
+CURVE_SAMPLES = 50
+
+
+def curve_samples(args) -> int:
+    """`--samples` of `fjr sweep curve` (given before or after `curve`), default 50."""
+    return CURVE_SAMPLES if args.samples is None else args.samples
 
 
 def _add_sweep(sub) -> None:
@@ -313,7 +330,7 @@ def _cmd_sweep_curve(args) -> int:
         summaries = sweep.run_curve(
             args.out,
             levels,
-            args.samples,
+            curve_samples(args),
             seed=args.seed,
             scenario=_cmd_sweep_scenario(args),
             workers=args.workers,

@@ -23,7 +23,7 @@ from pydrake.common import RandomGenerator
 from pydrake.common.schema import Gaussian
 
 from fjr_drake import sweep, sweep_report
-from fjr_drake.cli import build_parser, main
+from fjr_drake.cli import build_parser, curve_samples, main
 from fjr_drake.controllers.backstepping import BacksteppingConstants
 from fjr_drake.scenario import load_scenario
 from fjr_drake.uncertainty import (
@@ -436,7 +436,7 @@ def test_cli_parses_the_sweep_and_its_subcommands():
     args = parser.parse_args(["sweep", "report", "--db", "x.db", "--out", "d"])
     assert args.sweep_command == "report" and args.func.__name__ == "_cmd_sweep_report"
     args = parser.parse_args(["sweep", "curve", "--levels", "0.1,0.2", "--out", "d"])
-    assert args.func.__name__ == "_cmd_sweep_curve" and args.samples == 50
+    assert args.func.__name__ == "_cmd_sweep_curve" and curve_samples(args) == 50
     with pytest.raises(ValueError, match="level"):
         sweep.parse_levels("0.1,1.5")
     assert main(["sweep", "--samples", "2", "--db", "x.db", "--level", "1.2"]) == 2
@@ -476,3 +476,14 @@ def test_batched_engine_is_part_of_the_identity(tmp_path, config):
     other_block = replace(config, engine="batched", block=4)
     with pytest.raises(ValueError, match="block"):
         sweep.run_sweep(db, 1, other_block, workers=0, progress=False)
+
+
+def test_options_before_the_curve_subcommand_are_kept():
+    from fjr_drake.cli import build_parser
+
+    args = build_parser().parse_args(["sweep", "--seed", "5", "curve", "--out", "d"])
+    assert args.seed == 5 and args.sweep_command == "curve"
+    args = build_parser().parse_args(["sweep", "curve", "--out", "d", "--seed", "3"])
+    assert args.seed == 3
+    args = build_parser().parse_args(["sweep", "--samples", "20", "curve", "--out", "d"])
+    assert curve_samples(args) == 20
