@@ -61,7 +61,7 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
     grid = np.linspace(0.0, scenario.t_end, n)
     # integrate piecewise, so that no step crosses a pulse edge; the disturbance
     # is constant on each piece
-    edges = sorted({0.0, scenario.t_end, *_pulse_edges(scenario)})
+    edges = sorted({0.0, scenario.t_end, *dist.edges(scenario.t_end)})
     x = dyn.static_equilibrium(np.asarray(spec.q0, float), plant)
     out = np.zeros((8, n))
     for a, b in itertools.pairwise(edges):
@@ -76,16 +76,6 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
         out[:, inside] = sol.y[:, np.isin(sol.t, grid[inside])]
         x = sol.y[:, -1]
     return grid, out
-
-
-def _pulse_edges(scenario):
-    d = scenario.disturbance
-    if d.shape == "none":
-        return []
-    edges = [d.start]
-    if d.shape == "pulse":
-        edges.append(d.start + d.duration)
-    return [e for e in edges if 0.0 < e < scenario.t_end]
 
 
 def run_bench(repeats: int = 3, include_python: bool = False, sweep_samples: int = 100):

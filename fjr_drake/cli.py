@@ -44,7 +44,7 @@ def _cmd_run(args) -> int:
     from pathlib import Path
 
     from fjr_drake.diagram import simulate
-    from fjr_drake.experiment import _jsonable, evaluate, write_block_diagram
+    from fjr_drake.experiment import evaluate, jsonable, write_block_diagram
     from fjr_drake.scenario import dump_scenario, load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -53,7 +53,7 @@ def _cmd_run(args) -> int:
     result = simulate(scenario)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
     row = evaluate(result)
-    (out / "metrics.json").write_text(json.dumps(_jsonable([row]), indent=2))
+    (out / "metrics.json").write_text(json.dumps(jsonable([row]), indent=2))
     (out / "scenario.yaml").write_text(dump_scenario(scenario))
     write_block_diagram(scenario, out)
     status = "ok" if result.ok else f"FAILED ({result.error})"

@@ -37,7 +37,7 @@ def plant_function() -> Compiled:
     return compile_tape(tape, xdot, "fjr_plant")
 
 
-def _key(*objs) -> str:
+def cache_key(*objs) -> str:
     parts = []
     for o in objs:
         if isinstance(o, HinfGain):
@@ -55,7 +55,7 @@ _CACHE: dict[str, Compiled] = {}
 def backstepping_function(
     nominal: ArmParams, gain: HinfGain, constants: BacksteppingConstants
 ) -> Compiled:
-    key = "bs" + _key(nominal, gain, constants)
+    key = "bs" + cache_key(nominal, gain, constants)
     if key not in _CACHE:
         tape = Tape()
         x, ref = tape.inputs(8), tape.inputs(10)
@@ -65,7 +65,7 @@ def backstepping_function(
 
 
 def baseline_function(nominal: ArmParams, constants: BaselineConstants) -> Compiled:
-    key = "pid" + _key(nominal, constants)
+    key = "pid" + cache_key(nominal, constants)
     if key not in _CACHE:
         tape = Tape()
         x, ref, integral = tape.inputs(8), tape.inputs(10), tape.inputs(2)

@@ -47,6 +47,13 @@ class DisturbanceSpec:
             tau[list(self.joints)] = self.amplitude
         return tau
 
+    def edges(self, t_end: float) -> list[float]:
+        """The times in (0, t_end) where the torque jumps (a simulation should stop there)."""
+        if self.shape == "none":
+            return []
+        times = [self.start, self.start + self.duration] if self.shape == "pulse" else [self.start]
+        return [t for t in times if 0.0 < t < t_end]
+
     def value_at(self, t: float) -> np.ndarray:
         """The disturbance torque at time t (closed form, for analysis and tests)."""
         on = t >= self.start and (self.shape == "step" or t < self.start + self.duration)

@@ -165,19 +165,19 @@ def run_paper(out: str | Path, base: Scenario | None = None, workers: int = 2, p
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
     order = {sc.label: i for i, sc in enumerate(scenarios)}
     rows.sort(key=lambda r: order[r["label"]])
-    (out / "metrics.json").write_text(json.dumps(_jsonable(rows), indent=2))
+    (out / "metrics.json").write_text(json.dumps(jsonable(rows), indent=2))
     (out / "metrics.md").write_text(report.metrics_markdown(rows))
     plotting.paper_figures(out / "runs", out)
     write_block_diagram(replace(base, name="nominal"), out)
-    (out / "scenario.json").write_text(json.dumps(_jsonable(asdict(base)), indent=2, default=str))
+    (out / "scenario.json").write_text(json.dumps(jsonable(asdict(base)), indent=2, default=str))
     return rows
 
 
-def _jsonable(obj):
+def jsonable(obj):
     if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
+        return {k: jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, float | np.floating):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, np.integer):

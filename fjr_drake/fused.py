@@ -27,7 +27,7 @@ from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
 from fjr_drake import dynamics as dyn
 from fjr_drake.codegen import Compiled, Tape, compile_tape
-from fjr_drake.compiled import N_PARAMS, _key
+from fjr_drake.compiled import N_PARAMS, cache_key
 from fjr_drake.controllers.backstepping import HinfGain, backstepping_torque
 from fjr_drake.controllers.baseline import baseline_torque
 from fjr_drake.disturbance import make_disturbance
@@ -44,8 +44,8 @@ def loop_function(scenario: Scenario, gain: HinfGain | None, nominal: ArmParams)
     [xdot (8), zdot (nz), tau (2)]; z is the baseline's integral state (nz = 2) or empty."""
     baseline = scenario.controller == "baseline"
     constants = scenario.baseline if baseline else scenario.backstepping
-    key = _key(scenario.controller, nominal, constants)
-    key += _key(gain) if gain is not None else ""
+    key = cache_key(scenario.controller, nominal, constants)
+    key += cache_key(gain) if gain is not None else ""
     if key in _CACHE:
         return _CACHE[key]
     tape = Tape()
@@ -226,7 +226,7 @@ def simulate_batch(
 
     simulator.set_monitor(monitor)
     integrator = simulator.get_mutable_integrator()
-    stops = [t for t in _disturbance_edges(scenario) if 0.0 < t < scenario.t_end]
+    stops = scenario.disturbance.edges(scenario.t_end)
     reached = 0.0
     try:
         simulator.Initialize()
@@ -273,10 +273,3 @@ def simulate_batch(
         scenario, list(params), grid, s[:, :8, :], tau, ref, dist,
         wall_s=wall, ok=not reasons, error=reasons[-1] if reasons else "",
     )  # fmt: skip
-
-
-def _disturbance_edges(scenario: Scenario) -> list[float]:
-    d = scenario.disturbance
-    if d.shape == "none":
-        return []
-    return [d.start, d.start + d.duration] if d.shape == "pulse" else [d.start]

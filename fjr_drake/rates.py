@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.experiment import PEAK_TORQUE_LIMIT, _jsonable, run_cases, target_failures
+from fjr_drake.experiment import PEAK_TORQUE_LIMIT, jsonable, run_cases, target_failures
 from fjr_drake.metrics import METRIC_NAMES
 from fjr_drake.realism import RealismSpec
 from fjr_drake.report import _fmt
@@ -174,7 +174,7 @@ def run_rates(
         "slowest_targets_met_hz": {c: slowest_rate(results, c, "targets_met") for c in CONTROLLERS},
         "results": results,
     }
-    (out / "rates.json").write_text(json.dumps(_jsonable(summary), indent=2))
+    (out / "rates.json").write_text(json.dumps(jsonable(summary), indent=2))
     (out / "rates.md").write_text(rates_markdown(summary))
     plot_rates(summary, out / "rates.png")
     return summary

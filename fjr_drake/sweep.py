@@ -64,7 +64,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import RandomSimulation
 
 from fjr_drake.diagram import collect, load_gain, make_simulator
-from fjr_drake.experiment import _jsonable, evaluate, target_failures
+from fjr_drake.experiment import evaluate, jsonable, target_failures
 from fjr_drake.metrics import METRIC_NAMES
 from fjr_drake.scenario import (
     CONTROLLERS,
@@ -290,8 +290,8 @@ def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
     config = SweepConfig.from_json(config_json)
     gain = load_gain(config.scenario) if config.controller == "proposed" else None
     if config.engine == "batched":
-        return [_jsonable(row) for row in run_blocks(config, sample_ids, gain)]
-    return [_jsonable(run_sample(config, k, gain)) for k in sample_ids]
+        return [jsonable(row) for row in run_blocks(config, sample_ids, gain)]
+    return [jsonable(run_sample(config, k, gain)) for k in sample_ids]
 
 
 def block_of(config: SweepConfig, k: int) -> int:
@@ -359,7 +359,7 @@ def failed_row(config: SweepConfig, k: int, error: str) -> dict:
     except Exception:
         factors = {}
     seed = sample_seed(config.seed, k)
-    return _jsonable(_row(config, k, seed, factors, STATUS_FAILED, error, {}, 0.0))
+    return jsonable(_row(config, k, seed, factors, STATUS_FAILED, error, {}, 0.0))
 
 
 # --------------------------------------------------------------------------- #

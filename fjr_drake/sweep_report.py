@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fjr_drake.experiment import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, _jsonable
+from fjr_drake.experiment import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, jsonable
 from fjr_drake.sweep import STATUS_OK, STORED_METRICS, SweepStore, curve_db, judge
 from fjr_drake.uncertainty import FACTORS
 
@@ -317,7 +317,7 @@ def write_report(db: str | Path, out: str | Path) -> dict:
     ]
     (out / "summary.md").write_text(summary_markdown(db, config, meta, summary, figures))
     record = {"db": str(db), "controller": config.controller, "seed": config.seed, **summary}
-    (out / "summary.json").write_text(json.dumps(_jsonable(record), indent=2))
+    (out / "summary.json").write_text(json.dumps(jsonable(record), indent=2))
     return summary
 
 
@@ -395,7 +395,7 @@ def write_curve(out: str | Path, levels, controllers) -> list[dict]:
     fig.tight_layout()
     fig.savefig(out / "robustness_curve.png", dpi=120)
     plt.close(fig)
-    (out / "curve.json").write_text(json.dumps(_jsonable(points), indent=2))
+    (out / "curve.json").write_text(json.dumps(jsonable(points), indent=2))
     lines = [
         "# Robustness curve",
         "",
