@@ -1,5 +1,5 @@
 """Closed-loop diagram of the paper: trajectory source -> controller -> arm, with the
-disturbance source and 1 ms loggers. A thin layer over `fjr_drake.diagram`.
+disturbance source and 1 ms loggers. A thin layer over `fjr_drake.sim`.
 
     python diagrams/closed_loop.py --controller proposed --t-end 4.0 --out out/closed_loop
 """
@@ -10,10 +10,11 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
-from fjr_drake.diagram import simulate
-from fjr_drake.experiment import evaluate, write_block_diagram
-from fjr_drake.plotting import paper_figures
-from fjr_drake.scenario import Scenario
+from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.output.plotting import paper_figures
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.sim.simulate import simulate
+from fjr_drake.studies.paper import write_block_diagram
 
 
 def main(argv=None) -> int:

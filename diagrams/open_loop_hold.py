@@ -17,7 +17,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from fjr_drake import ArmParams, FlexibleJointArm
-from fjr_drake import dynamics as dyn
+from fjr_drake.model import dynamics as dyn
 
 
 def build(params: ArmParams, q0, log_period: float = 1e-3):

@@ -1,9 +1,18 @@
-"""The `fjr` command line: thin argparse layer over the package's functions."""
+"""The `fjr` command line: all argparse and printing, over the package's functions.
+
+Each command is an `_add_X` (its parser) and a `_cmd_X` (what it runs and
+prints). Errors are turned into one line and an exit status in `main`, in
+one place; the functions below raise.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+from fjr_drake.errors import DesignError, SweepClusterError
+
+__all__ = ["CURVE_SAMPLES", "build_parser", "curve_samples", "main"]
 
 
 def _add_lmi(sub) -> None:
@@ -24,9 +33,30 @@ def _add_lmi(sub) -> None:
 
 
 def _cmd_lmi(args) -> int:
-    from fjr_drake.lmi import cli_lmi
+    import dataclasses
+    import time
 
-    return cli_lmi(args)
+    from fjr_drake.design.sdp import solve_design
+    from fjr_drake.design.spec import DesignSpec, load_design_spec
+
+    start = time.perf_counter()
+    spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
+    changes: dict = {}
+    if args.gamma is not None:
+        changes.update(gamma=float(args.gamma), rule="max_lambda_min")
+    if args.solver:
+        changes["solver"] = args.solver
+    if changes:
+        spec = dataclasses.replace(spec, **changes)
+    try:
+        design = solve_design(spec, args.backend)
+    except DesignError as exc:
+        print(f"fjr lmi: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    out = design.save(args.out)
+    print(design.summary())
+    print(f"wrote {out} ({time.perf_counter() - start:.2f} s)")
+    return 0
 
 
 def _add_run(sub) -> None:
@@ -43,9 +73,11 @@ def _cmd_run(args) -> int:
     import json
     from pathlib import Path
 
-    from fjr_drake.diagram import simulate
-    from fjr_drake.experiment import evaluate, jsonable, write_block_diagram
-    from fjr_drake.scenario import dump_scenario, load_scenario
+    from fjr_drake.analysis.evaluate import evaluate
+    from fjr_drake.output.jsonio import jsonable
+    from fjr_drake.scenario.scenario import dump_scenario, load_scenario
+    from fjr_drake.sim.simulate import simulate
+    from fjr_drake.studies.paper import write_block_diagram
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -58,8 +90,8 @@ def _cmd_run(args) -> int:
     write_block_diagram(scenario, out)
     status = "ok" if result.ok else f"FAILED ({result.error})"
     print(f"{scenario.label}: {status}, {result.wall_s:.1f} s wall, log {path}")
-    if getattr(args, "html", False):
-        from fjr_drake.animation import write_animation
+    if args.html:
+        from fjr_drake.output.animation import write_animation
 
         print(f"  animation {write_animation(path, out / 'animation.html')}")
     for key in (
@@ -77,7 +109,7 @@ def _add_paper(sub) -> None:
     p = sub.add_parser("paper", help="the paper's experiment: 2 controllers x 5 plants, figures")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--scenario", help="optional base scenario YAML (defaults: NOTES.md)")
+    p.add_argument("--scenario", help="optional base scenario YAML (default: the paper's)")
     p.add_argument(
         "--html",
         action="store_true",
@@ -89,8 +121,8 @@ def _add_paper(sub) -> None:
 def _cmd_paper(args) -> int:
     import time
 
-    from fjr_drake.experiment import run_paper
-    from fjr_drake.scenario import load_scenario
+    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.studies.paper import run_paper
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
@@ -102,7 +134,7 @@ def _cmd_paper(args) -> int:
     if args.html:
         from pathlib import Path
 
-        from fjr_drake.animation import write_animation
+        from fjr_drake.output.animation import write_animation
 
         out = Path(args.out)
         html = write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html")
@@ -115,7 +147,7 @@ def _cmd_paper(args) -> int:
 
 
 def _add_rates(sub) -> None:
-    from fjr_drake.rates import RATES_HZ
+    from fjr_drake.studies.rates import RATES_HZ
 
     p = sub.add_parser(
         "rates",
@@ -139,8 +171,8 @@ def _add_rates(sub) -> None:
 def _cmd_rates(args) -> int:
     import time
 
-    from fjr_drake.rates import run_rates
-    from fjr_drake.scenario import PAPER_CASES, load_scenario
+    from fjr_drake.scenario.scenario import PAPER_CASES, load_scenario
+    from fjr_drake.studies.rates import run_rates
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
@@ -213,7 +245,12 @@ def _add_sweep(sub) -> None:
     )
     _add_sweep_source(p)
     p.add_argument("--db", help="SQLite file of the sweep (created, or resumed)")
-    p.add_argument("--controller", choices=["proposed", "baseline"], default="proposed")
+    p.add_argument(
+        "--controller",
+        choices=["proposed", "paper_robust", "ce", "baseline"],
+        default="proposed",
+        help="the controller of every sample (default proposed)",
+    )
     model = p.add_mutually_exclusive_group()
     model.add_argument(
         "--uncertainty", help="uncertainty model YAML (scenarios/uncertainty_20.yaml)"
@@ -259,14 +296,16 @@ def _add_sweep(sub) -> None:
 
 
 def _cmd_sweep_scenario(args):
-    from fjr_drake.scenario import Scenario, load_scenario
+    from fjr_drake.scenario.scenario import Scenario, load_scenario
 
     return load_scenario(args.scenario) if args.scenario else Scenario()
 
 
 def _cmd_sweep(args) -> int:
-    from fjr_drake import sweep, sweep_report
-    from fjr_drake.uncertainty import Uncertainty, load_uncertainty
+    from fjr_drake.scenario.uncertainty import Uncertainty, load_uncertainty
+    from fjr_drake.studies.sweep import report as sweep_report
+    from fjr_drake.studies.sweep.config import SweepConfig
+    from fjr_drake.studies.sweep.driver import run_sweep
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
@@ -274,7 +313,7 @@ def _cmd_sweep(args) -> int:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
-    config = sweep.SweepConfig(
+    config = SweepConfig(
         args.seed,
         args.controller,
         _cmd_sweep_scenario(args),
@@ -283,7 +322,7 @@ def _cmd_sweep(args) -> int:
         block=args.block,
     )
     try:
-        done = sweep.run_sweep(
+        done = run_sweep(
             args.db,
             args.samples,
             config,
@@ -295,7 +334,7 @@ def _cmd_sweep(args) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: finished samples are in {args.db}; re-run to resume", file=sys.stderr)
         return 130
-    except sweep.SweepClusterError as exc:
+    except SweepClusterError as exc:
         print(f"fjr sweep: error: {exc}", file=sys.stderr)
         return 1
     where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
@@ -313,7 +352,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_sweep_report(args) -> int:
-    from fjr_drake import sweep_report
+    from fjr_drake.studies.sweep import report as sweep_report
 
     summary = sweep_report.write_report(args.db, args.out)
     print(f"wrote {args.out}/summary.md, summary.json, metrics_hist.png, metrics_vs_params.png")
@@ -322,12 +361,12 @@ def _cmd_sweep_report(args) -> int:
 
 
 def _cmd_sweep_curve(args) -> int:
-    from fjr_drake import sweep, sweep_report
-    from fjr_drake.scenario import CONTROLLERS
+    from fjr_drake.studies.sweep import report as sweep_report
+    from fjr_drake.studies.sweep.curve import CURVE_CONTROLLERS, parse_levels, run_curve
 
-    levels = sweep.parse_levels(args.levels)
+    levels = parse_levels(args.levels)
     try:
-        summaries = sweep.run_curve(
+        summaries = run_curve(
             args.out,
             levels,
             curve_samples(args),
@@ -340,12 +379,12 @@ def _cmd_sweep_curve(args) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: finished samples are in {args.out}/*.db; re-run to resume")
         return 130
-    except sweep.SweepClusterError as exc:
+    except SweepClusterError as exc:
         print(f"fjr sweep curve: error: {exc}", file=sys.stderr)
         return 1
     ran = sum(s.ran for s in summaries)
     wall = sum(s.wall_s for s in summaries)
-    points = sweep_report.write_curve(args.out, levels, CONTROLLERS)
+    points = sweep_report.write_curve(args.out, levels, CURVE_CONTROLLERS)
     print(
         f"wrote {args.out}/robustness_curve.png, curve.md, curve.json ({ran} samples run, "
         f"{ran / wall if wall else 0:.3f} samples/s)"
@@ -363,8 +402,8 @@ def _cmd_sweep_replay(args) -> int:
     import json
     from pathlib import Path
 
-    from fjr_drake.scenario import dump_scenario
-    from fjr_drake.sweep import replay_differences, replay_scenario
+    from fjr_drake.scenario.scenario import dump_scenario
+    from fjr_drake.studies.sweep.replay import replay_differences, replay_scenario
 
     scenario, stored = replay_scenario(args.db, args.sample)
     out = Path(args.out)
@@ -372,7 +411,7 @@ def _cmd_sweep_replay(args) -> int:
     path = out / "scenario.yaml"
     path.write_text(dump_scenario(scenario))
     # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
-    _cmd_run(argparse.Namespace(scenario=str(path), out=str(out)))
+    _cmd_run(argparse.Namespace(scenario=str(path), out=str(out), html=False))
     if stored is None:
         print(f"sample {args.sample} is not in {args.db} yet: nothing to compare")
         return 0
@@ -395,11 +434,22 @@ def _add_bench(sub) -> None:
 
 
 def _cmd_bench(args) -> int:
-    from fjr_drake.bench import cli_bench
+    import json
+    from pathlib import Path
+
+    from fjr_drake.studies.bench import bench_table, run_bench
 
     if args.repeats < 1 or args.samples < 2:
         raise ValueError("--repeats must be >= 1 and --samples >= 2")
-    return cli_bench(args)
+    results = run_bench(
+        repeats=args.repeats, include_python=args.python, sweep_samples=args.samples
+    )
+    print(bench_table(results))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2))
+        print(f"wrote {args.json}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-# The paper scenario (NOTES.md), proposed controller, nominal plant.
+# The paper scenario (docs/paper.md), proposed controller, nominal plant.
 name: nominal
 controller: proposed
 plant:

@@ -1,6 +1,6 @@
 # Uncertainty model of a Monte Carlo sweep (fjr sweep --uncertainty FILE).
 # Each entry is the distribution of a multiplicative factor on the nominal plant
-# (NOTES.md, "Parameters"); the controllers keep the nominal model.
+# (docs/paper.md, "Parameters"); the controllers keep the nominal model.
 #   !Uniform {min, max}       uniform in [min, max), min > 0
 #   !Gaussian {mean, stddev}  normal, redrawn while below min_factor
 #   a plain number            fixed

@@ -15,7 +15,7 @@ largest lambda_min(Q)) at gamma = factor * gamma_min for each factor. It writes
 
 The vertex margin is not plotted: the optimum makes a vertex LMI active, so it
 always equals the imposed lmi_margin (it is in the CSV). Every point is a
-design that passed `fjr_drake.lmi.verify`.
+design that passed `fjr_drake.design.certificate.verify`.
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ matplotlib.use("Agg")  # the script only writes files
 import matplotlib.pyplot as plt
 from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
-from fjr_drake.lmi import (
+from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.spec import (
     DEFAULT_GAMMA,
     DEFAULT_INPUT_WEIGHT,
     DEFAULT_STATE_WEIGHT,
     DesignSpec,
-    solve_design,
 )
 
 FACTORS = (1.02, 1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.4, 3.0, 4.0, 6.0, 10.0)

@@ -3,8 +3,8 @@
     python scripts/make_default_design.py [--out PATH]
 
 It solves the default `DesignSpec` (Drake, Clarabel), verifies it, and writes
-the JSON that `fjr_drake.lmi.default_design()` loads, so that the paper's
-experiment needs no solver. tests/test_lmi.py re-solves it and compares.
+the JSON that `fjr_drake.design.result.default_design()` loads, so that the paper's
+experiment needs no solver. tests/design/test_result.py re-solves it and compares.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from fjr_drake.lmi import DEFAULT_DESIGN_PATH, DesignSpec, solve_design
+from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.spec import DEFAULT_DESIGN_PATH, DesignSpec
 
 
 def main(argv: list[str] | None = None) -> int:

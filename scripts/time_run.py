@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from fjr_drake.bench import scipy_closed_loop
-from fjr_drake.diagram import simulate
-from fjr_drake.scenario import Scenario
-from fjr_drake.trajectory import reference_at
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import reference_at
+from fjr_drake.sim.simulate import simulate
+from fjr_drake.studies.bench import scipy_closed_loop
 
 PATHS = ("auto", "compiled", "python", "fused", "scipy-LSODA", "scipy-RK45")
 

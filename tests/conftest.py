@@ -3,19 +3,57 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 @pytest.fixture(scope="session")
 def paper_runs(tmp_path_factory):
-    """Proposed and baseline on the five paper plants: {label: (result, row)}."""
-    from fjr_drake.experiment import run_cases
-    from fjr_drake.scenario import paper_cases
+    """`fjr paper` once per session: ({label: metric row}, its output directory)."""
+    from fjr_drake.studies.paper import run_paper
 
     out = tmp_path_factory.mktemp("paper")
-    scenarios = paper_cases(variants=("combined",))
-    rows = run_cases(scenarios, out, workers=2, progress=False)
+    rows = run_paper(out, workers=2, progress=False)
     return {row["label"]: row for row in rows}, out
+
+
+@pytest.fixture(scope="session")
+def design():
+    """The default H-infinity design, solved (not loaded from the stored file)."""
+    from fjr_drake.design.sdp import solve_design
+    from fjr_drake.design.spec import DesignSpec
+
+    return solve_design(DesignSpec())
+
+
+@pytest.fixture(scope="session")
+def gain():
+    """The default scenario's H-infinity gain, from the stored design."""
+    from fjr_drake.scenario.scenario import Scenario
+    from fjr_drake.sim.diagram import load_gain
+
+    return load_gain(Scenario())
+
+
+@pytest.fixture(scope="session")
+def run_python():
+    """`run_python(*args, check=True)`: `python ARGS` in the repository root, with the
+    non-interactive plot backend; asserts a zero exit status when `check`."""
+
+    def run(*args, check=True):
+        env = {**os.environ, "MPLBACKEND": "Agg"}
+        proc = subprocess.run(
+            [sys.executable, *map(str, args)], cwd=ROOT, env=env, capture_output=True, text=True
+        )
+        if check:
+            assert proc.returncode == 0, proc.stderr[-3000:]
+        return proc
+
+    return run

@@ -1,0 +1,66 @@
+"""One run's row: its metrics, its empirical L2 gain beside gamma, and the targets' verdict."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fjr_drake.analysis.l2gain import empirical_l2_gain, performance_signals
+from fjr_drake.analysis.metrics import METRIC_NAMES, compute_metrics
+from fjr_drake.analysis.targets import target_failures
+from fjr_drake.laws.backstepping import LAWS, HinfGain
+from fjr_drake.model.params import ArmParams
+from fjr_drake.sim.diagram import scenario_design
+from fjr_drake.sim.results import SimResult
+
+__all__ = ["evaluate"]
+
+
+def evaluate(result: SimResult) -> dict:
+    """Metrics, empirical L2 gain and target check of one run, as a JSON-able row."""
+    sc = result.scenario
+    row = {
+        "controller": sc.controller,
+        "label": sc.label,
+        "case": sc.name,
+        "ok": result.ok,
+        "error": result.error,
+        "wall_s": result.wall_s,
+    }
+    t_dist = sc.disturbance.start
+    if result.ok and result.t[-1] >= t_dist:
+        metrics = compute_metrics(result.t, result.q, result.q_desired, result.tau, t_dist=t_dist)
+    elif result.ok:  # a short run that ends before the disturbance: no window after it
+        metrics = compute_metrics(
+            result.t, result.q, result.q_desired, result.tau, t_dist=result.t[-1]
+        )
+        for key in ("peak_error_disturbance", "recovery_time", "oscillations"):
+            metrics[key] = float("nan")
+        metrics["max_error_motion"] = float(np.max(np.abs(result.q - result.q_desired)))
+    else:  # a failed (diverged) run has no meaningful metrics; keep the row, mark it
+        metrics = dict.fromkeys(METRIC_NAMES, float("nan"))
+    row.update(metrics)
+    row["l2_gain"] = float("nan")
+    row["gamma"] = float("nan")
+    if sc.controller in LAWS and result.ok:
+        design = scenario_design(sc)
+        w, z = performance_signals(
+            result.t,
+            result.x,
+            result.reference,
+            result.disturbance,
+            result.params,
+            ArmParams(),
+            HinfGain.from_design(design),
+            sc.backstepping.lam,
+            design.H,
+            design.D,
+        )
+        row["l2_gain"] = empirical_l2_gain(result.t, w, z)
+        row["gamma"] = float(design.gamma)
+        failures = target_failures(metrics, sc.name)
+        row["targets_met"] = not failures
+        row["target_failures"] = failures
+    elif sc.controller in LAWS:
+        row["targets_met"] = False
+        row["target_failures"] = [f"run failed: {result.error}"]
+    return row

@@ -1,0 +1,51 @@
+"""The targets a run is judged by, and which it misses (pure functions of metric values).
+
+The paper's experiment sets them for the proposed law: the nominal plant must
+track exactly and recover without oscillation; the perturbed plants may keep
+a small offset. Every controller and study (the sweeps, the rate study) uses
+these same numbers; nothing loosens them.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "NOMINAL_TARGETS",
+    "PEAK_TORQUE_LIMIT",
+    "PERTURBED_TARGETS",
+    "target_failures",
+    "targets_for",
+]
+
+#: Nominal plant: no oscillation after the pulse, recovery within 0.3 s, exact tracking.
+NOMINAL_TARGETS = {
+    "oscillations": 0,
+    "recovery_time": 0.3,
+    "final_error": 1e-4,
+    "max_error_motion": 1e-3,
+}
+#: Perturbed plants (the controller keeps the nominal model): a few oscillations and a
+#: small offset allowed.
+PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.01}
+#: N m, every run: what a motor of this arm's class delivers.
+PEAK_TORQUE_LIMIT = 300.0
+
+
+def targets_for(case: str) -> dict[str, float]:
+    """The targets of the case named `case` ("nominal": the nominal ones, else perturbed)."""
+    targets = dict(NOMINAL_TARGETS if case == "nominal" else PERTURBED_TARGETS)
+    targets["peak_torque"] = PEAK_TORQUE_LIMIT
+    return targets
+
+
+def target_failures(metrics: dict, case: str) -> list[str]:
+    """The targets a run misses, as readable strings (empty: all met)."""
+    failures = []
+    for key, bound in targets_for(case).items():
+        value = metrics.get(key, float("nan"))
+        if not (isinstance(value, int | float) and math.isfinite(value)):
+            failures.append(f"{key} is not finite")
+        elif value > bound:
+            failures.append(f"{key} = {value:.4g} > {bound:g}")
+    return failures

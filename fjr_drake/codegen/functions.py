@@ -1,0 +1,115 @@
+"""The compiled versions of the plant, the laws and the closed loop (via `codegen.tape`).
+
+Each builder traces the same pure function the Python path calls and returns
+a `Compiled` C function. Plant parameters are inputs (sweeps vary them); the
+controllers' nominal model, gains and constants are baked in as constants,
+and the compiled library is cached by the hash of its source.
+
+Input layouts:
+  plant:        [x (8), tau (2), tau_ext (2), params (15, PARAM_FIELDS order)] -> xdot (8)
+  backstepping: [x (8), reference (10)] -> tau (2)
+  baseline:     [x (8), reference (10), integral (2)] -> [tau (2), d/dt integral (2)]
+  loop:         [x (8), z (nz), reference (10), tau_ext (2), params (15)]
+                -> [xdot (8), zdot (nz), tau (2)]; z is the controller's state
+                (the baseline's integral, nz = 2) or empty
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import asdict
+
+import numpy as np
+
+from fjr_drake.codegen.tape import Compiled, Tape, compile_tape
+from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain, backstepping_torque
+from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.reference import REFERENCE_SIZE
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.params import PARAM_FIELDS, ArmParams, ParamsView
+
+__all__ = [
+    "N_PARAMS",
+    "backstepping_function",
+    "baseline_function",
+    "cache_key",
+    "controller_state_size",
+    "loop_function",
+    "plant_function",
+]
+
+N_PARAMS = len(PARAM_FIELDS)
+
+
+@functools.cache
+def plant_function() -> Compiled:
+    tape = Tape()
+    x, tau, ext, par = tape.inputs(8), tape.inputs(2), tape.inputs(2), tape.inputs(N_PARAMS)
+    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext)
+    return compile_tape(tape, xdot, "fjr_plant")
+
+
+def cache_key(*objs) -> str:
+    """A text key of the objects a compiled function depends on (the in-process cache)."""
+    parts = []
+    for o in objs:
+        if isinstance(o, HinfGain):
+            parts.append([o.P.tolist(), o.dtd_inv.tolist()])
+        elif hasattr(o, "__dataclass_fields__"):
+            parts.append(asdict(o))
+        else:
+            parts.append(o)
+    return json.dumps(parts, sort_keys=True, default=float)
+
+
+_CACHE: dict[str, Compiled] = {}
+
+
+def backstepping_function(
+    nominal: ArmParams, gain: HinfGain, constants: BacksteppingConstants, law: str = "proposed"
+) -> Compiled:
+    key = "bs" + cache_key(law, nominal, gain, constants)
+    if key not in _CACHE:
+        tape = Tape()
+        x, ref = tape.inputs(8), tape.inputs(REFERENCE_SIZE)
+        tau, _ = backstepping_torque(x, ref, nominal, gain, constants, law)
+        _CACHE[key] = compile_tape(tape, tau, "fjr_backstepping")
+    return _CACHE[key]
+
+
+def baseline_function(nominal: ArmParams, constants: BaselineConstants) -> Compiled:
+    key = "pid" + cache_key(nominal, constants)
+    if key not in _CACHE:
+        tape = Tape()
+        x, ref, integral = tape.inputs(8), tape.inputs(REFERENCE_SIZE), tape.inputs(2)
+        tau, err = baseline_torque(x, ref, integral, nominal, constants)
+        _CACHE[key] = compile_tape(tape, np.concatenate([tau, err]), "fjr_baseline")
+    return _CACHE[key]
+
+
+def controller_state_size(controller: str) -> int:
+    """Entries of the controller's own state: the baseline's integral (2), else none."""
+    return 2 if controller == "baseline" else 0
+
+
+def loop_function(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
+    """The closed loop's C function (layout "loop" above): the true plant's equations
+    (parameters as inputs) under the controller `controller` on the `nominal` model."""
+    baseline = controller == "baseline"
+    key = cache_key(controller, nominal, constants)
+    key += cache_key(gain) if gain is not None else ""
+    if key in _CACHE:
+        return _CACHE[key]
+    tape = Tape()
+    x = tape.inputs(8)
+    z = tape.inputs(2) if baseline else np.zeros(0)
+    ref, ext, par = tape.inputs(REFERENCE_SIZE), tape.inputs(2), tape.inputs(N_PARAMS)
+    if baseline:
+        tau, zdot = baseline_torque(x, ref, z, nominal, constants)
+    else:
+        tau, _ = backstepping_torque(x, ref, nominal, gain, constants, controller)
+        zdot = np.zeros(0)
+    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext)
+    _CACHE[key] = compile_tape(tape, list(xdot) + list(zdot) + list(tau), "fjr_loop")
+    return _CACHE[key]

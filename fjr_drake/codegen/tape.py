@@ -1,0 +1,235 @@
+"""The tracer: record a pure function's arithmetic on a tape and compile it to C.
+
+The physics and the control laws are written once, as generic scalar code
+(`model.dynamics`, `laws`, `model.jet`). `trace` runs such a function on `Sym`
+placeholders, which record every arithmetic operation on a tape: one C
+statement per operation, so every shared intermediate value is computed once
+(common subexpressions come for free, unlike a symbolic tree). `compile_tape`
+writes the tape as a C function, builds it with the system's C compiler into
+a cache directory keyed by the source's hash, and loads it with ctypes.
+
+The generated code is not a second model: it is the same Python functions,
+traced. tests/codegen/ check it against the Python evaluation.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import numbers
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from fjr_drake.errors import CompilerNotFound
+
+__all__ = ["Compiled", "Sym", "Tape", "cache_dir", "compile_tape", "compiler", "source_digest"]
+
+
+class Tape:
+    """The recorded operations of one traced function."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+        self.n = 0
+        self.n_inputs = 0
+
+    def emit(self, expr: str) -> Sym:
+        name = f"t{self.n}"
+        self.n += 1
+        self.lines.append(f"const double {name} = {expr};")
+        return Sym(self, name)
+
+    def inputs(self, n: int) -> np.ndarray:
+        out = np.empty(n, dtype=object)
+        for i in range(n):
+            out[i] = Sym(self, f"in[{self.n_inputs + i}]")
+        self.n_inputs += n
+        return out
+
+
+def _c(value) -> str:
+    if isinstance(value, Sym):
+        return value.name
+    if isinstance(value, numbers.Real):
+        v = float(value)
+        if not math.isfinite(v):
+            raise ValueError(f"non-finite constant {v!r} in traced code")
+        return repr(v)
+    raise TypeError(f"cannot trace {type(value).__name__}")
+
+
+class Sym:
+    """A placeholder scalar that records operations on its tape."""
+
+    __slots__ = ("name", "tape")
+    __array_ufunc__ = None
+
+    def __init__(self, tape: Tape, name: str) -> None:
+        self.tape = tape
+        self.name = name
+
+    def _bin(self, op, other, reflected=False):
+        if isinstance(other, numbers.Real) and not isinstance(other, Sym):
+            o = float(other)
+            # fold the identities that the generic code produces (0 * x, x + 0, x * 1)
+            if op == "*" and o == 0.0:
+                return 0.0
+            if op == "*" and o == 1.0:
+                return self
+            if op in "+-" and o == 0.0:
+                return self if not (reflected and op == "-") else -self
+        a, b = (_c(other), self.name) if reflected else (self.name, _c(other))
+        return self.tape.emit(f"{a} {op} {b}")
+
+    def __add__(self, o):
+        return self._bin("+", o)
+
+    def __radd__(self, o):
+        return self._bin("+", o, True)
+
+    def __sub__(self, o):
+        return self._bin("-", o)
+
+    def __rsub__(self, o):
+        return self._bin("-", o, True)
+
+    def __mul__(self, o):
+        return self._bin("*", o)
+
+    def __rmul__(self, o):
+        return self._bin("*", o, True)
+
+    def __truediv__(self, o):
+        return self._bin("/", o)
+
+    def __rtruediv__(self, o):
+        return self._bin("/", o, True)
+
+    def __neg__(self):
+        return self.tape.emit(f"-{self.name}")
+
+    def __pow__(self, n):
+        if isinstance(n, Sym):
+            return self.tape.emit(f"pow({self.name}, {n.name})")
+        if n == 2:
+            return self.tape.emit(f"{self.name} * {self.name}")
+        return self.tape.emit(f"pow({self.name}, {_c(n)})")
+
+    def sin(self):
+        return self.tape.emit(f"sin({self.name})")
+
+    def cos(self):
+        return self.tape.emit(f"cos({self.name})")
+
+    def sqrt(self):
+        return self.tape.emit(f"sqrt({self.name})")
+
+
+class Compiled:
+    """A traced function compiled to C: call(inputs) -> outputs, single or batched."""
+
+    def __init__(self, lib_path: Path, n_in: int, n_out: int, name: str) -> None:
+        self.path = Path(lib_path)  # the cached library; its name holds the source digest
+        self._lib = ctypes.CDLL(str(lib_path))
+        self.n_in, self.n_out, self.name = n_in, n_out, name
+        self._one = self._lib[name]
+        self._many = self._lib[name + "_batch"]
+        ptr = ctypes.POINTER(ctypes.c_double)
+        self._one.argtypes = [ptr, ptr]
+        self._many.argtypes = [ctypes.c_long, ptr, ptr]
+        self._ptr = ptr
+
+    def __call__(self, inputs, out=None) -> np.ndarray:
+        inputs = np.ascontiguousarray(inputs, dtype=float)
+        if inputs.shape != (self.n_in,):
+            raise ValueError(f"{self.name}: expected {self.n_in} inputs, got {inputs.shape}")
+        out = np.empty(self.n_out) if out is None else out
+        self._one(inputs.ctypes.data_as(self._ptr), out.ctypes.data_as(self._ptr))
+        return out
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray):
+        """A zero-argument callable evaluating row-major `inputs` (N, n_in) into
+        `outputs` (N, n_out) in place: the hot-loop form, with no allocation."""
+        if not (inputs.flags.c_contiguous and outputs.flags.c_contiguous):
+            raise ValueError("bind needs C-contiguous float arrays")
+        if inputs.dtype != np.float64 or outputs.dtype != np.float64:
+            raise ValueError("bind needs float64 arrays")
+        n = inputs.size // self.n_in
+        if inputs.size != n * self.n_in or outputs.size != n * self.n_out:
+            raise ValueError(f"{self.name}: buffers do not hold whole rows")
+        p_in, p_out = inputs.ctypes.data_as(self._ptr), outputs.ctypes.data_as(self._ptr)
+        many, count = self._many, ctypes.c_long(n)
+
+        def call() -> None:
+            many(count, p_in, p_out)
+
+        call.keepalive = (inputs, outputs)  # the pointers are only valid while these live
+        return call
+
+    def batch(self, inputs) -> np.ndarray:
+        """inputs (N, n_in) row-major -> outputs (N, n_out)."""
+        inputs = np.ascontiguousarray(inputs, dtype=float)
+        if inputs.ndim != 2 or inputs.shape[1] != self.n_in:
+            raise ValueError(f"{self.name}: expected (N, {self.n_in}) inputs, got {inputs.shape}")
+        out = np.empty((inputs.shape[0], self.n_out))
+        self._many(inputs.shape[0], inputs.ctypes.data_as(self._ptr), out.ctypes.data_as(self._ptr))
+        return out
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("FJR_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "fjr_drake"
+    )
+    path = Path(root)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compiler() -> str | None:
+    """The C compiler, or None (then the fast paths are unavailable)."""
+    return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+
+
+def source_digest(src: str) -> str:
+    """The cache key of a C source: the first 20 hex digits of its SHA-256."""
+    return hashlib.sha256(src.encode()).hexdigest()[:20]
+
+
+def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:
+    """Write, build (cached by hash) and load the C function of `tape`."""
+    outs = []
+    for k, y in enumerate(outputs):
+        outs.append(f"out[{k}] = {_c(y)};")
+    body = "\n    ".join(tape.lines + outs)
+    src = (
+        "#include <math.h>\n"
+        f"void {name}(const double* restrict in, double* restrict out) {{\n    {body}\n}}\n"
+        f"void {name}_batch(long n, const double* restrict in, double* restrict out) {{\n"
+        f"    for (long i = 0; i < n; ++i) {name}(in + i * {tape.n_inputs}, "
+        f"out + i * {len(outs)});\n}}\n"
+    )
+    lib = cache_dir() / f"{name}_{source_digest(src)}.so"
+    if not lib.exists():
+        cc = compiler()
+        if cc is None:
+            raise CompilerNotFound()
+        # Build next to the cache and rename into place: os.replace is atomic on
+        # one filesystem, so a concurrent process never loads a half-written file.
+        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+            c_file = Path(tmp) / f"{name}.c"
+            c_file.write_text(src)
+            tmp_lib = Path(tmp) / lib.name
+            # -O2 without -ffast-math: the result must match Python's IEEE arithmetic.
+            subprocess.run(
+                [cc, "-O2", "-shared", "-fPIC", "-std=c99", str(c_file), "-o", str(tmp_lib), "-lm"],
+                check=True,
+                capture_output=True,
+            )
+            os.replace(tmp_lib, lib)
+    return Compiled(lib, tape.n_inputs, len(outs), name)

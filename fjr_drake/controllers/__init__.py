@@ -1,1 +1,0 @@
-"""Controllers: the proposed backstepping H-infinity law and the PID + feedforward baseline."""

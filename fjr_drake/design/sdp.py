@@ -1,0 +1,363 @@
+"""The semidefinite programs of the design, in Drake's MathematicalProgram and in cvxpy.
+
+`solve_design` (Drake) and `solve_design_cvxpy` (the cross-check) run the same
+stages: the smallest gamma (reference), then the selection rule of the spec.
+Neither returns an answer that `certificate.verify` has not accepted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fjr_drake.design.certificate import verify
+from fjr_drake.design.polytope import (
+    Vertex,
+    build_vertices,
+    controller_gain,
+    cos_range,
+    frozen_array,
+    gain_bound_matrix,
+    unique_values,
+    vertex_matrix,
+    weight_gamma_bound,
+)
+from fjr_drake.design.result import LmiDesign
+from fjr_drake.design.spec import BACKENDS, MIN_GAMMA_SLACK, DesignSpec
+from fjr_drake.errors import InfeasibleDesign, SolverStatusError
+from fjr_drake.model.dynamics import mass_matrix, stiffness_matrix
+
+__all__ = ["solve_design", "solve_design_cvxpy"]
+
+# Solver accuracy, far below lmi_margin. Clarabel at 1e-10 ends some of the
+# gain-bound problems "AlmostSolved" (which we refuse); 1e-9 solves them all.
+# SCS is first order: the smallest-gamma problem takes it ~4e4 iterations (~2.5 s).
+_CLARABEL_TOL = 1e-9
+_SCS_EPS = 1e-8
+_SCS_MAX_ITERS = 200_000
+
+
+@dataclass(frozen=True)
+class _Stage:
+    """One SDP: maximise t (Q >= t I) at fixed mu, or maximise mu >= 0."""
+
+    maximise: str  # "t" or "mu"
+    mu: float | None  # fixed 1/gamma^2, or None when mu is the objective
+    gain_bound: float | None  # impose the gain bound (gain_bound_matrix) if not None
+
+
+@dataclass(frozen=True)
+class _StageResult:
+    outcome: str  # "solved", "infeasible" or "failed"
+    status: str  # the solver's own words
+    Q: np.ndarray | None
+    mu: float | None
+    solve_time: float
+
+
+def _solver_options_drake(spec: DesignSpec):
+    from pydrake.solvers import (
+        ClarabelSolver,
+        CsdpSolver,
+        RemoveFreeVariableMethod,
+        ScsSolver,
+        SolverOptions,
+    )
+
+    options = SolverOptions()
+    if spec.solver == "clarabel":
+        solver = ClarabelSolver()
+        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+            options.SetOption(ClarabelSolver.id(), key, _CLARABEL_TOL)
+    elif spec.solver == "scs":
+        solver = ScsSolver()
+        for key in ("eps_abs", "eps_rel"):
+            options.SetOption(ScsSolver.id(), key, _SCS_EPS)
+        options.SetOption(ScsSolver.id(), "max_iters", _SCS_MAX_ITERS)
+    else:
+        solver = CsdpSolver()
+        # Q's entries, t and mu are free variables; the slack-pair method avoids
+        # the null-space computation (and its warning) of the default.
+        options.SetOption(
+            CsdpSolver.id(),
+            "drake::RemoveFreeVariableMethod",
+            int(RemoveFreeVariableMethod.kTwoSlackVariables),
+        )
+    if not solver.available() or not solver.enabled():
+        raise SolverStatusError(f"solver {spec.solver!r} is not available in this Drake build")
+    return solver, options
+
+
+def _drake_program(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage):
+    """The stage as a MathematicalProgram: one LMI per vertex, from `vertex_matrix`."""
+    from pydrake.solvers import MathematicalProgram
+
+    prog = MathematicalProgram()
+    Q = prog.NewSymmetricContinuousVariables(2, "Q")
+    n = 2
+    eye = np.eye(n)
+    if stage.mu is None:
+        mu = prog.NewContinuousVariables(1, "mu")[0]
+        prog.AddBoundingBoxConstraint(0.0, np.inf, mu)
+        prog.AddLinearCost(-mu)
+    else:
+        mu = stage.mu
+    H, D = spec.H_matrix, spec.D_matrix
+    p = H.shape[0]
+    for v in vertices:
+        X = vertex_matrix(Q, mu, v.M, v.C, v.K, H, D)
+        # -X - margin I >= 0; symmetrised so that the symbolic entries match exactly.
+        F = -0.5 * (X + X.T) - spec.lmi_margin * np.eye(n + p)
+        prog.AddLinearMatrixInequalityConstraint(F)
+    prog.AddLinearMatrixInequalityConstraint(Q - spec.q_floor * eye)
+    if stage.maximise == "t":
+        t = prog.NewContinuousVariables(1, "t")[0]
+        prog.AddLinearMatrixInequalityConstraint(Q - t * eye)
+        prog.AddLinearCost(-t)
+    if stage.gain_bound is not None:
+        for c in unique_values(cos_range(spec.q2_range)):
+            G = gain_bound_matrix(Q, c, spec)
+            prog.AddLinearMatrixInequalityConstraint(0.5 * (G + G.T) - eye / stage.gain_bound)
+    return prog, Q, mu
+
+
+def _solve_stage_drake(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage) -> _StageResult:
+    from pydrake.solvers import SolutionResult
+
+    # Drake's symbolic Expression NaN-boxes its values, and numpy's object-dtype
+    # matmul loops then report the FE_INVALID flag left by Drake's internal
+    # comparisons as "invalid value encountered in matmul". No floating-point
+    # arithmetic of ours happens while building the program, so that report is
+    # silenced here only.
+    with np.errstate(invalid="ignore"):
+        prog, Q, mu = _drake_program(spec, vertices, stage)
+    solver, options = _solver_options_drake(spec)
+    start = time.perf_counter()
+    result = solver.Solve(prog, None, options)
+    elapsed = time.perf_counter() - start
+    code = result.get_solution_result()
+    details = result.get_solver_details()
+    # Drake's kSolutionFound may cover a reduced-accuracy answer; ask the solver
+    # itself (Clarabel "Solved", SCS status 1 = SCS_SOLVED, CSDP return code 0).
+    native = {
+        "clarabel": lambda: (details.status, details.status == "Solved"),
+        "scs": lambda: (f"scs_status {details.scs_status}", details.scs_status == 1),
+        "csdp": lambda: (f"return_code {details.return_code}", details.return_code == 0),
+    }[spec.solver]
+    native_status, native_solved = native()
+    status = f"{code.name} ({native_status})"
+    if code == SolutionResult.kSolutionFound and native_solved:
+        Qv = np.asarray(result.GetSolution(Q), dtype=float)
+        muv = float(result.GetSolution(mu)) if stage.mu is None else stage.mu
+        return _StageResult("solved", status, Qv, muv, elapsed)
+    if code in (SolutionResult.kInfeasibleConstraints, SolutionResult.kInfeasibleOrUnbounded):
+        return _StageResult("infeasible", status, None, None, elapsed)
+    return _StageResult("failed", status, None, None, elapsed)
+
+
+def _solve_stage_cvxpy(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage) -> _StageResult:
+    """The same stage written directly in cvxpy's algebra (an independent formulation)."""
+    import cvxpy as cp
+
+    n = 2
+    H, D = spec.H_matrix, spec.D_matrix
+    p = H.shape[0]
+    k_r_k = [v.K @ np.linalg.solve(D.T @ D, v.K.T) for v in vertices]
+    Q = cp.Variable((n, n), symmetric=True)
+    constraints = [Q >> spec.q_floor * np.eye(n)]
+    if stage.mu is None:
+        mu = cp.Variable()
+        constraints.append(mu >= 0)
+        objective = cp.Maximize(mu)
+    else:
+        mu = stage.mu
+    for v, krk in zip(vertices, k_r_k, strict=True):
+        cross = -v.C @ Q @ v.M.T
+        W = cross + cross.T - krk + mu * np.eye(n)
+        MQH = v.M @ Q @ H.T
+        block = cp.bmat([[W, MQH], [MQH.T, -np.eye(p)]])
+        constraints.append(block << -spec.lmi_margin * np.eye(n + p))
+    if stage.maximise == "t":
+        t = cp.Variable()
+        constraints.append(Q >> t * np.eye(n))
+        objective = cp.Maximize(t)
+    if stage.gain_bound is not None:
+        K = np.asarray(stiffness_matrix(spec.params), dtype=float)
+        for c in unique_values(cos_range(spec.q2_range)):
+            M = np.asarray(mass_matrix(np.array([0.0, math.acos(c)]), spec.params), dtype=float)
+            X = Q @ M @ np.linalg.solve(K, D.T @ D)
+            constraints.append((X + X.T) / 2 >> np.eye(n) / stage.gain_bound)
+    problem = cp.Problem(objective, constraints)
+    if spec.solver == "clarabel":
+        keys = ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio")
+        solver, opts = cp.CLARABEL, dict.fromkeys(keys, _CLARABEL_TOL)
+    elif spec.solver == "scs":
+        solver, opts = (
+            cp.SCS,
+            {"eps_abs": _SCS_EPS, "eps_rel": _SCS_EPS, "max_iters": _SCS_MAX_ITERS},
+        )
+    else:
+        raise ValueError("cvxpy has no CSDP interface; use solver 'clarabel' or 'scs'")
+    start = time.perf_counter()
+    # cvxpy reports an inaccurate solution with a UserWarning as well as with its
+    # status; the status is what we act on (not solved -> refuse), so the
+    # warning is recorded into the status text instead of being emitted.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            problem.solve(solver=solver, **opts)
+        except cp.error.SolverError as exc:
+            return _StageResult("failed", f"SolverError: {exc}", None, None, 0.0)
+    elapsed = time.perf_counter() - start
+    status = str(problem.status)
+    if caught:
+        status += " (" + "; ".join(str(w.message) for w in caught) + ")"
+    if problem.status == cp.OPTIMAL:
+        muv = float(mu.value) if stage.mu is None else stage.mu
+        return _StageResult("solved", status, np.asarray(Q.value, dtype=float), muv, elapsed)
+    if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        return _StageResult("infeasible", status, None, None, elapsed)
+    return _StageResult("failed", status, None, None, elapsed)
+
+
+_BACKENDS: dict[str, Callable[[DesignSpec, Sequence[Vertex], _Stage], _StageResult]] = {
+    "drake": _solve_stage_drake,
+    "cvxpy": _solve_stage_cvxpy,
+}
+
+
+def _infeasible_at_infinite_gamma(spec: DesignSpec, backend: str) -> InfeasibleDesign:
+    """Explain why even gamma -> infinity fails with Q >= q_floor I."""
+    still = dataclasses.replace(spec, dq_max=[0.0, 0.0])
+    r = _BACKENDS[backend](still, build_vertices(still), _Stage("mu", None, None))
+    if r.outcome == "solved":
+        return InfeasibleDesign(
+            "speed_bounds_vs_floor",
+            f"with Q >= q_floor I (q_floor = {spec.q_floor:g}) the vertex LMIs (19) fail even "
+            f"for gamma -> infinity at the speed bounds dq_max = {spec.dq_max} rad/s "
+            "(they hold at dq = 0): the Coriolis terms C Q M at the vertices are too large",
+            "reduce dq_max (or the q2 range / mass range), or lower q_floor",
+        )
+    return InfeasibleDesign(
+        "floor_vs_weights",
+        f"even at dq = 0 and gamma -> infinity, Q >= q_floor I (q_floor = {spec.q_floor:g}) "
+        "makes M Q H^T H Q M exceed K (D^T D)^-1 K",
+        "lower q_floor, or reduce the state weight H, or reduce the input weight D "
+        "(which enlarges K (D^T D)^-1 K; the lower bound d / k_min on gamma falls with it)",
+    )
+
+
+def _check(result: _StageResult, what: str, spec: DesignSpec) -> None:
+    if result.outcome == "failed":
+        raise SolverStatusError(
+            f"{spec.solver} did not solve the {what} problem: status {result.status}; "
+            "the design refuses to return an unsolved answer"
+        )
+
+
+def _design(spec: DesignSpec, backend: str) -> LmiDesign:
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    solve_stage = _BACKENDS[backend]
+    vertices = build_vertices(spec)
+    results: list[_StageResult] = []
+
+    if spec.gamma is not None and spec.gamma <= weight_gamma_bound(spec):
+        raise InfeasibleDesign(
+            "gamma_vs_weights",
+            f"gamma = {spec.gamma:g} is not above {weight_gamma_bound(spec):.6g} = "
+            "1/sqrt(lambda_min(K (D^T D)^-1 K) - margin), which (19) needs at dq = 0 "
+            "whatever Q is (stiffness at its smallest factor)",
+            f"increase gamma above {weight_gamma_bound(spec):.4g}, or decrease the input "
+            "weight D (gamma_min scales like d / k_min)",
+        )
+
+    # gamma_min: the smallest gamma with Q >= q_floor I (degenerate: Q -> floor),
+    # reported as the reference, and used when gamma is to be chosen.
+    first = solve_stage(spec, vertices, _Stage("mu", None, None))
+    results.append(first)
+    _check(first, "smallest-gamma", spec)
+    if first.outcome == "infeasible" or first.mu <= 0.0:
+        raise _infeasible_at_infinite_gamma(spec, backend)
+    gamma_min = 1.0 / math.sqrt(first.mu)
+
+    gain_bound = None
+    if spec.rule == "max_lambda_min":
+        gamma = spec.gamma if spec.gamma is not None else spec.gamma_factor * gamma_min
+    else:
+        gain_bound = spec.gain_bound
+        best = solve_stage(spec, vertices, _Stage("mu", None, gain_bound))
+        results.append(best)
+        _check(best, "smallest-gamma-with-gain-bound", spec)
+        if best.outcome == "infeasible" or best.mu <= 0.0:
+            raise InfeasibleDesign(
+                "gain_bound",
+                f"no Q satisfies the vertex LMIs (19) together with the gain bound "
+                f"||(D^T D)^-1 B2^T P|| <= {gain_bound:g} (sufficient condition "
+                "sym(Q M K^-1 D^T D) >= I / gain_bound), for any gamma",
+                "raise gain_bound, or reduce the state weight H relative to D, "
+                "or shrink dq_max / the q2 range",
+            )
+        gamma = (1.0 + MIN_GAMMA_SLACK) / math.sqrt(best.mu)
+
+    final = solve_stage(spec, vertices, _Stage("t", 1.0 / gamma**2, gain_bound))
+    results.append(final)
+    _check(final, "max-lambda_min(Q)", spec)
+    if final.outcome == "infeasible":
+        raise InfeasibleDesign(
+            "gamma_below_minimum",
+            f"gamma = {gamma:.6g} is below the smallest feasible gamma {gamma_min:.6g} for "
+            f"these bounds (q2 in {spec.q2_range} rad, |dq| <= {spec.dq_max} rad/s) and "
+            f"Q >= {spec.q_floor:g} I",
+            f"increase gamma (to about {2 * gamma_min:.3g}, twice the minimum), or shrink "
+            "dq_max / the q2 range, or lower q_floor",
+        )
+
+    Q = 0.5 * (final.Q + final.Q.T)
+    P = np.linalg.inv(Q)
+    P = 0.5 * (P + P.T)
+    certificate = verify(P, Q, gamma, spec, vertices)
+    lo, hi = spec.q2_range
+    grid = np.unique(np.concatenate([np.linspace(lo, hi, 721), [spec.nominal_q2]]))
+    gains = controller_gain(P, grid, spec)
+    return LmiDesign(
+        spec=spec,
+        P=frozen_array(P),
+        Q=frozen_array(Q),
+        gamma=float(gamma),
+        gamma_min=float(gamma_min),
+        vertices=tuple(vertices),
+        solver=spec.solver,
+        backend=backend,
+        status="solved",
+        solver_status=final.status,
+        solve_time=float(sum(r.solve_time for r in results)),
+        n_solves=len(results),
+        certificate=certificate,
+        gain=frozen_array(controller_gain(P, spec.nominal_q2, spec)),
+        gain_norm_max=float(np.max(np.linalg.norm(gains, ord=2, axis=(-2, -1)))),
+    )
+
+
+def solve_design(spec: DesignSpec | None = None, backend: str = "drake") -> LmiDesign:
+    """Solve the vertex LMIs (19) and verify the result.
+
+    `backend` "drake" formulates the programs in Drake's MathematicalProgram (the
+    default), "cvxpy" in cvxpy's algebra (the cross-check).
+
+    Raises InfeasibleDesign (which condition, what to relax), SolverStatusError (a
+    status other than solved) or VerificationError (see `verify`); never
+    returns an unverified answer.
+    """
+    return _design(DesignSpec() if spec is None else spec, backend)
+
+
+def solve_design_cvxpy(spec: DesignSpec | None = None) -> LmiDesign:
+    """The same design through cvxpy (Clarabel or SCS): the cross-check of `solve_design`."""
+    return _design(DesignSpec() if spec is None else spec, "cvxpy")

@@ -1,0 +1,56 @@
+"""Every exception the package raises on purpose, each with a builtin base.
+
+A caller can catch them by the builtin kind (`ValueError` for input that
+cannot be used, `RuntimeError` for a computation or a resource that failed),
+or by the precise class. The command line (`fjr_drake.cli`) turns each into
+a one-line message and exit status 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "CompilerNotFound",
+    "DesignError",
+    "InfeasibleDesign",
+    "SolverStatusError",
+    "SweepClusterError",
+    "VerificationError",
+]
+
+
+class DesignError(RuntimeError):
+    """Base of the errors by which the H-infinity design refuses to return a result."""
+
+
+class InfeasibleDesign(DesignError):  # noqa: N818 (a name users already catch)
+    """The design's specification has no solution; says which condition failed and what
+    to relax."""
+
+    def __init__(self, condition: str, reason: str, relax: str):
+        self.condition = condition
+        self.reason = reason
+        self.relax = relax
+        super().__init__(f"infeasible design [{condition}]: {reason}. To relax: {relax}.")
+
+
+class SolverStatusError(DesignError):
+    """The SDP solver returned a status other than solved (and no proof of infeasibility)."""
+
+
+class VerificationError(DesignError):
+    """A design does not pass the independent checks of `design.certificate.verify`."""
+
+
+class CompilerNotFound(RuntimeError):  # noqa: N818
+    """The compiled engines need a C compiler and none was found."""
+
+    def __init__(self, what: str = "the compiled paths"):
+        super().__init__(
+            f"no C compiler found (set CC, or install gcc): {what} need one; "
+            "use engine: python for the pure-Python evaluation"
+        )
+
+
+class SweepClusterError(RuntimeError):
+    """The Dask cluster could not run a sweep's tasks (not a failing sample); the rows
+    committed so far are kept."""

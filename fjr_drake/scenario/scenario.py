@@ -1,0 +1,257 @@
+"""Typed scenarios: everything that defines one closed-loop run.
+
+A `Scenario` loads from YAML with Drake's `yaml_load_typed`, so an unknown or
+misspelt key is rejected with a message that names it. The paper's
+experiment is `paper_cases()`: the controllers on five plants.
+
+The controller has one name, from the YAML to the file names (`CONTROLLERS`):
+"proposed" (the paper's law as we run it), "paper_robust" (section III.C as
+written), "ce" (Theorem 1 alone) and "baseline" (PID + feedforward). The old
+spelling `controller: proposed` with `backstepping: {variant: ...}` still
+loads: the variant is folded into `controller` ("combined" is "proposed").
+"""
+
+import math
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.systems.analysis import SimulatorConfig
+
+from fjr_drake.laws.backstepping import LAWS, VARIANT_ALIASES, BacksteppingConstants
+from fjr_drake.laws.baseline import BaselineConstants
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.realism import RealismSpec
+from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
+
+__all__ = [
+    "CONTROLLERS",
+    "ENGINES",
+    "PAPER_CASES",
+    "PAPER_CONTROLLERS",
+    "PlantSpec",
+    "Scenario",
+    "default_simulator_config",
+    "dump_scenario",
+    "load_scenario",
+    "paper_cases",
+    "scenario_from_yaml",
+    "validate",
+]
+
+#: Every controller, by the one name a scenario, a command line and a file use.
+CONTROLLERS = (*LAWS, "baseline")
+#: The controllers of the paper's experiment (`fjr paper`), in the order of its tables.
+PAPER_CONTROLLERS = ("proposed", "paper_robust", "baseline")
+ENGINES = ("auto", "compiled", "python", "fused")
+
+
+@dataclass
+class PlantSpec:
+    """The true plant: the nominal ArmParams scaled by perturbation factors (docs/paper.md)."""
+
+    mass: float = 1.0  # scales m1, m2, I1, I2
+    stiffness: float = 1.0  # scales k1, k2
+    motor_inertia: float = 1.0  # scales J1, J2
+    damping: float = 1.0  # scales b1, b2
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "stiffness", "motor_inertia", "damping"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"plant.{name} must be a finite factor > 0, got {v!r}")
+
+    def params(self, nominal: ArmParams | None = None) -> ArmParams:
+        nominal = ArmParams() if nominal is None else nominal
+        return nominal.perturbed(
+            mass=self.mass,
+            stiffness=self.stiffness,
+            motor_inertia=self.motor_inertia,
+            damping=self.damping,
+        )
+
+
+def default_simulator_config() -> SimulatorConfig:
+    # RK3 with error control. The closed loop has modes near 2000 rad/s (the
+    # s-loop of the light second link), so the step is stability-limited to
+    # ~0.7 ms whatever the accuracy; at accuracy 1e-4 the tracking error stays
+    # within 3e-7 rad of an RK5 run at 1e-10 (docs/performance.md, measured by
+    # `fjr bench` and tests/sim/test_engines.py), 2.5x cheaper than 1e-7.
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3",
+        # the modular diagram's 1 ms loggers stop the integrator at every sample
+        # anyway; the fused engine logs by dense output and may step further.
+        max_step_size=1e-2,
+        accuracy=1e-4,
+        use_error_control=True,
+        target_realtime_rate=0.0,
+        publish_every_time_step=False,
+    )
+
+
+@dataclass
+class Scenario:
+    """One closed-loop run."""
+
+    name: str = "nominal"
+    controller: str = "proposed"  # one of CONTROLLERS
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    backstepping: BacksteppingConstants = field(default_factory=BacksteppingConstants)
+    baseline: BaselineConstants = field(default_factory=BaselineConstants)
+    # Path of an LMI design JSON (`fjr lmi`); empty: the design stored in the package.
+    design: str = ""
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    # Sampled-data controller, torque limits, encoder and noise (fjr_drake.realism);
+    # all off by default. The noise is seeded by `seed`.
+    realism: RealismSpec = field(default_factory=RealismSpec)
+    simulator: SimulatorConfig = field(default_factory=default_simulator_config)
+    t_end: float = 4.0  # s
+    log_period: float = 1e-3  # s, uniform log used by the metrics
+    seed: int = 0
+    # How the equations are evaluated: "auto" (compiled C when a C compiler is
+    # available, else Python), "compiled" or "python": the same equations in
+    # the same modular diagram. "fused": plant and controller in one compiled
+    # system (fjr_drake.systems.fused), the fast path for sweeps and benchmarks.
+    # tests/sim/test_engines.py checks that all of them agree.
+    engine: str = "auto"
+    # A run stops as failed when any state exceeds this (rad, rad/s) ...
+    divergence_bound: float = 1e3
+    # ... or when it has taken this much wall-clock time (s).
+    max_wall_s: float = 300.0
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        self._fold_variant()
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if not (math.isfinite(self.t_end) and self.t_end > 0.0):
+            raise ValueError(f"t_end must be > 0, got {self.t_end!r}")
+        if not (math.isfinite(self.log_period) and 0.0 < self.log_period <= self.t_end):
+            raise ValueError(f"log_period must be in (0, t_end], got {self.log_period!r}")
+        if self.realism.enabled and self.engine == "fused":
+            raise ValueError(
+                "realism (control_period, torque_limit, encoder, noise) is not supported by "
+                "engine 'fused'; use engine: auto, compiled or python"
+            )
+        if self.realism.control_period > self.t_end:
+            raise ValueError(
+                f"realism.control_period must be <= t_end = {self.t_end:g} s, "
+                f"got {self.realism.control_period!r}"
+            )
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    def _fold_variant(self) -> None:
+        """`backstepping.variant` (the old name of the choice) into `controller`."""
+        variant = self.backstepping.variant
+        if not variant:
+            return
+        law = VARIANT_ALIASES.get(variant)
+        if self.controller == "proposed" and law is not None:
+            self.controller = law
+        elif law != self.controller and variant != "combined":
+            # "combined" was the old default, written into every dumped scenario (the
+            # baseline's too): it selects nothing unless the controller is "proposed".
+            raise ValueError(
+                f"backstepping.variant {variant!r} contradicts controller {self.controller!r}: "
+                "remove backstepping.variant (a deprecated alias) and set controller: "
+                f"one of {CONTROLLERS}"
+            )
+        self.backstepping = replace(self.backstepping, variant="")
+
+    @property
+    def label(self) -> str:
+        """`{controller}_{name}`, the run's file stem."""
+        return f"{self.controller}_{self.name}"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a Scenario from YAML; unknown keys raise with the key's name."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"scenario file not found: {path}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except (RuntimeError, ValueError, TypeError) as exc:
+        # Drake names unknown keys, but a bad value only says what failed to
+        # convert; find the key by loading one top-level entry at a time.
+        raise ValueError(f"{path}: {_name_bad_key(path.read_text())}{exc}") from None
+    try:
+        validate(scenario)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return scenario
+
+
+def _name_bad_key(text: str) -> str:
+    import yaml
+
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
+        return ""
+    if not isinstance(data, dict):
+        return ""
+    for key, value in data.items():
+        try:
+            yaml_load_typed(schema=Scenario, data=yaml.safe_dump({key: value}))
+        except (RuntimeError, ValueError, TypeError):
+            return f"key {key!r}: "
+    return ""
+
+
+def validate(obj) -> None:
+    """Run every nested dataclass's checks (yaml_load_typed assigns fields directly)."""
+    if is_dataclass(obj):
+        for f in fields(obj):
+            validate(getattr(obj, f.name))
+        check = getattr(obj, "__post_init__", None)
+        if check is not None:
+            check()
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The scenario as YAML text (also the way scenarios travel between processes:
+    Drake's SimulatorConfig does not pickle)."""
+    return yaml_dump_typed(scenario)
+
+
+def scenario_from_yaml(text: str) -> Scenario:
+    """Inverse of `dump_scenario`."""
+    scenario = yaml_load_typed(schema=Scenario, data=text)
+    validate(scenario)
+    return scenario
+
+
+#: The paper's five plants (docs/paper.md): factors on the true plant; the controllers keep
+#: the nominal model.
+PAPER_CASES = {
+    "nominal": PlantSpec(),
+    "mass_p20": PlantSpec(mass=1.2),
+    "mass_m20": PlantSpec(mass=0.8),
+    "stiffness_p20": PlantSpec(stiffness=1.2),
+    "stiffness_m20": PlantSpec(stiffness=0.8),
+}
+
+
+def paper_cases(
+    base: Scenario | None = None, controllers: tuple[str, ...] = ("proposed", "baseline")
+) -> list[Scenario]:
+    """The paper's experiment: each of `controllers` on the five plants, case by case.
+
+    The base scenario's constants are kept; "paper_robust" takes its bounding
+    constants from `BacksteppingConstants.paper_robust_defaults` (the rest of
+    the base's backstepping constants are kept)."""
+    base = Scenario() if base is None else base
+    runs = []
+    for case, plant in PAPER_CASES.items():
+        for controller in controllers:
+            constants = base.backstepping
+            if controller == "paper_robust":
+                constants = BacksteppingConstants.paper_robust_defaults(constants)
+            runs.append(
+                replace(base, name=case, controller=controller, plant=plant, backstepping=constants)
+            )
+    return runs

@@ -1,0 +1,138 @@
+"""The batched engine: N plants under one controller in one Drake simulation.
+
+`simulate_batch` wires the fused loop (`systems.fused.FusedArmLoop`) with the
+same trajectory and disturbance sources as the modular diagram, runs it with
+Drake's Simulator, and returns a `BatchResult`. `simulate(scenario)` with
+`engine: fused` is its one-arm case.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource, VectorLogSink
+
+from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import make_disturbance, make_trajectory
+from fjr_drake.sim.diagram import load_gain
+from fjr_drake.sim.results import BatchResult, DivergenceMonitor, failure_text
+from fjr_drake.systems.fused import FusedArmLoop
+
+__all__ = ["DENSE_LOG_MAX_STATES", "simulate_batch"]
+
+
+#: Above this many state entries the log uses a VectorLogSink, not dense output:
+#: Drake's dense output stores a matrix of Polynomial objects per step, whose
+#: cost grows with the state size (measured: 100 arms 3.9 s dense, 1.7 s sink).
+DENSE_LOG_MAX_STATES = 40
+
+
+def simulate_batch(
+    scenario: Scenario, params: list[ArmParams], gain: HinfGain | None = None
+) -> BatchResult:
+    """Simulate N plants (one per parameter set) under the scenario's controller.
+
+    For a few arms the log is Drake's dense output of the integrator
+    (`StartDenseIntegration`), resampled on the scenario's uniform `log_period`
+    grid: a `VectorLogSink` with a publish period stops the integrator at every
+    sample (4,000 stops in 4 s), which caps the step at 1 ms although the error
+    control allows ~1.6 ms (the scenario's `max_step_size` still applies). For
+    larger batches a `VectorLogSink` is cheaper (`DENSE_LOG_MAX_STATES`). The
+    run is advanced to each disturbance edge in turn so that no step straddles
+    a discontinuity. The torque, reference and disturbance are evaluated on the
+    grid from the same functions afterwards.
+    """
+    if scenario.realism.enabled:
+        raise ValueError(
+            "the fused/batched engine models no sampling, saturation or sensors: "
+            "run realism scenarios with engine auto, compiled or python (sweep --engine drake)"
+        )
+    if scenario.controller != "baseline" and gain is None:
+        gain = load_gain(scenario)
+    builder = DiagramBuilder()
+    loop = builder.AddNamedSystem("arms", FusedArmLoop(scenario, list(params), gain))
+    trajectory = make_trajectory(scenario.trajectory, scenario.t_end)
+    disturbance_traj = make_disturbance(scenario.disturbance, scenario.t_end)
+    reference = builder.AddNamedSystem(
+        "reference", TrajectorySource(trajectory, output_derivative_order=REFERENCE_DERIVATIVES)
+    )
+    disturbance = builder.AddNamedSystem("disturbance", TrajectorySource(disturbance_traj))
+    builder.Connect(reference.get_output_port(), loop.reference_port)
+    builder.Connect(disturbance.get_output_port(), loop.disturbance_port)
+    use_dense = loop.full_state_port.size() <= DENSE_LOG_MAX_STATES
+    sink = None
+    if not use_dense:
+        sink = builder.AddNamedSystem(
+            "state_log", VectorLogSink(loop.full_state_port.size(), scenario.log_period)
+        )
+        builder.Connect(loop.full_state_port, sink.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    start = time.perf_counter()
+    n = len(params)
+    loop_context = loop.GetMyContextFromRoot(simulator.get_context())
+    # The budget of a batch is the per-run budget times the number of arms.
+    monitor = DivergenceMonitor(
+        lambda _: loop_context.get_continuous_state_vector().CopyToVector(),
+        scenario.divergence_bound,
+        scenario.max_wall_s * n,
+        loop,
+    )
+    reasons = monitor.reasons
+    simulator.set_monitor(monitor)
+    monitor.start()
+    integrator = simulator.get_mutable_integrator()
+    stops = scenario.disturbance.edges(scenario.t_end)
+    reached = 0.0
+    try:
+        simulator.Initialize()
+        if use_dense:
+            integrator.StartDenseIntegration()
+        for stop in [*stops, scenario.t_end]:
+            status = simulator.AdvanceTo(stop)
+            reached = simulator.get_context().get_time()
+            if reasons or status.reason() != status.ReturnReason.kReachedBoundaryTime:
+                break
+    except RuntimeError as exc:
+        reasons.append(failure_text(exc))
+    if use_dense:
+        dense = integrator.StopDenseIntegration()
+        count = int(np.floor(reached / scenario.log_period + 1e-9)) + 1
+        grid = np.arange(count) * scenario.log_period
+        if dense is not None and dense.get_number_of_segments() > 0:
+            states = dense.vector_values(np.minimum(grid, dense.end_time()))
+        else:
+            x_now = loop_context.get_continuous_state_vector().CopyToVector()
+            states = np.tile(x_now[:, None], count)
+    else:
+        log = sink.GetLog(sink.GetMyContextFromRoot(simulator.get_context()))
+        grid, states = log.sample_times(), log.data()
+        count = grid.size
+    ref = np.vstack(
+        [trajectory.vector_values(grid)]
+        + [
+            trajectory.derivative(k).vector_values(grid)
+            for k in range(1, REFERENCE_DERIVATIVES + 1)
+        ]
+    )
+    dist = disturbance_traj.vector_values(grid)
+    width = loop.width
+    rows = np.zeros((count * n, loop.function.n_in))
+    s = states.reshape(n, width, count)
+    rows[:, :width] = s.transpose(2, 0, 1).reshape(-1, width)
+    rows[:, width : width + 10] = np.repeat(ref.T, n, axis=0)
+    rows[:, width + 10 : width + 12] = np.repeat(dist.T, n, axis=0)
+    rows[:, width + 12 :] = np.tile(np.array([p.to_vector() for p in params]), (count, 1))
+    tau = loop.function.batch(rows)[:, width:].reshape(count, n, 2).transpose(1, 2, 0)
+    wall = time.perf_counter() - start
+    return BatchResult(
+        scenario, list(params), grid, s[:, :8, :], tau, ref, dist,
+        wall_s=wall, ok=not reasons, error=reasons[-1] if reasons else "",
+    )  # fmt: skip

@@ -1,0 +1,231 @@
+"""The closed-loop diagram factory: one commented `Add...`/`Apply...` call per part.
+
+    TrajectorySource(q_d .. d4q_d) --reference--> controller --tau--> FlexibleJointArm
+    FlexibleJointArm --state--> controller
+    TrajectorySource(disturbance) ----------------disturbance--> FlexibleJointArm
+
+`VectorLogSink`s at the scenario's fixed `log_period` record the state, the
+reference, the torque and the disturbance. Each part is added by a function
+that takes the builder and its configuration and returns the part (or the
+port downstream parts connect to), in the manner of Drake's
+`ApplySimulatorConfig`; `build_diagram` is the one factory, and
+`sim.simulate` the one `simulate`.
+
+Which H-infinity design a scenario uses is decided here, once
+(`scenario_design`): its `design:` file, or the design stored in the package.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
+
+from fjr_drake.codegen.tape import compiler
+from fjr_drake.design.result import LmiDesign, default_design, load_design
+from fjr_drake.errors import CompilerNotFound
+from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.realism import RealismSpec
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import make_disturbance, make_trajectory
+from fjr_drake.systems.controllers import BacksteppingController, BaselineController
+from fjr_drake.systems.plant import FlexibleJointArm
+from fjr_drake.systems.realism import EncoderQuantizer, SampleAndHold, SensorNoise
+
+__all__ = [
+    "AddController",
+    "AddDisturbance",
+    "AddLoggers",
+    "AddPlant",
+    "AddReference",
+    "ApplyActuatorConfig",
+    "ApplySensorConfig",
+    "DiagramParts",
+    "build_diagram",
+    "load_gain",
+    "make_controller",
+    "scenario_design",
+    "use_compiled",
+]
+
+
+@dataclass
+class DiagramParts:
+    """Handles to the parts of the closed-loop diagram."""
+
+    diagram: Diagram
+    plant: FlexibleJointArm
+    controller: object
+    reference: TrajectorySource
+    disturbance: TrajectorySource
+    state_log: VectorLogSink
+    reference_log: VectorLogSink
+    tau_log: VectorLogSink
+    disturbance_log: VectorLogSink
+
+
+@functools.cache
+def _design_file(path: str) -> LmiDesign:
+    return load_design(path)
+
+
+def scenario_design(scenario: Scenario) -> LmiDesign:
+    """The H-infinity design a scenario uses: its `design:` file, or the package's."""
+    return (
+        _design_file(str(Path(scenario.design).resolve()))
+        if scenario.design
+        else (default_design())
+    )
+
+
+def load_gain(scenario: Scenario) -> HinfGain:
+    """What the scenario's backstepping law needs from its design (`scenario_design`)."""
+    return HinfGain.from_design(scenario_design(scenario))
+
+
+def use_compiled(scenario: Scenario) -> bool:
+    """Whether the run evaluates the equations through the compiled C functions."""
+    if scenario.engine == "python":
+        return False
+    if scenario.engine == "fused":
+        return True
+    if compiler() is None:
+        if scenario.engine == "compiled":
+            raise CompilerNotFound("engine 'compiled'")
+        return False
+    return True
+
+
+def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=None):
+    """The scenario's controller, on the nominal model (controllers never see the true plant)."""
+    nominal = ArmParams() if nominal is None else nominal
+    compiled = use_compiled(scenario)
+    if scenario.controller == "baseline":
+        return BaselineController(nominal, scenario.baseline, compiled=compiled)
+    gain = load_gain(scenario) if gain is None else gain
+    return BacksteppingController(
+        nominal, gain, scenario.backstepping, compiled=compiled, law=scenario.controller
+    )
+
+
+def AddPlant(builder: DiagramBuilder, scenario: Scenario, params: ArmParams) -> FlexibleJointArm:
+    """The true plant `params`, at rest at the static equilibrium of the trajectory's q0."""
+    plant = FlexibleJointArm(
+        params, q0=np.asarray(scenario.trajectory.q0, float), compiled=use_compiled(scenario)
+    )
+    return builder.AddNamedSystem("plant", plant)
+
+
+def AddController(builder: DiagramBuilder, scenario: Scenario, gain: HinfGain | None):
+    """The scenario's controller (`make_controller`), named "controller"."""
+    return builder.AddNamedSystem("controller", make_controller(scenario, gain=gain))
+
+
+def AddReference(builder: DiagramBuilder, scenario: Scenario) -> TrajectorySource:
+    """q_d and its derivatives 1 to 4 (the laws' 10-vector), from the trajectory spec."""
+    source = TrajectorySource(
+        make_trajectory(scenario.trajectory, scenario.t_end),
+        output_derivative_order=REFERENCE_DERIVATIVES,
+    )
+    return builder.AddNamedSystem("reference", source)
+
+
+def AddDisturbance(builder: DiagramBuilder, scenario: Scenario) -> TrajectorySource:
+    """The external torque of the disturbance spec, a zero-order hold."""
+    source = TrajectorySource(make_disturbance(scenario.disturbance, scenario.t_end))
+    return builder.AddNamedSystem("disturbance", source)
+
+
+def ApplySensorConfig(realism: RealismSpec, scenario: Scenario, builder: DiagramBuilder, state):
+    """state -> (+ seeded noise) -> (encoder quantisation); returns the measured port.
+
+    Nothing is added when the sensors are ideal (the port is returned as is)."""
+    measured = state
+    if realism.noisy:
+        noise = builder.AddNamedSystem(
+            "sensor_noise",
+            SensorNoise(realism.noise_std(), realism.control_period, scenario.t_end, scenario.seed),
+        )
+        noisy = builder.AddNamedSystem("add_noise", Adder(2, measured.size()))
+        builder.Connect(measured, noisy.get_input_port(0))
+        builder.Connect(noise.get_output_port(), noisy.get_input_port(1))
+        measured = noisy.get_output_port()
+    if realism.encoder_resolution > 0.0:
+        encoder = builder.AddNamedSystem("encoder", EncoderQuantizer(realism.encoder_resolution))
+        builder.Connect(measured, encoder.get_input_port())
+        measured = encoder.get_output_port()
+    return measured
+
+
+def ApplyActuatorConfig(realism: RealismSpec, builder: DiagramBuilder, tau):
+    """tau -> (sample and hold) -> (saturation); returns the port of the applied torque.
+
+    Nothing is added for a continuous, unlimited actuator."""
+    applied = tau
+    if realism.sampled:
+        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
+        builder.Connect(applied, hold.get_input_port())
+        applied = hold.get_output_port()
+    if realism.limited:
+        limit = np.asarray(realism.torque_limit, float)
+        saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
+        builder.Connect(applied, saturation.get_input_port())
+        applied = saturation.get_output_port()
+    return applied
+
+
+def AddLoggers(builder: DiagramBuilder, period: float, **ports) -> dict[str, VectorLogSink]:
+    """One `VectorLogSink` per named port, at the fixed `period`; keys `{name}_log`."""
+    sinks = {}
+    for name, port in ports.items():
+        sink = builder.AddNamedSystem(f"{name}_log", VectorLogSink(port.size(), period))
+        builder.Connect(port, sink.get_input_port())
+        sinks[f"{name}_log"] = sink
+    return sinks
+
+
+def build_diagram(
+    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+) -> DiagramParts:
+    """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
+
+    `params` overrides the true plant's parameters (Monte Carlo samples).
+    `scenario.realism` inserts the sensor models between the plant's state and
+    the controller, and the sample-and-hold and the saturation between the
+    controller's torque and the plant; the "tau" log then records the torque
+    the plant receives."""
+    builder = DiagramBuilder()
+    # The true plant: the scenario's perturbed arm, unless a sample overrides it.
+    plant = AddPlant(builder, scenario, scenario.plant.params() if params is None else params)
+    # The controller, on the nominal model.
+    controller = AddController(builder, scenario, gain)
+    # The desired trajectory with its derivatives 1 to 4, and the external torque.
+    reference = AddReference(builder, scenario)
+    disturbance = AddDisturbance(builder, scenario)
+    # Sensors: plant.state -> noise -> encoder -> controller.state.
+    measured = ApplySensorConfig(scenario.realism, scenario, builder, plant.GetOutputPort("state"))
+    builder.Connect(measured, controller.GetInputPort("state"))
+    builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+    # Actuators: controller.tau -> sample and hold -> saturation -> plant.tau.
+    applied = ApplyActuatorConfig(scenario.realism, builder, controller.GetOutputPort("tau"))
+    builder.Connect(applied, plant.GetInputPort("tau"))
+    builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
+    # Uniform logs: the true state, the reference, the torque the plant receives, the
+    # disturbance.
+    logs = AddLoggers(
+        builder,
+        scenario.log_period,
+        state=plant.GetOutputPort("state"),
+        reference=reference.get_output_port(),
+        tau=applied,
+        disturbance=disturbance.get_output_port(),
+    )
+    diagram = builder.Build()
+    diagram.set_name(f"fjr_{scenario.label}")
+    return DiagramParts(diagram, plant, controller, reference, disturbance, **logs)

@@ -1,0 +1,99 @@
+"""The paper's experiment (section IV): the controllers on five plants, with figures.
+
+`run_paper` simulates every case (in worker processes), saves each run's logs
+as `runs/{label}.npz`, computes the metrics and the empirical L2 gain
+(`analysis.evaluate`), and writes `metrics.json`, `metrics.md`, the figures and
+the block diagram. `run_cases` is the pool the other studies share.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import shutil
+import subprocess
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.output import plotting, report
+from fjr_drake.output.jsonio import jsonable
+from fjr_drake.scenario.scenario import (
+    PAPER_CONTROLLERS,
+    Scenario,
+    dump_scenario,
+    paper_cases,
+    scenario_from_yaml,
+)
+from fjr_drake.sim.diagram import build_diagram
+from fjr_drake.sim.simulate import simulate
+
+__all__ = ["run_cases", "run_paper", "write_block_diagram"]
+
+
+def _run_one(scenario_yaml: str, runs_dir: str) -> dict:
+    """Worker: simulate, save the npz log, return the metric row (picklable)."""
+    scenario = scenario_from_yaml(scenario_yaml)
+    result = simulate(scenario)
+    result.save_npz(Path(runs_dir) / f"{scenario.label}.npz")
+    return evaluate(result)
+
+
+def run_cases(scenarios, out: Path, workers: int = 2, progress: bool = True):
+    """Simulate `scenarios`, save their npz logs under out/runs, return the metric rows."""
+    runs_dir = Path(out) / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    texts = [dump_scenario(sc) for sc in scenarios]
+    dirs = [str(runs_dir)] * len(texts)
+    rows = []
+    bar = tqdm(total=len(scenarios), desc="simulating", unit="run", disable=not progress)
+    if workers <= 1:
+        results = map(_run_one, texts, dirs)
+        pool = None
+    else:
+        # Fresh interpreters, not forks: forking a process that holds Drake's and
+        # numpy's threads is unsafe (a forked child can inherit a held lock).
+        context = multiprocessing.get_context("spawn")
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+        results = pool.map(_run_one, texts, dirs)
+    try:
+        for row in results:
+            rows.append(row)
+            bar.update()
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown()
+    return rows
+
+
+def write_block_diagram(scenario: Scenario, out: Path) -> Path:
+    """The Drake block diagram (GetGraphvizString) as .dot, and .png when Graphviz is installed."""
+    dot = build_diagram(scenario).diagram.GetGraphvizString(max_depth=1)
+    dot_path = out / "block_diagram.dot"
+    dot_path.write_text(dot)
+    if shutil.which("dot"):
+        png = out / "block_diagram.png"
+        subprocess.run(["dot", "-Tpng", str(dot_path), "-o", str(png)], check=True)
+        return png
+    return dot_path
+
+
+def run_paper(out: str | Path, base: Scenario | None = None, workers: int = 2, progress=True):
+    """The whole experiment; returns the metric rows."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = Scenario() if base is None else base
+    scenarios = paper_cases(base, controllers=PAPER_CONTROLLERS)
+    rows = run_cases(scenarios, out, workers=workers, progress=progress)
+    order = {sc.label: i for i, sc in enumerate(scenarios)}
+    rows.sort(key=lambda r: order[r["label"]])
+    (out / "metrics.json").write_text(json.dumps(jsonable(rows), indent=2))
+    (out / "metrics.md").write_text(report.metrics_markdown(rows))
+    plotting.paper_figures(out / "runs", out)
+    write_block_diagram(replace(base, name="nominal"), out)
+    (out / "scenario.json").write_text(json.dumps(jsonable(asdict(base)), indent=2, default=str))
+    return rows

@@ -1,0 +1,320 @@
+"""The control-rate study (`fjr rates`): how slow may the sampled-data controller run?
+
+Both controllers run as sampled-data controllers (`systems.realism.SampleAndHold`,
+zero-order hold, no computation delay) with the realistic sensors of
+`RealismSpec.realistic_sensors` (a 2^17-count encoder on the four angles,
+1e-5 rad and 1e-3 rad/s of Gaussian noise on the angles and speeds, seeded
+by the scenario's `seed`), on the paper's five plants
+(`scenario.PAPER_CASES`: nominal and +-20 % mass and stiffness), at the
+rates `RATES_HZ`. Everything else is the paper's experiment: the same
+trajectory, the 100 N m disturbance pulse at 2.3 s, the 4 s horizon.
+
+Each run gets two flags:
+
+- **stable** (`stability`): the run reached t_end, i.e. the simulator's
+  divergence monitor did not stop it (all states finite and within the
+  scenario's `divergence_bound`, 1e3 rad and rad/s) and the integrator did
+  not fail; *and* over the last `STABLE_WINDOW` = 0.5 s of the log the link
+  tracking error stays within `STABLE_ERROR_BOUND` = 0.05 rad (7x the
+  largest steady offset of the paper's runs) and the applied torque within
+  `analysis.targets.PEAK_TORQUE_LIMIT` = 300 N m. A loop that is slowly growing,
+  or oscillating in a bounded limit cycle, fails the second part.
+- **targets met**: stable, and the metrics meet the perturbed-case targets
+  of the paper's experiment (`analysis.targets.PERTURBED_TARGETS` and the peak
+  torque limit), applied to all five plants alike (the nominal-case targets
+  ask for 1e-4 rad, which a 4.8e-5 rad encoder with noise does not promise).
+
+The slowest rate of a controller (`slowest_rate`) is the lowest rate R of
+the list such that at R and at every faster rate of the list, all five
+plants pass (stable; or stable and targets met).
+
+`run_rates` writes DIR/rates.json, DIR/rates.md, DIR/rates.png and the logs
+DIR/runs/{controller}_{case}_{rate}hz.npz; the plot reads the saved rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from fjr_drake.analysis.metrics import METRIC_NAMES
+from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures
+from fjr_drake.output.jsonio import jsonable
+from fjr_drake.output.plotting import STYLES
+from fjr_drake.output.report import fmt
+from fjr_drake.scenario.realism import RealismSpec
+from fjr_drake.scenario.scenario import PAPER_CASES, Scenario
+from fjr_drake.studies.paper import run_cases
+
+__all__ = [
+    "RATES_HZ",
+    "RATE_CONTROLLERS",
+    "STABLE_ERROR_BOUND",
+    "STABLE_WINDOW",
+    "judge_run",
+    "plot_rates",
+    "rate_scenarios",
+    "rates_markdown",
+    "run_rates",
+    "slowest_rate",
+    "stability",
+]
+
+#: Control rates of the study, Hz, fastest first (the expensive runs start first).
+RATES_HZ = (10000, 5000, 2000, 1500, 1000, 500, 200, 100, 50)
+#: s, the final part of the log in which a stable run must have settled.
+STABLE_WINDOW = 0.5
+#: rad, the largest link tracking error a stable run may show in that window.
+STABLE_ERROR_BOUND = 0.05
+#: The controllers of the study.
+RATE_CONTROLLERS = ("proposed", "baseline")
+
+
+def rate_scenarios(
+    base: Scenario | None = None,
+    rates=RATES_HZ,
+    cases=tuple(PAPER_CASES),
+    controllers=RATE_CONTROLLERS,
+) -> list[Scenario]:
+    """One scenario per (rate, case, controller): the base run, sampled at the rate,
+    with the realistic sensors (the base's torque limit, if any, is kept)."""
+    base = Scenario() if base is None else base
+    runs = []
+    for rate in rates:
+        if not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rates must be positive numbers of Hz, got {rate!r}")
+        realism = RealismSpec.realistic_sensors(1.0 / rate, base.realism.torque_limit)
+        for case in cases:
+            if case not in PAPER_CASES:
+                raise ValueError(f"unknown case {case!r}; the cases are {tuple(PAPER_CASES)}")
+            for controller in controllers:
+                runs.append(
+                    replace(
+                        base,
+                        name=f"{case}_{rate:g}hz",
+                        controller=controller,
+                        plant=PAPER_CASES[case],
+                        realism=realism,
+                    )
+                )
+    return runs
+
+
+def stability(t, q, q_desired, tau, ok: bool, error: str = "") -> tuple[bool, str]:
+    """(stable, why not) of a logged run; see the module docstring for the definition."""
+    if not ok:
+        return False, f"run failed: {error}" if error else "run failed"
+    t = np.asarray(t, float)
+    window = t >= t[-1] - STABLE_WINDOW
+    e = np.abs(np.asarray(q, float)[:, window] - np.asarray(q_desired, float)[:, window])
+    u = np.abs(np.asarray(tau, float)[:, window])
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(u))):
+        return False, "non-finite log"
+    if e.max() > STABLE_ERROR_BOUND:
+        return False, f"error {e.max():.3g} rad > {STABLE_ERROR_BOUND:g} in the last window"
+    if u.max() > PEAK_TORQUE_LIMIT:
+        return False, f"torque {u.max():.3g} N m > {PEAK_TORQUE_LIMIT:g} in the last window"
+    return True, ""
+
+
+def judge_run(row: dict, run_npz: str | Path) -> dict:
+    """The study's row of one run: its metrics (from `analysis.evaluate`), the stable
+    flag from its log, and the perturbed-case targets."""
+    with np.load(run_npz) as log:
+        stable, why = stability(
+            log["t"], log["x"][0:2], log["q_desired"], log["tau"], row["ok"], row["error"]
+        )
+    metrics = {k: row.get(k, math.nan) for k in METRIC_NAMES}
+    failures = target_failures(metrics, case="perturbed") if stable else [why]
+    return {
+        "stable": stable,
+        "unstable_reason": why,
+        "targets_met": stable and not failures,
+        "target_failures": failures,
+        "ok": row["ok"],
+        "error": row["error"],
+        "wall_s": row["wall_s"],
+        **metrics,
+        "l2_gain": row.get("l2_gain", math.nan),
+    }
+
+
+def slowest_rate(results: dict, controller: str, key: str = "stable") -> float | None:
+    """The lowest rate R (Hz) at which, and at every faster rate, all cases of
+    `controller` have `key` true; None if the fastest rate already fails."""
+    best = None
+    for rate in sorted(results[controller], key=float, reverse=True):
+        if all(run[key] for run in results[controller][rate].values()):
+            best = float(rate)
+        else:
+            break
+    return best
+
+
+def run_rates(
+    out: str | Path,
+    base: Scenario | None = None,
+    rates=RATES_HZ,
+    cases=tuple(PAPER_CASES),
+    workers: int = 2,
+    progress: bool = True,
+) -> dict:
+    """The study; writes rates.json, rates.md, rates.png and runs/, returns the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = Scenario() if base is None else base
+    scenarios = rate_scenarios(base, rates, cases)
+    rows = run_cases(scenarios, out, workers=workers, progress=progress)
+    by_label = {row["label"]: row for row in rows}
+    results: dict = {c: {} for c in RATE_CONTROLLERS}
+    for sc in scenarios:
+        case, rate = sc.name.rsplit("_", 1)
+        run = judge_run(by_label[sc.label], out / "runs" / f"{sc.label}.npz")
+        results[sc.controller].setdefault(rate.removesuffix("hz"), {})[case] = run
+    sensors = asdict(RealismSpec.realistic_sensors(1.0, base.realism.torque_limit))
+    del sensors["control_period"]
+    summary = {
+        "rates_hz": [float(r) for r in rates],
+        "cases": list(cases),
+        "sensors": sensors,
+        "seed": base.seed,
+        "t_end": base.t_end,
+        "definitions": {
+            "stable": (
+                "the run reached t_end (no divergence: all states finite and within "
+                f"{base.divergence_bound:g} rad, rad/s) and over the last {STABLE_WINDOW:g} s "
+                f"|q - q_d| <= {STABLE_ERROR_BOUND:g} rad and |tau| <= {PEAK_TORQUE_LIMIT:g} N m"
+            ),
+            "targets_met": "stable and the paper's perturbed-case targets hold",
+            "slowest": "lowest rate at which, and at every faster rate, all cases pass",
+        },
+        "slowest_stable_hz": {c: slowest_rate(results, c, "stable") for c in RATE_CONTROLLERS},
+        "slowest_targets_met_hz": {
+            c: slowest_rate(results, c, "targets_met") for c in RATE_CONTROLLERS
+        },
+        "results": results,
+    }
+    (out / "rates.json").write_text(json.dumps(jsonable(summary), indent=2))
+    (out / "rates.md").write_text(rates_markdown(summary))
+    plot_rates(summary, out / "rates.png")
+    return summary
+
+
+# --------------------------------------------------------------------------- #
+# Reporting (reads the summary; never simulates)
+# --------------------------------------------------------------------------- #
+
+
+def _worst(runs: dict, key: str) -> float:
+    values = [r[key] for r in runs.values() if r["stable"]]
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    return max(values) if values and len(values) == len(runs) else math.nan
+
+
+def _rate_text(rate: float | None) -> str:
+    return "none of the rates" if rate is None else f"{rate:g} Hz"
+
+
+def rates_markdown(summary: dict) -> str:
+    """The study as markdown: one row per controller and rate, worst case over the plants."""
+    n = len(summary["cases"])
+    lines = [
+        "# Control-rate study",
+        "",
+        f"Sampled-data controllers (zero-order hold) with realistic sensors (encoder "
+        f"{summary['sensors']['encoder_resolution']:.3g} rad, noise "
+        f"{summary['sensors']['angle_noise_std']:g} rad and "
+        f"{summary['sensors']['speed_noise_std']:g} rad/s, seed {summary['seed']}) on "
+        f"{n} plants ({', '.join(summary['cases'])}). Metrics: the worst over the plants, "
+        f"when all {n} are stable. Stable: {summary['definitions']['stable']}. Targets: the "
+        "paper's perturbed-case targets (osc. <= 2, recovery <= 0.6 s, final err <= 0.01 rad, "
+        "peak tau <= 300 N m) on every plant.",
+        "",
+        "| controller | rate [Hz] | stable | targets met | RMS err [rad] | final err [rad] "
+        "| recovery [s] | osc. | peak tau [N m] | tau var. [N m/s] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for controller, by_rate in summary["results"].items():
+        for rate, runs in by_rate.items():
+            stable = sum(r["stable"] for r in runs.values())
+            met = sum(r["targets_met"] for r in runs.values())
+            cells = [
+                fmt(_worst(runs, k))
+                for k in (
+                    "rms_error",
+                    "final_error",
+                    "recovery_time",
+                    "oscillations",
+                    "peak_torque",
+                    "torque_variation",
+                )
+            ]
+            lines.append(
+                f"| {controller} | {rate} | {stable}/{n} | {met}/{n} | " + " | ".join(cells) + " |"
+            )
+    lines += ["", "Slowest rate (it and every faster rate pass on all plants):", ""]
+    for controller in summary["results"]:
+        lines.append(
+            f"- {controller}: slowest stable rate "
+            f"{_rate_text(summary['slowest_stable_hz'][controller])}; slowest rate meeting the "
+            f"targets {_rate_text(summary['slowest_targets_met_hz'][controller])}"
+        )
+    failures = [
+        f"- {controller} at {rate} Hz, {case}: {run['unstable_reason']}"
+        for controller, by_rate in summary["results"].items()
+        for rate, runs in by_rate.items()
+        for case, run in runs.items()
+        if not run["stable"]
+    ]
+    if failures:
+        lines += ["", "Unstable runs:", "", *failures]
+    return "\n".join(lines) + "\n"
+
+
+def plot_rates(summary: dict, path: str | Path) -> Path:
+    """RMS tracking error and torque variation against the rate, per controller and
+    plant; an unstable run is a cross on the bottom axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    markers = dict(zip(summary["cases"], "osv^D", strict=False))
+    for ax, key, ylabel in (
+        (axes[0], "rms_error", "RMS tracking error [rad]"),
+        (axes[1], "torque_variation", "torque variation [N m/s]"),
+    ):
+        for controller, by_rate in summary["results"].items():
+            colour = STYLES[controller]["color"]
+            for case in summary["cases"]:
+                rates = [float(r) for r in by_rate]
+                values = [
+                    runs[case][key] if runs[case]["stable"] else np.nan for runs in by_rate.values()
+                ]
+                values = [np.nan if v is None else v for v in values]
+                ax.plot(
+                    rates, values, color=colour, marker=markers.get(case, "o"), ms=4, lw=0.9,
+                    alpha=0.8, label=f"{controller}, {case}",
+                )  # fmt: skip
+                bad = [r for r, runs in by_rate.items() if not runs[case]["stable"]]
+                ax.plot(
+                    [float(r) for r in bad], [0.0] * len(bad), "x", color=colour, ms=7,
+                    transform=ax.get_xaxis_transform(), clip_on=False,
+                )  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("control rate [Hz]")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_title("sampled-data control, realistic sensors (x: unstable)")
+    axes[1].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

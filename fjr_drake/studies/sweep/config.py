@@ -1,0 +1,173 @@
+"""What defines a sweep (`SweepConfig`), and the seed and plant factors of each sample.
+
+Sample k has its own seed, `sample_seed(seed, k)`: the first 32-bit word of
+numpy's `SeedSequence(seed, spawn_key=(k,))`, i.e. of the k-th child of
+`SeedSequence(seed).spawn(...)`. It depends on (seed, k) only, so neither N,
+nor the chunking, nor the number of workers changes a sample.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import yaml
+from pydrake.common import RandomGenerator
+
+from fjr_drake.analysis.metrics import METRIC_NAMES
+from fjr_drake.scenario.scenario import (
+    CONTROLLERS,
+    PlantSpec,
+    Scenario,
+    dump_scenario,
+    scenario_from_yaml,
+)
+from fjr_drake.scenario.uncertainty import Uncertainty, dump_uncertainty, uncertainty_from_yaml
+
+__all__ = [
+    "DEFAULT_BLOCK",
+    "FORMAT",
+    "STATUS_FAILED",
+    "STATUS_OK",
+    "STORED_METRICS",
+    "SWEEP_ENGINES",
+    "SweepConfig",
+    "config_differences",
+    "config_value",
+    "draw_factors",
+    "sample_seed",
+]
+
+#: Version of the DB layout and of the config's meaning; a DB of another format is refused.
+FORMAT = 1
+STATUS_OK, STATUS_FAILED = "ok", "failed"
+#: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
+STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
+SWEEP_ENGINES = ("drake", "batched")
+#: Samples per batched simulation. Blocks are fixed by sample id (block b holds
+#: ids b*B .. b*B+B-1), so a sample's numbers never depend on N, the chunking
+#: or the workers: the whole block is simulated even when fewer ids are asked.
+DEFAULT_BLOCK = 64
+
+
+def sample_seed(seed: int, k: int) -> int:
+    """The seed of sample k of a sweep with master `seed` (a uint32)."""
+    words = np.random.SeedSequence(int(seed), spawn_key=(int(k),)).generate_state(1, np.uint32)
+    return int(words[0])
+
+
+@dataclass
+class SweepConfig:
+    """What defines a sweep's samples (N is not part of it: a sweep can be extended)."""
+
+    seed: int = 0
+    controller: str = "proposed"
+    scenario: Scenario = field(default_factory=Scenario)  # the base run; its plant is nominal
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    # "drake": each sample through RandomSimulation (modular diagram);
+    # "batched": blocks of `block` samples advance together in the fused engine.
+    engine: str = "drake"
+    block: int = DEFAULT_BLOCK
+
+    def __post_init__(self) -> None:
+        if self.engine not in SWEEP_ENGINES:
+            raise ValueError(f"--engine must be one of {SWEEP_ENGINES}, got {self.engine!r}")
+        if not (isinstance(self.block, int) and self.block >= 1):
+            raise ValueError(f"--block must be an integer >= 1, got {self.block!r}")
+        if self.engine == "batched" and self.scenario.realism.enabled:
+            raise ValueError(
+                "--engine batched models no sampling, saturation or sensors; "
+                "use --engine drake for a scenario with a realism section"
+            )
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
+            raise ValueError(f"--seed must be an integer >= 0, got {self.seed!r}")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"--controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.scenario.plant != PlantSpec():
+            raise ValueError(
+                "the base scenario of a sweep must have the nominal plant (all factors 1): "
+                "the uncertainty model samples the plant"
+            )
+        self.scenario = replace(self.scenario, controller=self.controller)
+
+    def to_json(self) -> str:
+        """The config as JSON text; scenario and uncertainty as YAML (they do not pickle)."""
+        return json.dumps(
+            {
+                "format": FORMAT,
+                "seed": self.seed,
+                "controller": self.controller,
+                "scenario": dump_scenario(self.scenario),
+                "uncertainty": dump_uncertainty(self.uncertainty),
+                "engine": self.engine,
+                "block": self.block,
+            },
+            sort_keys=True,
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> SweepConfig:
+        data = json.loads(text)
+        if data.get("format") != FORMAT:
+            raise ValueError(f"sweep config format {data.get('format')!r}, expected {FORMAT}")
+        return cls(
+            seed=data["seed"],
+            controller=data["controller"],
+            scenario=scenario_from_yaml(data["scenario"]),
+            uncertainty=uncertainty_from_yaml(data["uncertainty"]),
+            engine=data.get("engine", "drake"),
+            block=data.get("block", DEFAULT_BLOCK),
+        )
+
+    def identity(self) -> dict:
+        """Plain nested values compared between a command and a DB."""
+        return {
+            "format": FORMAT,
+            "seed": self.seed,
+            "controller": self.controller,
+            "scenario": yaml.safe_load(dump_scenario(self.scenario)),
+            "uncertainty": self.uncertainty.to_plain(),
+            "engine": self.engine,
+            # the block fixes which samples share a batched simulation (and so
+            # the step sizes); it is no part of a per-sample sweep's identity
+            "block": self.block if self.engine == "batched" else None,
+        }
+
+    def sample_scenario(self, k: int, factors: dict[str, float]) -> Scenario:
+        """Sample k as an ordinary scenario: the base run with the sampled plant factors.
+
+        Its `seed` (which drives the sensor noise of a realism section) is the
+        sample's own seed, so samples see independent noise."""
+        return replace(
+            self.scenario,
+            name=f"sample{k:06d}",
+            plant=PlantSpec(**factors),
+            seed=sample_seed(self.seed, k),
+        )
+
+
+def config_differences(a, b, prefix: str = "") -> Iterator[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in a or key not in b:
+                yield name
+            else:
+                yield from config_differences(a[key], b[key], name)
+    elif a != b:
+        yield prefix or "(config)"
+
+
+def config_value(tree, dotted: str):
+    for part in dotted.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return "(absent)"
+        tree = tree[part]
+    return tree
+
+
+def draw_factors(config: SweepConfig, k: int) -> dict[str, float]:
+    """The factors of sample k, as the simulator factory draws them."""
+    return config.uncertainty.sample(RandomGenerator(sample_seed(config.seed, k)))

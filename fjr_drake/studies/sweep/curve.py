@@ -1,0 +1,68 @@
+"""The robustness curve: one sweep per (controller, level), uniform +-level on every factor."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
+from fjr_drake.studies.sweep.config import SweepConfig
+from fjr_drake.studies.sweep.driver import SweepSummary, dask_client, run_sweep
+
+__all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
+
+#: The controllers of the curve.
+CURVE_CONTROLLERS = ("proposed", "baseline")
+
+
+def curve_db(out: str | Path, controller: str, level: float) -> Path:
+    """The DB of one point of the robustness curve."""
+    return Path(out) / f"{controller}_level{level:g}.db"
+
+
+def parse_levels(text: str) -> list[float]:
+    """`0.1,0.2,0.3` -> [0.1, 0.2, 0.3]; each a valid +-level."""
+    try:
+        levels = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--levels must be comma-separated numbers, got {text!r}") from None
+    if not levels:
+        raise ValueError("--levels is empty")
+    for level in levels:
+        uniform_factor(level)  # raises for a level outside [0, 1)
+    return sorted(set(levels))
+
+
+def run_curve(
+    out: str | Path,
+    levels: list[float],
+    samples: int,
+    seed: int = 0,
+    controllers=CURVE_CONTROLLERS,
+    scenario: Scenario | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> list[SweepSummary]:
+    """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
+
+    Each point is an ordinary, resumable sweep DB under `out` (`curve_db`).
+    """
+    scenario = Scenario() if scenario is None else scenario
+    configs = [
+        (
+            curve_db(out, ctrl, level),
+            SweepConfig(seed, ctrl, scenario, Uncertainty.uniform(level)),
+        )
+        for ctrl in controllers
+        for level in levels
+    ]
+    summaries = []
+    if workers == 0 and not scheduler:
+        for db, config in configs:
+            summaries.append(run_sweep(db, samples, config, workers=0, progress=progress))
+        return summaries
+    with dask_client(workers, scheduler) as client:
+        for db, config in configs:
+            summaries.append(run_sweep(db, samples, config, client=client, progress=progress))
+    return summaries

@@ -1,0 +1,163 @@
+"""The unit of work of a sweep: samples run through Drake, one JSON-able row each.
+
+Each sample runs through Drake's `RandomSimulation` with
+`RandomGenerator(seed_k)`. The plant's randomness lives in the simulator
+factory that `RandomSimulation` calls with that generator: the factory
+draws the factors (`Uncertainty.sample`) and builds the closed loop with
+`sim.simulate.make_simulator(..., params=...)`. Every other initial value is a
+system default, so the `SetRandomContext` that follows leaves it unchanged.
+(`MonteCarloSimulation` is not used: it feeds one generator through all
+its samples, so sample k would depend on samples 0..k-1 and a worker could
+not start a chunk at k.)
+
+The output callback reads the loggers from the context at the final time (or
+where the divergence monitor stopped the run) and evaluates the metrics with
+`analysis.evaluate`. A run that diverges, or raises, is a row with status
+'failed' and the reason; the sweep goes on. `run_chunk(config_json,
+sample_ids) -> rows` is the Dask task, a plain function of text and ints.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from pydrake.common import RandomGenerator
+from pydrake.systems.analysis import RandomSimulation
+
+from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.output.jsonio import jsonable
+from fjr_drake.scenario.scenario import PlantSpec
+from fjr_drake.sim.batched import simulate_batch
+from fjr_drake.sim.diagram import load_gain
+from fjr_drake.sim.results import failure_text
+from fjr_drake.sim.simulate import collect, make_simulator
+from fjr_drake.studies.sweep.config import (
+    STATUS_FAILED,
+    STATUS_OK,
+    STORED_METRICS,
+    SweepConfig,
+    draw_factors,
+    sample_seed,
+)
+
+__all__ = ["block_of", "failed_row", "run_blocks", "run_chunk", "run_sample", "sample_row"]
+
+
+def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict:
+    """The stored row of sample k."""
+    plant = PlantSpec(**factors).params().to_dict() if factors else {}
+    return {
+        "sample_id": int(k),
+        "seed": int(seed),
+        "controller": config.controller,
+        "status": status,
+        "error": error,
+        "params": {"factors": factors, "plant": plant},
+        "metrics": {name: metrics.get(name, math.nan) for name in STORED_METRICS},
+        "wall_s": float(wall_s),
+    }
+
+
+def run_sample(config: SweepConfig, k: int, gain=None) -> dict:
+    """Sample k through `RandomSimulation`; never raises for a failing run."""
+    seed = sample_seed(config.seed, k)
+    box: dict = {}
+
+    def make_simulator_k(generator: RandomGenerator):
+        factors = config.uncertainty.sample(generator)
+        scenario = config.sample_scenario(k, factors)
+        run = make_simulator(scenario, gain=gain, params=scenario.plant.params())
+        box.update(factors=factors, run=run)
+        run.start()  # the divergence monitor's wall-clock budget
+        return run.simulator
+
+    def output(system, context) -> float:
+        # The run of this sample only (captured by the factory): safe in parallel.
+        box["evaluation"] = evaluate(collect(box["run"], context))
+        return float(box["evaluation"]["rms_error"])
+
+    start = time.perf_counter()
+    try:
+        RandomSimulation(make_simulator_k, output, config.scenario.t_end, RandomGenerator(seed))
+        ev = box["evaluation"]
+        status = STATUS_OK if ev["ok"] else STATUS_FAILED
+        error, metrics = ev["error"], ev
+    except Exception as exc:  # a crashing sample is a result, not the end of the sweep
+        status, error, metrics = STATUS_FAILED, failure_text(exc), {}
+    factors = box.get("factors")
+    if factors is None:
+        try:
+            factors = draw_factors(config, k)
+        except Exception:
+            factors = {}
+    return sample_row(config, k, seed, factors, status, error, metrics, time.perf_counter() - start)
+
+
+def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
+    """Run the samples `sample_ids` of the sweep `config_json`; one JSON-able row each.
+
+    The Dask task. A faster engine may replace its inside: the contract is
+    only "same config and ids in, the same rows out".
+    """
+    config = SweepConfig.from_json(config_json)
+    gain = load_gain(config.scenario) if config.controller != "baseline" else None
+    if config.engine == "batched":
+        return [jsonable(row) for row in run_blocks(config, sample_ids, gain)]
+    return [jsonable(run_sample(config, k, gain)) for k in sample_ids]
+
+
+def block_of(config: SweepConfig, k: int) -> int:
+    """The batched block that holds sample k."""
+    return k // config.block
+
+
+def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dict]:
+    """The batched engine: each block of `config.block` samples in one fused simulation.
+
+    The factors are drawn exactly as the per-sample path draws them (the same
+    generator, the same order), so the parameters are identical; the metrics
+    agree with the per-sample path within the integration tolerance (the step
+    sizes are shared within a block). If a block's simulation fails (one
+    sample diverges and stops it), each of its samples is re-run on its own in
+    the fused engine, so that one bad plant does not fail its neighbours.
+    """
+    wanted = set(sample_ids)
+    rows = []
+    for b in sorted({block_of(config, k) for k in sample_ids}):
+        ids = list(range(b * config.block, (b + 1) * config.block))
+        factors = [draw_factors(config, k) for k in ids]
+        scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
+        params = [sc.plant.params() for sc in scenarios]
+        start = time.perf_counter()
+        batch = simulate_batch(config.scenario, params, gain=gain)
+        per_sample = (time.perf_counter() - start) / len(ids)
+        for i, k in enumerate(ids):
+            if k not in wanted:
+                continue
+            if batch.ok:
+                result, wall = batch.result(i), per_sample
+            else:
+                t0 = time.perf_counter()
+                result = simulate_batch(scenarios[i], [params[i]], gain=gain).result(0)
+                wall = time.perf_counter() - t0
+            result.scenario = scenarios[i]
+            try:
+                ev = evaluate(result)
+                status = STATUS_OK if ev["ok"] else STATUS_FAILED
+                error, metrics = ev["error"], ev
+            except Exception as exc:
+                status, error, metrics = STATUS_FAILED, failure_text(exc), {}
+            seed = sample_seed(config.seed, k)
+            rows.append(sample_row(config, k, seed, factors[i], status, error, metrics, wall))
+    return rows
+
+
+def failed_row(config: SweepConfig, k: int, error: str) -> dict:
+    """The row of a sample whose task could not complete (e.g. it killed its worker)."""
+    try:
+        factors = draw_factors(config, k)
+    except Exception:
+        factors = {}
+    seed = sample_seed(config.seed, k)
+    return jsonable(sample_row(config, k, seed, factors, STATUS_FAILED, error, {}, 0.0))

@@ -1,0 +1,104 @@
+"""The flexible-joint arm as a Drake LeafSystem (a thin wrapper over `dynamics`).
+
+Ports:
+  input  "tau"          motor torques (2), N m
+  input  "disturbance"  link-side external torques (2), N m; optional, zero if unconnected
+  output "state"        x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2]
+
+The default state is at rest at the static equilibrium of the link pose `q0`
+(default 0, the paper's start).
+
+The physical parameters live in the Context as a numeric parameter (in
+`PARAM_FIELDS` order), so a Monte Carlo sweep can change them without
+rebuilding the diagram. The system supports scalar conversion to AutoDiffXd
+and symbolic Expression.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.containers import namedview
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from fjr_drake.codegen.functions import plant_function
+from fjr_drake.model import dynamics
+from fjr_drake.model.params import ArmParams, ParamsView
+
+__all__ = ["STATE_FIELDS", "ArmState", "FlexibleJointArm", "FlexibleJointArm_"]
+
+STATE_FIELDS = ("q1", "q2", "theta1", "theta2", "dq1", "dq2", "dtheta1", "dtheta2")
+ArmState = namedview("ArmState", STATE_FIELDS)
+
+
+@TemplateSystem.define("FlexibleJointArm_")
+def FlexibleJointArm_(T):
+    class Impl(LeafSystem_[T]):
+        """Equations (13)-(14) of the paper."""
+
+        def _construct(
+            self, params: ArmParams | None = None, q0=None, compiled=False, converter=None
+        ):
+            LeafSystem_[T].__init__(self, converter)
+            # The compiled C version of the same equations (float only; codegen.functions).
+            self._compiled = None
+            if compiled and T is float:
+                self._compiled = plant_function()
+                self._buffer = np.zeros(self._compiled.n_in)
+            self.params = ArmParams() if params is None else params
+            self.q0 = np.zeros(2) if q0 is None else np.asarray(q0, dtype=float)
+            if not isinstance(self.params, ArmParams):
+                raise TypeError(f"params must be an ArmParams, got {type(self.params).__name__}")
+            self._param_index = self.DeclareNumericParameter(
+                BasicVector_[T](np.array(self.params.to_vector()))
+            )
+            # Default state: at rest at the static equilibrium of q0 (the paper's start: 0).
+            self._state_index = self.DeclareContinuousState(
+                BasicVector_[T](dynamics.static_equilibrium(self.q0, self.params)), 4, 4, 0
+            )
+            self.tau_port = self.DeclareVectorInputPort("tau", 2)
+            self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
+            self.state_port = self.DeclareVectorOutputPort(
+                "state", 8, self._calc_state, prerequisites_of_calc={self.all_state_ticket()}
+            )
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.params, other.q0, converter=converter)
+
+        def params_view(self, context):
+            """The parameters held in `context`, as attributes (scalar type T)."""
+            return ParamsView(context.get_numeric_parameter(self._param_index).CopyToVector())
+
+        def set_params(self, context, params: ArmParams) -> None:
+            """Write `params` into `context` (no rebuild needed)."""
+            context.get_mutable_numeric_parameter(self._param_index).SetFromVector(
+                np.array(params.to_vector())
+            )
+
+        def set_state(self, context, x) -> None:
+            context.SetContinuousState(np.asarray(x))
+
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            x = context.get_continuous_state_vector().CopyToVector()
+            tau = self.tau_port.Eval(context)
+            if self.disturbance_port.HasValue(context):
+                tau_ext = self.disturbance_port.Eval(context)
+            else:
+                tau_ext = None
+            if self._compiled is not None:
+                buf = self._buffer
+                buf[0:8], buf[8:10] = x, tau
+                buf[10:12] = 0.0 if tau_ext is None else tau_ext
+                buf[12:] = context.get_numeric_parameter(self._param_index).get_value()
+                derivatives.get_mutable_vector().SetFromVector(self._compiled(buf))
+                return
+            xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext)
+            derivatives.get_mutable_vector().SetFromVector(xdot)
+
+        def _calc_state(self, context, output):
+            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
+
+    return Impl
+
+
+FlexibleJointArm = FlexibleJointArm_[None]

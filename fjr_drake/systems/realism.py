@@ -1,0 +1,77 @@
+"""The realism models as Drake systems: sample and hold, encoder, seeded sensor noise.
+
+Thin wrappers over the pure functions of `fjr_drake.scenario.realism`, which
+also documents the timing and the noise model.
+"""
+
+from __future__ import annotations
+
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from fjr_drake.model.dynamics import N_STATE
+from fjr_drake.scenario.realism import noise_table, quantize_angles, sample_index
+
+__all__ = ["EncoderQuantizer", "SampleAndHold", "SensorNoise"]
+
+
+class SampleAndHold(LeafSystem):
+    """Zero-order hold: samples "u" every `period` s (from t = 0) and outputs it, "y".
+
+    Drake's `ZeroOrderHold` with one difference: an initialization event
+    latches the input at the start, so that the held value (and the "tau"
+    log) is the controller's output at t = 0 from the first instant, rather
+    than zero until the first periodic update. It is an event of the system,
+    so it also holds after `SetRandomContext`.
+    """
+
+    def __init__(self, period: float, size: int):
+        super().__init__()
+        if not period > 0.0:
+            raise ValueError(f"SampleAndHold period must be > 0, got {period!r}")
+        self.period = float(period)
+        self.input_port = self.DeclareVectorInputPort("u", size)
+        state = self.DeclareDiscreteState(size)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._latch)
+        self.DeclareInitializationDiscreteUpdateEvent(self._latch)
+        self.output_port = self.DeclareStateOutputPort("y", state)
+
+    def _latch(self, context, discrete_state):
+        discrete_state.get_mutable_vector().SetFromVector(self.input_port.Eval(context))
+
+
+class EncoderQuantizer(LeafSystem):
+    """Rounds the four angles of the 8-vector "x" to multiples of `resolution` (rad): "y"."""
+
+    def __init__(self, resolution: float):
+        super().__init__()
+        self.resolution = float(resolution)
+        self.input_port = self.DeclareVectorInputPort("x", N_STATE)
+        self.output_port = self.DeclareVectorOutputPort("y", N_STATE, self._calc)
+
+    def _calc(self, context, output):
+        output.SetFromVector(quantize_angles(self.input_port.Eval(context), self.resolution))
+
+
+class SensorNoise(LeafSystem):
+    """Seeded Gaussian measurement noise on the 8 states, one sample per `period`, held.
+
+    Output "noise" at time t is row `sample_index(t, period)` of
+    `noise_table(seed, ...)`, a function of the time alone (no state: nothing
+    for a context to re-randomise). The table covers [0, t_end].
+    """
+
+    def __init__(self, std, period: float, t_end: float, seed: int):
+        super().__init__()
+        self.period = float(period)
+        n = sample_index(t_end, self.period) + 2
+        self._table = noise_table(seed, n, std)
+        self.output_port = self.DeclareVectorOutputPort(
+            "noise",
+            BasicVector(N_STATE),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+    def _calc(self, context, output):
+        k = min(sample_index(context.get_time(), self.period), len(self._table) - 1)
+        output.SetFromVector(self._table[k])

@@ -1,0 +1,70 @@
+"""The engines agree: modular Python, compiled, fused and batched, against a tight RK5 reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fjr_drake.laws.backstepping import BacksteppingConstants
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import PlantSpec, Scenario
+from fjr_drake.sim.batched import simulate_batch
+from fjr_drake.sim.simulate import simulate
+
+NOMINAL = ArmParams()
+
+
+@pytest.fixture(scope="module")
+def tight_reference(gain):
+    """The reference run at tight tolerance: RK5 at accuracy 1e-10."""
+    sc = Scenario(engine="compiled")
+    sc.simulator.integration_scheme = "runge_kutta5"
+    sc.simulator.accuracy = 1e-10
+    return simulate(sc, gain=gain)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "fused"])
+def test_fast_paths_track_the_tight_reference(tight_reference, gain, engine):
+    """Issue 6: every fast path's tracking error stays within 1e-5 rad of the reference."""
+    run = simulate(Scenario(engine=engine), gain=gain)
+    ref = tight_reference
+    assert run.ok and run.t.shape == ref.t.shape
+    deviation = np.max(np.abs((run.q - run.q_desired) - (ref.q - ref.q_desired)))
+    assert deviation < 1e-5, deviation
+
+
+def test_python_and_compiled_engines_agree(gain):
+    a = simulate(Scenario(t_end=0.6, engine="python"), gain=gain)
+    b = simulate(Scenario(t_end=0.6, engine="compiled"), gain=gain)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.tau, b.tau, rtol=1e-9, atol=1e-8)
+
+
+@pytest.mark.parametrize("controller", ["proposed", "baseline"])
+def test_batch_equals_individual_runs(gain, controller):
+    specs = [PlantSpec(mass=0.85), PlantSpec(stiffness=1.15), PlantSpec(mass=1.1, damping=2.0)]
+    sc = Scenario(controller=controller, t_end=2.5)
+    batch = simulate_batch(sc, [s.params() for s in specs], gain=gain)
+    assert batch.ok and batch.x.shape == (3, 8, batch.t.size)
+    for k, spec in enumerate(specs):
+        single = simulate(Scenario(controller=controller, t_end=2.5, plant=spec), gain=gain)
+        # one step sequence for the batch vs one per run: integration error only
+        assert np.max(np.abs(batch.result(k).x[0:2] - single.x[0:2])) < 1e-5
+        assert batch.result(k).params == spec.params()
+
+
+def test_a_diverging_batch_is_reported():
+    sc = Scenario(
+        t_end=0.5,
+        controller="paper_robust",
+        backstepping=BacksteppingConstants.paper_robust_defaults(),
+    )
+    out = simulate_batch(sc, [NOMINAL])
+    assert not out.ok and "diverged" in out.error
+
+
+def test_fused_engine_refuses_realism():
+    sc = Scenario(t_end=0.2)
+    sc.realism.torque_limit = [50.0, 50.0]
+    with pytest.raises(ValueError, match="realism"):
+        simulate_batch(sc, [NOMINAL])

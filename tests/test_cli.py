@@ -1,0 +1,81 @@
+"""The `fjr` command line."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fjr_drake import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_fjr_run_cli(tmp_path, run_python):
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\ncontroller: baseline\nt_end: 0.2\n")
+    run_python("-m", "fjr_drake.cli", "run", "--scenario", scenario, "--out", tmp_path / "o")
+    rows = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert rows[0]["label"] == "baseline_short"
+    assert (tmp_path / "o" / "runs" / "baseline_short.npz").exists()
+
+
+def test_fjr_run_rejects_unknown_keys(tmp_path, run_python):
+    scenario = tmp_path / "bad.yaml"
+    scenario.write_text("t_end: 0.2\nbackstepping:\n  alpah1: 3.0\n")
+    proc = run_python(
+        "-m", "fjr_drake.cli", "run", "--scenario", scenario, "--out", tmp_path, check=False
+    )
+    assert proc.returncode == 2
+    assert "alpah1" in proc.stderr
+
+
+def _fjr_command() -> list[str]:
+    exe = shutil.which("fjr")
+    return [exe] if exe else [sys.executable, "-m", "fjr_drake.cli"]
+
+
+def test_fjr_lmi_command_writes_the_design(tmp_path):
+    out = tmp_path / "tmp" / "design.json"
+    start = time.perf_counter()
+    run = subprocess.run(
+        [*_fjr_command(), "lmi", "--out", str(out)], capture_output=True, text=True, check=False
+    )
+    elapsed = time.perf_counter() - start
+    assert run.returncode == 0, run.stderr
+    assert elapsed < 5.0
+    data = json.loads(out.read_text())
+    for key in (
+        "P",
+        "Q",
+        "gamma",
+        "H",
+        "D",
+        "bounds",
+        "vertices",
+        "solver",
+        "status",
+        "certificate",
+    ):
+        assert key in data
+    assert set(data["bounds"]) == {"q2", "dq_max"}
+    assert data["status"] == "solved"
+    for word in ("gamma", "gain", "solver", "certificate"):
+        assert word in run.stdout
+
+
+def test_cli_lmi_with_scenario_and_gamma(tmp_path, capsys):
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("design:\n  dq_max: [6, 6]\n  solver: csdp\n")
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--scenario", str(scenario), "--gamma", "3", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["gamma"] == 3.0 and data["solver"] == "csdp"
+    assert data["bounds"]["dq_max"] == [6.0, 6.0]
+    assert cli.main(["lmi", "--gamma", "0.5", "--out", str(tmp_path / "x.json")]) == 1
+    assert "InfeasibleDesign" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
+    assert cli.main(["lmi", "--scenario", str(tmp_path / "missing.yaml"), "--out", str(out)]) == 2
