@@ -28,6 +28,12 @@ def _add_lmi(sub) -> None:
         default="drake",
         help="formulate the SDPs in Drake's MathematicalProgram (default) or in cvxpy",
     )
+    p.add_argument(
+        "--no-compare",
+        action="store_true",
+        help="skip the side-by-side design on the sector polytopes (same solver; a few "
+        "seconds with clarabel, minutes with csdp)",
+    )
     p.add_argument("--out", required=True, help="path of the JSON file to write")
     p.set_defaults(func=_cmd_lmi)
 
@@ -53,10 +59,37 @@ def _cmd_lmi(args) -> int:
     except DesignError as exc:
         print(f"fjr lmi: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    out = design.save(args.out)
+    record = design.to_dict()
     print(design.summary())
+    if not args.no_compare:
+        from fjr_drake.design.sdp import compare_polytopes
+
+        rows = compare_polytopes(spec, backend=args.backend)
+        record["polytope_comparison"] = rows
+        print(polytope_table(rows))
+    out = design.save(
+        args.out, extra={k: v for k, v in record.items() if k == "polytope_comparison"}
+    )
     print(f"wrote {out} ({time.perf_counter() - start:.2f} s)")
     return 0
+
+
+def polytope_table(rows: list[dict]) -> str:
+    """The design on each vertex set (`design.sdp.compare_polytopes`) as a text table."""
+    lines = [
+        "  vertex set           vertices  gamma_min  lambda_min(Q)  gain (q2=0)  gain max"
+        "  worst (9) sampled  adversarial"
+    ]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"  {r['polytope']:20s} {r['vertices']:8d}  not solved: {r['error'][:60]}")
+            continue
+        lines.append(
+            f"  {r['polytope']:20s} {r['vertices']:8d}  {r['gamma_min']:9.4f}  "
+            f"{r['lambda_min_q']:13.4f}  {r['gain_norm']:11.5f}  {r['gain_norm_max']:8.5f}  "
+            f"{r['worst_sampled_eig']:17.4f}  {r['adversarial_eig']:11.4f}"
+        )
+    return "\n".join(lines)
 
 
 def _add_run(sub) -> None:
@@ -194,6 +227,59 @@ def _cmd_rates(args) -> int:
         print(
             f"  {controller:9s} slowest stable rate: {'none' if rate is None else f'{rate:g} Hz'};"
             f" meeting the targets: {'none' if met is None else f'{met:g} Hz'}"
+        )
+    return 0
+
+
+def _add_l2gain(sub) -> None:
+    from fjr_drake.studies.l2gain import CONTROLLERS
+
+    p = sub.add_parser(
+        "l2gain",
+        help="search for the closed loop's worst L2 ratio from w to z, and its linear norm",
+        description="Pulses, steps and sinusoids (0.1-300 Hz) on each joint at poses across "
+        "the workspace, pulses along two motions, and the linearised loop's worst direction: "
+        "the largest ratio found per controller, beside Drake's Linearize of the loop at rest "
+        "and its H-infinity norm. Writes OUT/l2gain.json, l2gain.md and two plots.",
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--controllers",
+        default=",".join(CONTROLLERS),
+        help="comma-separated controllers (default %(default)s)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--scenario", help="optional base scenario YAML (its constants and design)")
+    p.add_argument("--quick", action="store_true", help="a small grid (for a smoke test)")
+    p.set_defaults(func=_cmd_l2gain)
+
+
+def _cmd_l2gain(args) -> int:
+    import time
+
+    from fjr_drake.scenario.scenario import CONTROLLERS, load_scenario
+    from fjr_drake.studies.l2gain import run_l2gain
+
+    if args.workers < 1:
+        raise ValueError("--workers must be >= 1")
+    controllers = tuple(c for c in args.controllers.split(",") if c)
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if not controllers or unknown:
+        raise ValueError(f"--controllers must list some of {CONTROLLERS}, got {args.controllers!r}")
+    start = time.perf_counter()
+    base = load_scenario(args.scenario) if args.scenario else None
+    summary = run_l2gain(
+        args.out, base=base, controllers=controllers, workers=args.workers, quick=args.quick
+    )
+    print(
+        f"wrote {args.out}/l2gain.json, l2gain.md, two plots in {time.perf_counter() - start:.0f} s"
+    )
+    for c, r in summary["controllers"].items():
+        lw = r["linear_worst"]
+        lin = "unstable" if lw is None else f"{lw['hinf_norm']:.4g}"
+        print(
+            f"  {c:13s} worst ratio found {r['worst_ratio']:.4g} ({r['family']}); linear "
+            f"H-inf norm {lin}; gamma = {summary['gamma']:g}"
         )
     return 0
 
@@ -460,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_paper(sub)
     _add_rates(sub)
+    _add_l2gain(sub)
     _add_lmi(sub)
     _add_sweep(sub)
     _add_bench(sub)

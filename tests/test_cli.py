@@ -6,7 +6,6 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from fjr_drake import cli
@@ -39,15 +38,22 @@ def _fjr_command() -> list[str]:
 
 
 def test_fjr_lmi_command_writes_the_design(tmp_path):
+    """`fjr lmi` writes the certified design, prints the adversarial check, and compares
+    the box with the sector polytopes (timings belong to `fjr bench`, not here)."""
     out = tmp_path / "tmp" / "design.json"
-    start = time.perf_counter()
     run = subprocess.run(
         [*_fjr_command(), "lmi", "--out", str(out)], capture_output=True, text=True, check=False
     )
-    elapsed = time.perf_counter() - start
     assert run.returncode == 0, run.stderr
-    assert elapsed < 5.0
+    assert "adversarial check: worst of (9)" in run.stdout
+    assert "sectors (8 arcs)" in run.stdout
     data = json.loads(out.read_text())
+    assert [r["polytope"] for r in data["polytope_comparison"]] == [
+        "box",
+        "sectors (8 arcs)",
+        "sectors (16 arcs)",
+    ]
+    assert data["certificate"]["adversarial_eig"] < 0
     for key in (
         "P",
         "Q",
@@ -71,7 +77,8 @@ def test_cli_lmi_with_scenario_and_gamma(tmp_path, capsys):
     scenario = tmp_path / "s.yaml"
     scenario.write_text("design:\n  dq_max: [6, 6]\n  solver: csdp\n")
     out = tmp_path / "d.json"
-    assert cli.main(["lmi", "--scenario", str(scenario), "--gamma", "3", "--out", str(out)]) == 0
+    argv = ["lmi", "--scenario", str(scenario), "--gamma", "3", "--no-compare", "--out", str(out)]
+    assert cli.main(argv) == 0
     data = json.loads(out.read_text())
     assert data["gamma"] == 3.0 and data["solver"] == "csdp"
     assert data["bounds"]["dq_max"] == [6.0, 6.0]

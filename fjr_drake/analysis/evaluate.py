@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from fjr_drake.analysis.certified import certificate_fields
 from fjr_drake.analysis.l2gain import empirical_l2_gain, performance_signals
 from fjr_drake.analysis.metrics import METRIC_NAMES, compute_metrics
 from fjr_drake.analysis.targets import target_failures
 from fjr_drake.laws.backstepping import LAWS, HinfGain
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import PlantSpec
 from fjr_drake.sim.diagram import scenario_design
 from fjr_drake.sim.results import SimResult
 
@@ -39,10 +41,16 @@ def evaluate(result: SimResult) -> dict:
     else:  # a failed (diverged) run has no meaningful metrics; keep the row, mark it
         metrics = dict.fromkeys(METRIC_NAMES, float("nan"))
     row.update(metrics)
+    design = scenario_design(sc)
+    # Where the run went against the box the design is certified on (every controller:
+    # the states are the plant's; the certificate itself concerns the backstepping laws).
+    plant = sc.plant
+    row.update(
+        certificate_fields(result.x[1], result.x[4:6], plant.mass, plant.stiffness, design.spec)
+    )
     row["l2_gain"] = float("nan")
     row["gamma"] = float("nan")
     if sc.controller in LAWS and result.ok:
-        design = scenario_design(sc)
         w, z = performance_signals(
             result.t,
             result.x,
@@ -52,12 +60,10 @@ def evaluate(result: SimResult) -> dict:
             ArmParams(),
             HinfGain.from_design(design),
             sc.backstepping.lam,
-            design.H,
-            design.D,
         )
         row["l2_gain"] = empirical_l2_gain(result.t, w, z)
         row["gamma"] = float(design.gamma)
-        failures = target_failures(metrics, sc.name)
+        failures = target_failures(metrics, nominal=sc.plant == PlantSpec())
         row["targets_met"] = not failures
         row["target_failures"] = failures
     elif sc.controller in LAWS:

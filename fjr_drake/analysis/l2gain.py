@@ -8,7 +8,10 @@ Along a run, the link error obeys (16) with the true plant:
 (M, C, G, K true; hats nominal), the model-mismatch signal of (16) plus the
 external torque, which enters (13) with the opposite sign to w (B1 = -M^-1).
 In the nominal case w = -tau_ext. The performance output is z = H s + D u_r
-(8), with u_r the controller's own term (10). The empirical gain is
+(8), with u_r the term (10) of the design (`laws.backstepping.performance_output`).
+The ratio of one run is a lower bound of the closed loop's L2 gain from w to z,
+never the gain itself, and gamma bounds only the subsystem (16) with e1 = 0
+(docs/paper.md R8; `fjr l2gain` searches for the worst signal). It is
 
     sqrt(int ||z||^2 dt / int ||w||^2 dt)
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fjr_drake.laws.backstepping import performance_output
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 
@@ -26,9 +30,10 @@ __all__ = ["empirical_l2_gain", "performance_signals"]
 
 
 def performance_signals(
-    t, x, reference, disturbance, true: ArmParams, nominal: ArmParams, gain, lam, H, D
+    t, x, reference, disturbance, true: ArmParams, nominal: ArmParams, gain, lam
 ):
-    """(w, z) along a logged run, each (n, N). `reference` is (10, N)."""
+    """(w, z) along a logged run, each (n, N). `reference` is (10, N); `gain` carries the
+    design's P, H and D (`HinfGain.from_design`); z is `performance_output`."""
     q, _, dq, _ = dyn.split_state(x)
     q_d, dq_d, ddq_d = reference[0:2], reference[2:4], reference[4:6]
     lam = np.asarray(lam, float)
@@ -37,7 +42,6 @@ def performance_signals(
     dx1r = dq_d - lam[:, None] * e
     # ddx1r needs the link acceleration ddq only through ddq_d - Lambda de: no ddq.
     ddx1r = ddq_d - lam[:, None] * de
-    s = dq - dx1r
 
     def torque(p):
         M = dyn.mass_matrix(q, p)
@@ -46,9 +50,7 @@ def performance_signals(
 
     ratio = dyn.stiffness(true) / dyn.stiffness(nominal)
     w = torque(true) - dyn.ew(ratio, torque(nominal)) - np.asarray(disturbance)
-    y = dyn.matvec(dyn.inv2(dyn.mass_matrix(q, nominal)), dyn.matvec(gain.P, s))
-    u_r = -dyn.matvec(gain.dtd_inv, dyn.ew(dyn.stiffness(nominal), y))
-    z = np.asarray(H) @ s + np.asarray(D) @ u_r
+    z = performance_output(x, reference, nominal, gain, lam)
     return w, z
 
 

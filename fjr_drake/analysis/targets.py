@@ -32,17 +32,20 @@ PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.0
 PEAK_TORQUE_LIMIT = 300.0
 
 
-def targets_for(case: str) -> dict[str, float]:
-    """The targets of the case named `case` ("nominal": the nominal ones, else perturbed)."""
-    targets = dict(NOMINAL_TARGETS if case == "nominal" else PERTURBED_TARGETS)
+def targets_for(nominal: bool) -> dict[str, float]:
+    """The targets of a run on the nominal plant (`nominal`), or on a perturbed one.
+
+    Chosen by the plant, never by the run's name: a run named "nominal" on a heavier
+    arm is judged as perturbed, and any run on the nominal plant as nominal."""
+    targets = dict(NOMINAL_TARGETS if nominal else PERTURBED_TARGETS)
     targets["peak_torque"] = PEAK_TORQUE_LIMIT
     return targets
 
 
-def target_failures(metrics: dict, case: str) -> list[str]:
+def target_failures(metrics: dict, nominal: bool) -> list[str]:
     """The targets a run misses, as readable strings (empty: all met)."""
     failures = []
-    for key, bound in targets_for(case).items():
+    for key, bound in targets_for(nominal).items():
         value = metrics.get(key, float("nan"))
         if not (isinstance(value, int | float) and math.isfinite(value)):
             failures.append(f"{key} is not finite")

@@ -15,12 +15,11 @@ from fjr_drake.design.polytope import (
     hji_matrix,
     state_matrices,
     unique_values,
-    vertex_matrix,
 )
 from fjr_drake.design.spec import DesignSpec
 from fjr_drake.errors import VerificationError
 
-__all__ = ["Certificate", "hji_eigenvalues", "sample_states", "verify"]
+__all__ = ["Certificate", "adversarial_search", "hji_eigenvalues", "sample_states", "verify"]
 
 # Symmetry tolerance on the solver's Q, relative to ||Q||.
 _SYMMETRY_RTOL = 1e-12
@@ -42,6 +41,12 @@ class Certificate:
     q_min_eig: float
     p_min_eig: float
     p_max_eig: float
+    # The adversarial check (`adversarial_search`): the largest eigenvalue of (9) a
+    # local optimiser found over the box from `adversarial_starts` starting points,
+    # and where. None when it was not run (designs stored before it existed).
+    adversarial_eig: float | None = None
+    adversarial_state: dict[str, float] | None = None
+    adversarial_starts: int = 0
 
     @property
     def vertex_margin(self) -> float:
@@ -99,8 +104,78 @@ def hji_eigenvalues(P, gamma, spec: DesignSpec, states: Mapping[str, np.ndarray]
     M, C, K = state_matrices(
         states["q2"], states["dq"], spec.params, states["mass_factor"], states["stiffness_factor"]
     )
-    X = hji_matrix(P, gamma, M, C, K, spec.H_matrix, spec.D_matrix)
+    X = hji_matrix(
+        P,
+        gamma,
+        M,
+        C,
+        K,
+        spec.H_matrix,
+        spec.D_matrix,
+        states["mass_factor"],
+        states["stiffness_factor"],
+    )
     return np.linalg.eigvalsh(X)[:, -1]
+
+
+def _state_dict(x) -> dict[str, float]:
+    q2, dq1, dq2, f, k = (float(v) for v in x)
+    return {"q2": q2, "dq1": dq1, "dq2": dq2, "mass_factor": f, "stiffness_factor": k}
+
+
+def adversarial_search(
+    P, gamma: float, spec: DesignSpec, n_starts: int = 64, seed: int = 0, starts=None
+) -> tuple[float, dict[str, float]]:
+    """The largest eigenvalue of (9) a local optimiser finds over the box, and where.
+
+    Random sampling checks (9) where the samples fall; the largest eigenvalue is a
+    smooth function of the state (q2, dq1, dq2 and the uncertainty factors), so a
+    gradient method climbs to its local maxima. L-BFGS-B, bounded by the box,
+    starts from `n_starts` uniform random states (seeded) plus any `starts` given
+    (e.g. the worst sampled states). A maximum inside a small region that
+    the samples miss is found this way; the result is still a lower bound of the
+    true maximum (a local method), which is why both checks are kept.
+    """
+    from scipy.optimize import minimize
+
+    lo, hi = spec.q2_range
+    v = np.asarray(spec.dq_max, float)
+    box = np.array([(lo, hi), (-v[0], v[0]), (-v[1], v[1]), spec.mass_range, spec.stiffness_range])
+    width = box[:, 1] - box[:, 0]
+
+    def eigs(X: np.ndarray) -> np.ndarray:
+        states = {
+            "q2": X[:, 0],
+            "dq": X[:, 1:3],
+            "mass_factor": X[:, 3],
+            "stiffness_factor": X[:, 4],
+        }
+        return hji_eigenvalues(P, gamma, spec, states)
+
+    rng = np.random.default_rng(seed)
+    X0 = rng.uniform(box[:, 0], box[:, 1], (n_starts, 5))
+    if starts is not None and len(starts):
+        X0 = np.vstack([X0, np.asarray(starts, float).reshape(-1, 5)])
+    # L-BFGS-B from each start, bounded by the box; the value and its gradient (central
+    # differences) come from one vectorised evaluation of 11 states.
+    h = 1e-7 * np.maximum(width, 1e-12)
+    shifts = np.vstack([np.zeros(5), np.diag(h), -np.diag(h)])
+
+    def value_and_grad(x):
+        e = eigs(x + shifts)
+        grad = np.where(width > 0, (e[1:6] - e[6:11]) / (2 * h), 0.0)
+        return -e[0], -grad
+
+    best, best_x = -math.inf, X0[0]
+    for x0 in X0:
+        res = minimize(
+            value_and_grad, x0, jac=True, method="L-BFGS-B", bounds=[tuple(b) for b in box]
+        )
+        for x in (res.x, x0):
+            value = float(eigs(x[None, :])[0])
+            if value > best:
+                best, best_x = value, x
+    return best, _state_dict(best_x)
 
 
 def verify(
@@ -121,6 +196,9 @@ def verify(
     3. At n_samples random states of the polytope, and at its corners, the
        original inequality (9), with A, B1, B2 evaluated at that state (and
        the uncertainty factors, if any), has largest eigenvalue <= tol.
+    4. The adversarial check (`adversarial_search`, spec.adversarial_starts
+       starting points plus the 8 worst sampled states): the largest eigenvalue
+       of (9) a local optimiser finds in the box is <= tol.
     """
     n_samples = spec.n_samples if n_samples is None else int(n_samples)
     seed = spec.seed if seed is None else int(seed)
@@ -144,9 +222,7 @@ def verify(
         failures.append(f"P is not positive definite: eigenvalues of P {eig_p}")
     mu = 1.0 / gamma**2
     H, D = spec.H_matrix, spec.D_matrix
-    vertex_eigs = [
-        float(np.linalg.eigvalsh(vertex_matrix(Q, mu, v.M, v.C, v.K, H, D))[-1]) for v in vertices
-    ]
+    vertex_eigs = [float(np.linalg.eigvalsh(v.matrix(Q, mu, H, D))[-1]) for v in vertices]
     max_vertex = max(vertex_eigs)
     if max_vertex > tol:
         i = int(np.argmax(vertex_eigs))
@@ -171,6 +247,26 @@ def verify(
             f"inequality (9) violated at a sampled state {worst_state}: "
             f"largest eigenvalue {eigs[j]:.3g} > tol {tol:g}"
         )
+    adversarial, adversarial_state = None, None
+    if spec.adversarial_starts > 0 and np.all(np.isfinite(eigs)):
+        worst = np.argsort(eigs)[-8:]
+        starts = [
+            (
+                states["q2"][i],
+                *states["dq"][i],
+                states["mass_factor"][i],
+                states["stiffness_factor"][i],
+            )
+            for i in worst
+        ]
+        adversarial, adversarial_state = adversarial_search(
+            P, gamma, spec, spec.adversarial_starts, seed, starts
+        )
+        if adversarial > tol:
+            failures.append(
+                f"inequality (9) violated at {adversarial_state}, found by the adversarial "
+                f"check: largest eigenvalue {adversarial:.3g} > tol {tol:g}"
+            )
     if failures:
         raise VerificationError("design rejected: " + "; ".join(failures))
     return Certificate(
@@ -186,4 +282,7 @@ def verify(
         q_min_eig=float(eig_q[0]),
         p_min_eig=float(eig_p[0]),
         p_max_eig=float(eig_p[-1]),
+        adversarial_eig=adversarial,
+        adversarial_state=adversarial_state,
+        adversarial_starts=spec.adversarial_starts if adversarial is not None else 0,
     )

@@ -7,6 +7,7 @@ box (`build_vertices`). `vertex_matrix` is (18)/(19), `hji_matrix` is (9).
 
 from __future__ import annotations
 
+import itertools
 import math
 import types
 from collections.abc import Mapping, Sequence
@@ -29,7 +30,11 @@ __all__ = [
     "make_vertex",
     "mass_scaling_holds",
     "max_abs_sin",
+    "mismatch_factor",
     "parameter_box",
+    "sector_edges",
+    "sector_vertices",
+    "sin_range",
     "state_matrices",
     "unique_values",
     "vertex_matrix",
@@ -105,6 +110,12 @@ class Vertex:
             "K": self.K.tolist(),
         }
 
+    def matrix(self, Q, mu, H, D) -> np.ndarray:
+        """The matrix of (19) at this vertex (`vertex_matrix`), for Q and mu = 1/gamma^2."""
+        return vertex_matrix(
+            Q, mu, self.M, self.C, self.K, H, D, self.mass_factor, self.stiffness_factor
+        )
+
     @classmethod
     def from_dict(cls, data: Mapping) -> Vertex:
         arrays = {k: frozen_array(data[k]) for k in ("M", "C", "K")}
@@ -166,6 +177,7 @@ def build_vertices(spec: DesignSpec) -> list[Vertex]:
     The default (nominal model) has 8: cos q2, a = h dq1 and b = h dq2 at their
     extremes. A mass range adds a factor of 2; a degenerate interval (for
     example q2_range [0, 0], or dq_max 0) contributes one value instead of two.
+    With `spec.polytope == "sectors"` the vertices are those of `sector_vertices`.
 
     Why the corners suffice. The matrix of (19) is multi-affine in (f, c, a, b):
     M = f M0(c) is affine in c and in f separately, C = [[-b, -(a+b)], [a, 0]]
@@ -179,11 +191,17 @@ def build_vertices(spec: DesignSpec) -> list[Vertex]:
     the corners implies it on the whole box, hence at every state with q2 in
     the range and |dq_i| <= dq_max[i]. Checked numerically in tests/test_lmi.py.
 
-    Stiffness. K enters (19) only as -K (D^T D)^-1 K, which is -k^2 times a
-    positive semi-definite matrix when K = k K0; it is largest (the worst case)
-    at the smallest k, so every vertex uses stiffness_range[0], which covers
-    every k >= stiffness_range[0] (monotone, not affine, in k).
+    Uncertainty. With the true plant M = f M0, K = k K0 and the controller's u_r on
+    the nominal B2, K enters (19) only as rho K (D^T D)^-1 K = (f^2 - 2 f k) K0 (D^T
+    D)^-1 K0 (`mismatch_factor`). That term is affine in k with a negative
+    semi-definite coefficient, so the worst case is the smallest k and every
+    vertex uses stiffness_range[0]; and it is convex in f (f^2 times a positive
+    semi-definite matrix), so for fixed (c, a, b) the matrix at any f between two
+    vertices is below the convex combination of their values: the two ends of
+    the mass range still suffice.
     """
+    if spec.polytope == "sectors":
+        return sector_vertices(spec)
     box = parameter_box(spec)
     k_min = spec.stiffness_range[0]
     vertices = []
@@ -195,34 +213,105 @@ def build_vertices(spec: DesignSpec) -> list[Vertex]:
     return vertices
 
 
+def sin_range(q2_range: Sequence[float]) -> tuple[float, float]:
+    """[min, max] of sin q2 over the q2 interval (sin q = cos(q - pi/2))."""
+    lo, hi = q2_range
+    return cos_range((lo - math.pi / 2, hi - math.pi / 2))
+
+
+def sector_edges(spec: DesignSpec) -> np.ndarray:
+    """The q2 values that cut the range into `spec.sectors` equal arcs."""
+    lo, hi = spec.q2_range
+    return np.linspace(lo, hi, spec.sectors + 1)
+
+
+def sector_vertices(spec: DesignSpec) -> list[Vertex]:
+    """The vertices of the "sectors" polytope: a box per arc of q2, crossed with the speeds.
+
+    The box of `parameter_box` treats cos q2 and sin q2 as independent, so its
+    corners pair cos q2 = +-1 with the largest |h dq1|, where sin q2 = 0: states
+    that do not exist. Here the q2 range is cut into arcs; on each arc,
+    (cos q2, sin q2) lies in the box [min cos, max cos] x [min sin, max sin] of
+    that arc, which hugs the unit circle more closely the shorter the arc.
+
+    Why the corners of each arc's box suffice. With a = kappa s dq1 and
+    b = kappa s dq2 (s = sin q2, kappa = f m2 l1 lc2), the matrix of (19) is
+    multi-affine in (c, s, dq1, dq2): M is affine in c, C is linear in
+    s dq1 and s dq2, and (19) holds products C Q M, i.e. monomials c s dq_i of
+    degree one in each variable (the argument of `build_vertices`, with s and
+    dq_i as separate coordinates). So (19) at the 16 corners (c, s, +-dq1max,
+    +-dq2max) of an arc's box holds on the whole box, and the union of the arcs
+    covers every state with q2 in the range and |dq_i| <= dq_max[i]. (A polygon
+    around the circle would not do: on its edges c and s vary together, and the
+    c s terms make (19) quadratic along them, so its vertices do not bound it.)
+    The mass and stiffness factors are handled as in `build_vertices`.
+    """
+    edges = sector_edges(spec)
+    k_min = spec.stiffness_range[0]
+    vertices = []
+    for f in unique_values(spec.mass_range):
+        kappa = inertia_terms(spec.params)[1] * f
+        for a0, a1 in itertools.pairwise(edges):
+            for c in unique_values(cos_range((a0, a1))):
+                for s in unique_values(sin_range((a0, a1))):
+                    for v1 in unique_values((-spec.dq_max[0], spec.dq_max[0])):
+                        for v2 in unique_values((-spec.dq_max[1], spec.dq_max[1])):
+                            a, b = kappa * s * v1, kappa * s * v2
+                            vertices.append(make_vertex(spec.params, c, a, b, f, k_min))
+    return vertices
+
+
 # --------------------------------------------------------------------------
 # The matrices of (19) and (9)
 # --------------------------------------------------------------------------
 
 
-def vertex_matrix(Q, mu, M, C, K, H, D) -> np.ndarray:
+def mismatch_factor(mass_factor: float = 1.0, stiffness_factor: float = 1.0) -> float:
+    """rho = r^2 - 2 r, r = f / k: the weight of the K (D^T D)^-1 K term of (19) when the
+    true plant has M = f M_n and K = k K_n but u_r (10) uses the nominal B2.
+
+    With B2 = M^-1 K and B2_n = M_n^-1 K_n = r B2, (9) for u_r = -(D^T D)^-1 B2_n^T P s
+    and z = H s + D u_r reads
+        P A + A^T P + P B1 B1^T P / gamma^2 + H^T H
+            + P (B2_n R^-1 B2_n^T - B2 R^-1 B2_n^T - B2_n R^-1 B2^T) P <= 0,
+    and the last term is rho P B2 R^-1 B2^T P (R = D^T D). Multiplied by M Q on both
+    sides it is rho K R^-1 K in (19). The nominal plant has rho = -1: (9) and (19) as
+    in the paper. The design can certify gamma only where rho < 0, i.e. f < 2 k.
+    """
+    r = mass_factor / stiffness_factor
+    return r * r - 2.0 * r
+
+
+def vertex_matrix(
+    Q, mu, M, C, K, H, D, mass_factor: float = 1.0, stiffness_factor: float = 1.0
+) -> np.ndarray:
     """The block matrix of (18)/(19) at one vertex; (19) asks for it to be <= 0.
 
         [[W, M Q H^T], [H Q M^T, -I]],
-        W = -C Q M^T - M Q C^T - K (D^T D)^-1 K^T + mu I,   mu = 1/gamma^2.
+        W = -C Q M^T - M Q C^T + rho K (D^T D)^-1 K^T + mu I,   mu = 1/gamma^2,
 
-    Affine in (Q, mu). Works for floats and for numpy object arrays of Drake
-    symbolic variables (Q, mu), which is how the Drake program is built.
+    with M, C, K the true plant's at the vertex and rho = `mismatch_factor` (-1 for
+    the nominal plant, the paper's (19)). Affine in (Q, mu). Works for floats and
+    for numpy object arrays of Drake symbolic variables (Q, mu), which is how the
+    Drake program is built.
     """
     M, C, K, H, D = (np.asarray(x, dtype=float) for x in (M, C, K, H, D))
     n, p = M.shape[0], H.shape[0]
     k_r_k = K @ np.linalg.solve(D.T @ D, K.T)
+    rho = mismatch_factor(mass_factor, stiffness_factor)
     cross = -C @ Q @ M.T
-    W = cross + cross.T - k_r_k + mu * np.eye(n)
+    W = cross + cross.T + rho * k_r_k + mu * np.eye(n)
     MQH = M @ Q @ H.T
     return np.block([[W, MQH], [MQH.T, -np.eye(p)]])
 
 
-def hji_matrix(P, gamma, M, C, K, H, D) -> np.ndarray:
+def hji_matrix(P, gamma, M, C, K, H, D, mass_factor=1.0, stiffness_factor=1.0) -> np.ndarray:
     """The left side of (9), with A = -M^-1 C, B1 = -M^-1, B2 = M^-1 K.
 
-    M, C, K may be stacks (..., 2, 2) of states; the result is a stack of
-    symmetric 2 x 2 matrices, which (9) asks to be <= 0.
+    M, C, K may be stacks (..., 2, 2) of states, the factors scalars or (...,)
+    arrays; the result is a stack of symmetric 2 x 2 matrices, which (9) asks to be
+    <= 0. M, C, K are the true plant's; the controller's u_r uses the nominal B2
+    (`mismatch_factor`), so the last term is weighted by rho (-1 when nominal).
     """
     P, M, C, K, H, D = (np.asarray(x, dtype=float) for x in (P, M, C, K, H, D))
     m_inv = np.linalg.inv(M)
@@ -233,12 +322,14 @@ def hji_matrix(P, gamma, M, C, K, H, D) -> np.ndarray:
     PB1 = P @ B1
     PB2 = P @ B2
     r_inv = np.linalg.inv(D.T @ D)
+    rho = np.asarray(mismatch_factor(np.asarray(mass_factor, float), stiffness_factor))
+    rho = rho[..., None, None] if rho.ndim else rho
     out = (
         PA
         + np.swapaxes(PA, -1, -2)
         + (PB1 @ np.swapaxes(PB1, -1, -2)) / gamma**2
         + H.T @ H
-        - PB2 @ r_inv @ np.swapaxes(PB2, -1, -2)
+        + rho * (PB2 @ r_inv @ np.swapaxes(PB2, -1, -2))
     )
     return 0.5 * (out + np.swapaxes(out, -1, -2))
 
@@ -307,13 +398,18 @@ def gain_bound_matrix(Q, cos_q2: float, spec: DesignSpec) -> np.ndarray:
 
 
 def weight_gamma_bound(spec: DesignSpec) -> float:
-    """1 / sqrt(lambda_min(K (D^T D)^-1 K) - margin) at the smallest stiffness.
+    """1 / sqrt(-rho lambda_min(K (D^T D)^-1 K) - margin) at the smallest stiffness.
 
     The box contains dq = 0 (a = b = 0), where (19) reduces to
-    mu I - K (D^T D)^-1 K + M Q H^T H Q M <= -margin I; so any feasible gamma
-    is above this bound, whatever Q and the speed bounds.
+    mu I + rho K (D^T D)^-1 K + M Q H^T H Q M <= -margin I; so any feasible gamma
+    is above this bound, whatever Q and the speed bounds. rho = -1 for the nominal
+    model; under a mass or stiffness range it is `mismatch_factor`, worst at the end
+    of the mass range with the largest rho (inf if rho >= 0 there).
     """
-    K = spec.stiffness_range[0] * np.asarray(stiffness_matrix(spec.params), dtype=float)
+    k_min = spec.stiffness_range[0]
+    K = k_min * np.asarray(stiffness_matrix(spec.params), dtype=float)
     D = spec.D_matrix
-    lam = float(np.linalg.eigvalsh(K @ np.linalg.solve(D.T @ D, K.T))[0]) - spec.lmi_margin
+    rho = max(mismatch_factor(f, k_min) for f in spec.mass_range)
+    k_r_k = float(np.linalg.eigvalsh(K @ np.linalg.solve(D.T @ D, K.T))[0])
+    lam = -rho * k_r_k - spec.lmi_margin
     return math.inf if lam <= 0 else 1.0 / math.sqrt(lam)

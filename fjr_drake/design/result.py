@@ -17,7 +17,6 @@ from fjr_drake.design.polytope import (
     build_vertices,
     controller_gain,
     frozen_array,
-    vertex_matrix,
 )
 from fjr_drake.design.spec import DEFAULT_DESIGN_PATH, FORMAT, DesignSpec, design_spec_from_dict
 from fjr_drake.errors import VerificationError
@@ -96,8 +95,8 @@ class LmiDesign:
             "spec": self.spec.to_dict(),
         }
 
-    def to_json(self) -> str:
-        text = json.dumps(self.to_dict(), indent=2, allow_nan=False)
+    def to_json(self, extra: Mapping | None = None) -> str:
+        text = json.dumps({**self.to_dict(), **(extra or {})}, indent=2, allow_nan=False)
         # One line per row of numbers: matrices stay readable in the file.
         return _INNER_LIST.sub(lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
@@ -130,10 +129,12 @@ class LmiDesign:
     def from_json(cls, text: str) -> LmiDesign:
         return cls.from_dict(json.loads(text))
 
-    def save(self, path: str | Path) -> Path:
+    def save(self, path: str | Path, extra: Mapping | None = None) -> Path:
+        """Write the design's JSON; `extra` keys (information, e.g. a comparison) are added
+        to the file and ignored when it is loaded."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.to_json())
+        path.write_text(self.to_json(extra))
         return path
 
     @classmethod
@@ -149,7 +150,8 @@ class LmiDesign:
         ratio = self.gamma / self.gamma_min
         return "\n".join(
             [
-                f"H-infinity design, vertex LMIs (19): {len(self.vertices)} vertices, "
+                f"H-infinity design, vertex LMIs (19): {len(self.vertices)} vertices "
+                f"({self.spec.polytope}), "
                 f"q2 in [{lo:.4g}, {hi:.4g}] rad, |dq| <= ({self.spec.dq_max[0]:g}, "
                 f"{self.spec.dq_max[1]:g}) rad/s, rule {self.spec.rule}",
                 f"  gamma    {self.gamma:.4g}  ({ratio:.2f} x the smallest feasible "
@@ -161,7 +163,18 @@ class LmiDesign:
                 f"  certificate: max vertex eigenvalue {c.max_vertex_eig:.3e} "
                 f"(margin imposed {c.lmi_margin:g}), worst of (9) at {c.n_states} states "
                 f"{c.worst_sampled_eig:.3e} (tol {c.tol:g}), lambda_min(Q) {c.q_min_eig:.4g}",
+                self._adversarial_line(),
             ]
+        )
+
+    def _adversarial_line(self) -> str:
+        c = self.certificate
+        if c.adversarial_eig is None:
+            return "  adversarial check: not run"
+        where = ", ".join(f"{k} {v:.4g}" for k, v in c.adversarial_state.items())
+        return (
+            f"  adversarial check: worst of (9) found by a local optimiser from "
+            f"{c.adversarial_starts} + 8 starts {c.adversarial_eig:.4e} at {where}"
         )
 
 
@@ -177,7 +190,7 @@ def default_design() -> LmiDesign:
     mu = 1.0 / design.gamma**2
     H, D = design.H, design.D
     worst = max(
-        float(np.linalg.eigvalsh(vertex_matrix(design.Q, mu, v.M, v.C, v.K, H, D))[-1])
+        float(np.linalg.eigvalsh(v.matrix(design.Q, mu, H, D))[-1])
         for v in build_vertices(design.spec)
     )
     if worst > design.spec.tol:

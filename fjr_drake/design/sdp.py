@@ -24,8 +24,8 @@ from fjr_drake.design.polytope import (
     cos_range,
     frozen_array,
     gain_bound_matrix,
+    mismatch_factor,
     unique_values,
-    vertex_matrix,
     weight_gamma_bound,
 )
 from fjr_drake.design.result import LmiDesign
@@ -33,7 +33,7 @@ from fjr_drake.design.spec import BACKENDS, MIN_GAMMA_SLACK, DesignSpec
 from fjr_drake.errors import InfeasibleDesign, SolverStatusError
 from fjr_drake.model.dynamics import mass_matrix, stiffness_matrix
 
-__all__ = ["solve_design", "solve_design_cvxpy"]
+__all__ = ["compare_polytopes", "solve_design", "solve_design_cvxpy"]
 
 # Solver accuracy, far below lmi_margin. Clarabel at 1e-10 ends some of the
 # gain-bound problems "AlmostSolved" (which we refuse); 1e-9 solves them all.
@@ -111,7 +111,7 @@ def _drake_program(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage):
     H, D = spec.H_matrix, spec.D_matrix
     p = H.shape[0]
     for v in vertices:
-        X = vertex_matrix(Q, mu, v.M, v.C, v.K, H, D)
+        X = v.matrix(Q, mu, H, D)
         # -X - margin I >= 0; symmetrised so that the symbolic entries match exactly.
         F = -0.5 * (X + X.T) - spec.lmi_margin * np.eye(n + p)
         prog.AddLinearMatrixInequalityConstraint(F)
@@ -168,7 +168,10 @@ def _solve_stage_cvxpy(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Sta
     n = 2
     H, D = spec.H_matrix, spec.D_matrix
     p = H.shape[0]
-    k_r_k = [v.K @ np.linalg.solve(D.T @ D, v.K.T) for v in vertices]
+    k_r_k = [
+        mismatch_factor(v.mass_factor, v.stiffness_factor) * (v.K @ np.linalg.solve(D.T @ D, v.K.T))
+        for v in vertices
+    ]
     Q = cp.Variable((n, n), symmetric=True)
     constraints = [Q >> spec.q_floor * np.eye(n)]
     if stage.mu is None:
@@ -179,7 +182,7 @@ def _solve_stage_cvxpy(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Sta
         mu = stage.mu
     for v, krk in zip(vertices, k_r_k, strict=True):
         cross = -v.C @ Q @ v.M.T
-        W = cross + cross.T - krk + mu * np.eye(n)
+        W = cross + cross.T + krk + mu * np.eye(n)
         MQH = v.M @ Q @ H.T
         block = cp.bmat([[W, MQH], [MQH.T, -np.eye(p)]])
         constraints.append(block << -spec.lmi_margin * np.eye(n + p))
@@ -253,6 +256,33 @@ def _infeasible_at_infinite_gamma(spec: DesignSpec, backend: str) -> InfeasibleD
     )
 
 
+#: Relative width at which the bisection for the smallest gamma stops.
+BISECTION_RTOL = 1e-4
+
+
+def _smallest_gamma_by_bisection(spec: DesignSpec, vertices, solve_stage):
+    """(gamma_min, the stage results): the smallest gamma at which the fixed-gamma
+    stage is feasible, to BISECTION_RTOL, between the weight bound and a feasible gamma."""
+    probes: list[_StageResult] = []
+
+    def feasible(gamma: float) -> bool:
+        r = solve_stage(spec, vertices, _Stage("t", 1.0 / gamma**2, None))
+        probes.append(r)
+        _check(r, f"fixed-gamma (gamma = {gamma:.6g}) feasibility", spec)
+        return r.outcome == "solved"
+
+    lo = weight_gamma_bound(spec)
+    hi = 2.0 * lo
+    while not feasible(hi):
+        lo, hi = hi, 4.0 * hi
+        if hi > 1e8:
+            raise _infeasible_at_infinite_gamma(spec, "drake")
+    while hi - lo > BISECTION_RTOL * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    return hi, probes
+
+
 def _check(result: _StageResult, what: str, spec: DesignSpec) -> None:
     if result.outcome == "failed":
         raise SolverStatusError(
@@ -268,6 +298,16 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
     vertices = build_vertices(spec)
     results: list[_StageResult] = []
 
+    k_min = spec.stiffness_range[0]
+    f_max = spec.mass_range[1]
+    if mismatch_factor(f_max, k_min) >= 0.0:
+        raise InfeasibleDesign(
+            "mass_vs_stiffness",
+            f"with the mass factor up to {f_max:g} and the stiffness factor down to {k_min:g}, "
+            "the nominal u_r (10) pushes the true link error harder than it can be damped: "
+            "(9) needs mass_factor < 2 stiffness_factor at every vertex",
+            "narrow mass_range or stiffness_range so that mass_range[1] < 2 stiffness_range[0]",
+        )
     if spec.gamma is not None and spec.gamma <= weight_gamma_bound(spec):
         raise InfeasibleDesign(
             "gamma_vs_weights",
@@ -282,10 +322,16 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
     # reported as the reference, and used when gamma is to be chosen.
     first = solve_stage(spec, vertices, _Stage("mu", None, None))
     results.append(first)
-    _check(first, "smallest-gamma", spec)
-    if first.outcome == "infeasible" or first.mu <= 0.0:
+    if first.outcome == "failed":
+        # The reference problem is degenerate (its optimum has Q at the floor) and a
+        # solver may stop short of "solved" on it; bisect on the well-posed
+        # fixed-gamma problem instead (feasible iff that stage solves).
+        gamma_min, probes = _smallest_gamma_by_bisection(spec, vertices, solve_stage)
+        results.extend(probes)
+    elif first.outcome == "infeasible" or first.mu <= 0.0:
         raise _infeasible_at_infinite_gamma(spec, backend)
-    gamma_min = 1.0 / math.sqrt(first.mu)
+    else:
+        gamma_min = 1.0 / math.sqrt(first.mu)
 
     gain_bound = None
     if spec.rule == "max_lambda_min":
@@ -361,3 +407,36 @@ def solve_design(spec: DesignSpec | None = None, backend: str = "drake") -> LmiD
 def solve_design_cvxpy(spec: DesignSpec | None = None) -> LmiDesign:
     """The same design through cvxpy (Clarabel or SCS): the cross-check of `solve_design`."""
     return _design(DesignSpec() if spec is None else spec, "cvxpy")
+
+
+def compare_polytopes(spec: DesignSpec, sectors=(8, 16), backend: str = "drake") -> list[dict]:
+    """The design of `spec` on the box and on sector polytopes, side by side.
+
+    One row per vertex set: its vertex count, the smallest feasible gamma, and at
+    the spec's gamma the largest lambda_min(Q), the gain norms, the worst sampled
+    eigenvalue of (9) and the adversarial one. A vertex set on which the solver
+    fails gets a row with the reason instead of numbers.
+    """
+    variants = [dataclasses.replace(spec, polytope="box")]
+    variants += [dataclasses.replace(spec, polytope="sectors", sectors=n) for n in sectors]
+    rows = []
+    for variant in variants:
+        name = "box" if variant.polytope == "box" else f"sectors ({variant.sectors} arcs)"
+        row = {"polytope": name, "vertices": len(build_vertices(variant))}
+        try:
+            d = solve_design(variant, backend)
+        except (SolverStatusError, InfeasibleDesign) as exc:
+            row["error"] = str(exc)
+        else:
+            c = d.certificate
+            row.update(
+                gamma=d.gamma,
+                gamma_min=d.gamma_min,
+                lambda_min_q=c.q_min_eig,
+                gain_norm=d.gain_norm,
+                gain_norm_max=d.gain_norm_max,
+                worst_sampled_eig=c.worst_sampled_eig,
+                adversarial_eig=c.adversarial_eig,
+            )
+        rows.append(row)
+    return rows

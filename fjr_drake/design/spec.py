@@ -30,6 +30,7 @@ __all__ = [
     "FORMAT",
     "MIN_GAMMA_SLACK",
     "MIN_SAMPLES",
+    "POLYTOPES",
     "RULES",
     "SOLVERS",
     "DesignSpec",
@@ -83,6 +84,16 @@ DEFAULT_GAMMA_FACTOR = 2.0
 MIN_SAMPLES = 10_000
 #: Relative step above the optimal gamma of the "min_gamma" rule (see above).
 MIN_GAMMA_SLACK = 1e-3
+#: Random starting points of the adversarial check (the 8 worst sampled states are
+#: added): on the default design 8 random starts already reach the maximum that 256
+#: reach (-14.2538 at q2 = 2.9914 rad, dq = (-8, -12) rad/s, measured), and each
+#: costs a few tens of ms.
+DEFAULT_ADVERSARIAL_STARTS = 16
+#: Arcs of the "sectors" polytope: with 8 arcs of 45 degrees no corner of an arc's
+#: (cos, sin) box lies farther than 1.22 from the origin (1.41 for the single box);
+#: each arc costs 16 vertices (see `fjr lmi`'s comparison for what it buys).
+DEFAULT_SECTORS = 8
+POLYTOPES = ("box", "sectors")
 
 SOLVERS = ("clarabel", "scs", "csdp")
 RULES = ("max_lambda_min", "min_gamma")
@@ -193,6 +204,14 @@ class DesignSpec:
     lmi_margin: float = DEFAULT_LMI_MARGIN  # vertex matrices <= -lmi_margin I
     nominal_q2: float = 0.0  # rad, pose at which the gain is reported (the scenario's start)
     n_samples: int = MIN_SAMPLES  # random states at which (9) is verified
+    # Starting points of the adversarial check (a local optimiser maximising the
+    # largest eigenvalue of (9) over the box); 0 turns it off.
+    adversarial_starts: int = DEFAULT_ADVERSARIAL_STARTS
+    # The vertex set of (19): "box" (the paper's: cos q2, h dq1, h dq2 at their extremes)
+    # or "sectors" (the q2 range cut into `sectors` arcs, each with its own box in
+    # (cos q2, sin q2), crossed with the speed box; see polytope.build_vertices).
+    polytope: str = "box"
+    sectors: int = DEFAULT_SECTORS
     seed: int = 0  # seed of those samples
     tol: float = 1e-9  # the verified eigenvalues must be <= tol
 
@@ -256,7 +275,16 @@ class DesignSpec:
             raise ValueError(
                 f"DesignSpec.nominal_q2 = {self.nominal_q2} must lie in q2_range {self.q2_range}"
             )
-        for name, minimum in (("n_samples", MIN_SAMPLES), ("seed", 0)):
+        if self.polytope not in POLYTOPES:
+            raise ValueError(
+                f"DesignSpec.polytope must be one of {POLYTOPES}, got {self.polytope!r}"
+            )
+        for name, minimum in (
+            ("n_samples", MIN_SAMPLES),
+            ("seed", 0),
+            ("adversarial_starts", 0),
+            ("sectors", 1),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise ValueError(f"DesignSpec.{name} must be an integer, got {value!r}")

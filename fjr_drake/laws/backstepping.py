@@ -52,6 +52,7 @@ __all__ = [
     "HinfGain",
     "backstepping_torque",
     "fictitious_control",
+    "performance_output",
 ]
 
 #: The backstepping laws, by the controller name that selects them.
@@ -161,11 +162,14 @@ class BacksteppingConstants:
 
 @dataclass(frozen=True)
 class HinfGain:
-    """What the law needs from the LMI design: P of (9) and (D^T D)^-1."""
+    """What the law needs from the LMI design: P of (9) and (D^T D)^-1; and the weights
+    H, D of the performance output z = H s + D u_r (8), when known."""
 
     P: np.ndarray
     dtd_inv: np.ndarray
     gamma: float = float("nan")
+    H: np.ndarray | None = None
+    D: np.ndarray | None = None
 
     @classmethod
     def from_design(cls, design) -> "HinfGain":
@@ -174,6 +178,8 @@ class HinfGain:
             P=np.asarray(design.P, float),
             dtd_inv=np.linalg.inv(D.T @ D),
             gamma=float(design.gamma),
+            H=np.asarray(design.H, float),
+            D=D,
         )
 
     def storage_weight(self, constants: "BacksteppingConstants") -> float:
@@ -251,6 +257,23 @@ def _robust_tau(q, theta, dq, e2, p, c: BacksteppingConstants):
     rho2 = c.c22 * _norm(e2) + c.k1 * _norm(theta - q) + c.k2 * dyn.dot(dq, dq) + c.k3
     j_max = c.j_max_factor * dyn.motor_inertia(p)
     return dyn.smul(-rho2 / (_norm(e2) + c.eps2), dyn.ew(j_max, e2))
+
+
+def performance_output(x, ref, p: ArmParams, gain: HinfGain, lam):
+    """z = H s + D u_r of (8): the performance output gamma is about, from the state and
+    the reference (any scalar type, batches too; needs `gain.H` and `gain.D`)."""
+    if gain.H is None or gain.D is None:
+        raise ValueError("the performance output needs the design's H and D (HinfGain.from_design)")
+    q, _, dq, _ = dyn.split_state(x)
+    r = split_reference(ref)
+    f = fictitious_control(q, dq, (r[0], r[1], r[2]), p, gain, lam)
+    rows = []
+    for i in range(gain.H.shape[0]):
+        rows.append(
+            gain.H[i, 0] * f.s[0] + gain.H[i, 1] * f.s[1]
+            + gain.D[i, 0] * f.u_r[0] + gain.D[i, 1] * f.u_r[1]
+        )  # fmt: skip
+    return np.array(rows)
 
 
 def backstepping_torque(

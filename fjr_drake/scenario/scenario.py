@@ -162,6 +162,14 @@ class Scenario:
         self.backstepping = replace(self.backstepping, variant="")
 
     @property
+    def effective_log_period(self) -> float:
+        """The period of the logs: `log_period`, or the control period when a sampled
+        controller runs faster (so that the log shows every held torque)."""
+        if self.realism.sampled:
+            return min(self.log_period, self.realism.control_period)
+        return self.log_period
+
+    @property
     def label(self) -> str:
         """`{controller}_{name}`, the run's file stem."""
         return f"{self.controller}_{self.name}"

@@ -114,20 +114,32 @@ def reference_at(spec: TrajectorySpec, t: float) -> np.ndarray:
     return out
 
 
-SHAPES = ("pulse", "step", "none")
+SHAPES = ("pulse", "step", "sine", "none")
+#: Knots per period of the sine's cubic Hermite interpolant: its error is about
+#: (2 pi / 64)^4 / 384 = 2.4e-7 of the amplitude.
+SINE_KNOTS_PER_PERIOD = 64
 SIDES = ("link",)
 
 
 @dataclass
 class DisturbanceSpec:
-    """A rectangular torque pulse (or step) on the link side of the chosen joints."""
+    """A torque pulse, step or sinusoid on the link side of the chosen joints.
+
+    pulse: amplitude on [start, start + duration); step: amplitude from start on;
+    sine: amplitude * weight_j * sin(2 pi frequency (t - start) + phase_j) on
+    [start, start + duration); none: zero."""
 
     amplitude: float = 100.0  # N m
     start: float = 2.3  # s
-    duration: float = 0.01  # s (pulse only)
-    shape: str = "pulse"  # "pulse", "step" or "none"
+    duration: float = 0.01  # s (pulse and sine)
+    shape: str = "pulse"  # one of SHAPES
     joints: list[int] = field(default_factory=lambda: [0, 1])  # 0-based joint indices
     side: str = "link"  # the external torque of (13); the motor side is not modelled
+    frequency: float = 0.0  # Hz (sine only)
+    # Per joint (2 values, or [] for 1 on each of `joints`): amplitude factors, and the
+    # sine's phases in rad ([] for 0). Used to aim a sinusoid at a direction of inputs.
+    weights: list[float] = field(default_factory=list)
+    phases: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
@@ -138,34 +150,80 @@ class DisturbanceSpec:
             raise ValueError(f"disturbance.amplitude must be finite, got {self.amplitude!r}")
         if not (math.isfinite(self.start) and self.start >= 0.0):
             raise ValueError(f"disturbance.start must be >= 0, got {self.start!r}")
-        if self.shape == "pulse" and not (math.isfinite(self.duration) and self.duration > 0.0):
+        windowed = self.shape in ("pulse", "sine")
+        if windowed and not (math.isfinite(self.duration) and self.duration > 0.0):
             raise ValueError(f"disturbance.duration must be > 0, got {self.duration!r}")
         if not self.joints or any(j not in (0, 1) for j in self.joints):
             raise ValueError(f"disturbance.joints must be a subset of [0, 1], got {self.joints!r}")
+        if self.shape == "sine" and not (math.isfinite(self.frequency) and self.frequency > 0.0):
+            raise ValueError(f"disturbance.frequency must be > 0 Hz, got {self.frequency!r}")
+        for name in ("weights", "phases"):
+            values = list(getattr(self, name))
+            if len(values) not in (0, 2) or not all(math.isfinite(v) for v in values):
+                raise ValueError(
+                    f"disturbance.{name} must be [] or 2 finite numbers (one per joint), "
+                    f"got {values!r}"
+                )
 
     def vector(self) -> np.ndarray:
-        """The torque vector while the disturbance is on."""
+        """The torque vector while the disturbance is on (a sine's amplitudes)."""
         tau = np.zeros(2)
         if self.shape != "none":
             tau[list(self.joints)] = self.amplitude
+            if self.weights:
+                tau = tau * np.asarray(self.weights, float)
         return tau
+
+    def _phases(self) -> np.ndarray:
+        return np.asarray(self.phases, float) if self.phases else np.zeros(2)
 
     def edges(self, t_end: float) -> list[float]:
         """The times in (0, t_end) where the torque jumps (a simulation should stop there)."""
         if self.shape == "none":
             return []
-        times = [self.start, self.start + self.duration] if self.shape == "pulse" else [self.start]
+        end = self.start + self.duration
+        times = [self.start, end] if self.shape in ("pulse", "sine") else [self.start]
         return [t for t in times if 0.0 < t < t_end]
 
     def value_at(self, t: float) -> np.ndarray:
         """The disturbance torque at time t (closed form, for analysis and tests)."""
         on = t >= self.start and (self.shape == "step" or t < self.start + self.duration)
-        return self.vector() if on else np.zeros(2)
+        if not on or self.shape == "none":
+            return np.zeros(2)
+        if self.shape == "sine":
+            angle = 2 * math.pi * self.frequency * (t - self.start) + self._phases()
+            return self.vector() * np.sin(angle)
+        return self.vector()
+
+
+def _sine(spec: DisturbanceSpec, t0: float, t1: float) -> PiecewisePolynomial:
+    """The sinusoid on [t0, t1] as a cubic Hermite spline with its exact derivative."""
+    n = max(2, math.ceil((t1 - t0) * spec.frequency * SINE_KNOTS_PER_PERIOD)) + 1
+    times = np.linspace(t0, t1, n)
+    w = 2 * math.pi * spec.frequency
+    angle = w * (times - spec.start)[None, :] + spec._phases()[:, None]
+    amplitude = spec.vector()[:, None]
+    return PiecewisePolynomial.CubicHermite(
+        times, amplitude * np.sin(angle), amplitude * w * np.cos(angle)
+    )
 
 
 def make_disturbance(spec: DisturbanceSpec, t_end: float) -> PiecewisePolynomial:
-    """The disturbance as a zero-order hold on [0, t_end + 1]."""
+    """The disturbance on [0, t_end + 1]: a zero-order hold (pulse, step), or zero and a
+    cubic Hermite spline of the sinusoid (sine)."""
     horizon = max(t_end, spec.start + spec.duration) + 1.0
+    if spec.shape == "sine":
+        end = min(spec.start + spec.duration, horizon - 0.5)
+        off = np.zeros((2, 2))
+        pieces = []
+        if spec.start > 0.0:
+            pieces.append(PiecewisePolynomial.ZeroOrderHold([0.0, spec.start], off))
+        pieces.append(_sine(spec, spec.start, end))
+        pieces.append(PiecewisePolynomial.ZeroOrderHold([end, horizon], off))
+        trajectory = pieces[0]
+        for piece in pieces[1:]:
+            trajectory.ConcatenateInTime(piece)
+        return trajectory
     on = spec.vector()[:, None]
     off = np.zeros((2, 1))
     if spec.shape == "none":

@@ -106,9 +106,11 @@ def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=N
     """The scenario's controller, on the nominal model (controllers never see the true plant)."""
     nominal = ArmParams() if nominal is None else nominal
     compiled = use_compiled(scenario)
-    if scenario.controller == "baseline":
-        return BaselineController(nominal, scenario.baseline, compiled=compiled)
     gain = load_gain(scenario) if gain is None else gain
+    if scenario.controller == "baseline":
+        # the design's gain only gives the baseline the same performance output "z"
+        lam = scenario.backstepping.lam
+        return BaselineController(nominal, scenario.baseline, compiled, gain, lam)
     return BacksteppingController(
         nominal, gain, scenario.backstepping, compiled=compiled, law=scenario.controller
     )
@@ -164,27 +166,37 @@ def ApplySensorConfig(realism: RealismSpec, scenario: Scenario, builder: Diagram
 
 
 def ApplyActuatorConfig(realism: RealismSpec, builder: DiagramBuilder, tau):
-    """tau -> (sample and hold) -> (saturation); returns the port of the applied torque.
+    """tau -> (saturation) -> (sample and hold); returns (the applied torque's port, the
+    port whose samples are the held values).
 
+    The saturation is memoryless, so clipping before the hold applies the same torque
+    as clipping after it; before it, its output at t_k is exactly the value the hold
+    latches at t_k for [t_k, t_k+1), which is what the torque log records (a logger
+    at t_k sees the hold's state before its update at t_k, i.e. the previous value).
     Nothing is added for a continuous, unlimited actuator."""
     applied = tau
-    if realism.sampled:
-        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
-        builder.Connect(applied, hold.get_input_port())
-        applied = hold.get_output_port()
     if realism.limited:
         limit = np.asarray(realism.torque_limit, float)
         saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
         builder.Connect(applied, saturation.get_input_port())
         applied = saturation.get_output_port()
-    return applied
+    latched = applied
+    if realism.sampled:
+        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
+        builder.Connect(applied, hold.get_input_port())
+        applied = hold.get_output_port()
+    return applied, latched
 
 
-def AddLoggers(builder: DiagramBuilder, period: float, **ports) -> dict[str, VectorLogSink]:
-    """One `VectorLogSink` per named port, at the fixed `period`; keys `{name}_log`."""
+def AddLoggers(
+    builder: DiagramBuilder, period: float, periods: dict | None = None, **ports
+) -> dict[str, VectorLogSink]:
+    """One `VectorLogSink` per named port, at the fixed `period` (or `periods[name]`);
+    keys `{name}_log`."""
     sinks = {}
     for name, port in ports.items():
-        sink = builder.AddNamedSystem(f"{name}_log", VectorLogSink(port.size(), period))
+        every = (periods or {}).get(name, period)
+        sink = builder.AddNamedSystem(f"{name}_log", VectorLogSink(port.size(), every))
         builder.Connect(port, sink.get_input_port())
         sinks[f"{name}_log"] = sink
     return sinks
@@ -212,18 +224,21 @@ def build_diagram(
     measured = ApplySensorConfig(scenario.realism, scenario, builder, plant.GetOutputPort("state"))
     builder.Connect(measured, controller.GetInputPort("state"))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-    # Actuators: controller.tau -> sample and hold -> saturation -> plant.tau.
-    applied = ApplyActuatorConfig(scenario.realism, builder, controller.GetOutputPort("tau"))
+    # Actuators: controller.tau -> saturation -> sample and hold -> plant.tau.
+    realism = scenario.realism
+    applied, latched = ApplyActuatorConfig(realism, builder, controller.GetOutputPort("tau"))
     builder.Connect(applied, plant.GetInputPort("tau"))
     builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
-    # disturbance.
+    # disturbance. A sampled controller's torque is logged once per control period, as
+    # the value latched for it (`sim.simulate.collect` holds it on the log's grid).
     logs = AddLoggers(
         builder,
-        scenario.log_period,
+        scenario.effective_log_period,
+        {"tau": realism.control_period} if realism.sampled else None,
         state=plant.GetOutputPort("state"),
         reference=reference.get_output_port(),
-        tau=applied,
+        tau=latched,
         disturbance=disturbance.get_output_port(),
     )
     diagram = builder.Build()

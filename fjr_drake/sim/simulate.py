@@ -18,6 +18,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.realism import sample_index
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.sim.batched import simulate_batch
 from fjr_drake.sim.diagram import DiagramParts, build_diagram
@@ -90,15 +91,25 @@ def collect(run: PreparedRun, context=None) -> SimResult:
 
     state = data(parts.state_log)
     n = state.num_samples()
-    logs = [
-        data(s).data()[:, :n] for s in (parts.reference_log, parts.tau_log, parts.disturbance_log)
-    ]
+    t = state.sample_times()
+    reference, disturbance = (
+        data(s).data()[:, :n] for s in (parts.reference_log, parts.disturbance_log)
+    )
+    tau_log = data(parts.tau_log)
+    tau = tau_log.data()
+    realism = run.scenario.realism
+    if realism.sampled:
+        # The torque applied at t is the one latched at the last sample t_k <= t.
+        k = np.array([sample_index(ti, realism.control_period) for ti in t])
+        tau = tau[:, np.minimum(k, tau.shape[1] - 1)]
+    else:
+        tau = tau[:, :n]
     x = state.data()
     ok, error = (False, run.stop_reasons[-1]) if run.stop_reasons else (True, "")
     if ok and not np.all(np.isfinite(x)):
         ok, error = False, "non-finite state"
     return SimResult(
-        run.scenario, run.params, state.sample_times(), x, *logs, wall_s=wall, ok=ok, error=error
+        run.scenario, run.params, t, x, reference, tau, disturbance, wall_s=wall, ok=ok, error=error
     )
 
 

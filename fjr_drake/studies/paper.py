@@ -9,14 +9,10 @@ the block diagram. `run_cases` is the pool the other studies share.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import shutil
 import subprocess
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
-
-from tqdm import tqdm
 
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.output import plotting, report
@@ -30,6 +26,7 @@ from fjr_drake.scenario.scenario import (
 )
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
+from fjr_drake.studies.pool import map_in_pool
 
 __all__ = ["run_cases", "run_paper", "write_block_diagram"]
 
@@ -48,26 +45,7 @@ def run_cases(scenarios, out: Path, workers: int = 2, progress: bool = True):
     runs_dir.mkdir(parents=True, exist_ok=True)
     texts = [dump_scenario(sc) for sc in scenarios]
     dirs = [str(runs_dir)] * len(texts)
-    rows = []
-    bar = tqdm(total=len(scenarios), desc="simulating", unit="run", disable=not progress)
-    if workers <= 1:
-        results = map(_run_one, texts, dirs)
-        pool = None
-    else:
-        # Fresh interpreters, not forks: forking a process that holds Drake's and
-        # numpy's threads is unsafe (a forked child can inherit a held lock).
-        context = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
-        results = pool.map(_run_one, texts, dirs)
-    try:
-        for row in results:
-            rows.append(row)
-            bar.update()
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.shutdown()
-    return rows
+    return map_in_pool(_run_one, texts, dirs, workers=workers, progress=progress, desc="simulating")
 
 
 def write_block_diagram(scenario: Scenario, out: Path) -> Path:

@@ -129,7 +129,7 @@ def judge_run(row: dict, run_npz: str | Path) -> dict:
             log["t"], log["x"][0:2], log["q_desired"], log["tau"], row["ok"], row["error"]
         )
     metrics = {k: row.get(k, math.nan) for k in METRIC_NAMES}
-    failures = target_failures(metrics, case="perturbed") if stable else [why]
+    failures = target_failures(metrics, nominal=False) if stable else [why]
     return {
         "stable": stable,
         "unstable_reason": why,

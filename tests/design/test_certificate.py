@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
-from fjr_drake.design.certificate import hji_eigenvalues, sample_states, verify
+from fjr_drake.design.certificate import adversarial_search, hji_eigenvalues, sample_states, verify
 from fjr_drake.design.polytope import (
     build_vertices,
     vertex_matrix,
@@ -94,3 +95,30 @@ def test_verify_rejects_a_bad_p(design):
         verify(-design.P, -design.Q, design.gamma, spec)
     with pytest.raises(VerificationError, match="inverse"):
         verify(2 * design.P, design.Q, design.gamma, spec)
+
+
+def test_adversarial_check_catches_what_the_sampling_misses(design):
+    """At a gamma just below what P certifies, (9) fails in a thin region near a corner of
+    the speed box: 10,020 sampled states miss it, the local optimiser finds it."""
+    spec = design.spec
+    where, state = adversarial_search(design.P, design.gamma, spec, n_starts=8, seed=1)
+    x = {
+        "q2": np.array([state["q2"]]),
+        "dq": np.array([[state["dq1"], state["dq2"]]]),
+        "mass_factor": np.array([1.0]),
+        "stiffness_factor": np.array([1.0]),
+    }
+    # the gamma at which (9) at that state has largest eigenvalue +1e-3
+    gamma = brentq(lambda g: hji_eigenvalues(design.P, g, spec, x)[0] - 1e-3, 0.1, design.gamma)
+    sampled = hji_eigenvalues(design.P, gamma, spec, sample_states(spec, spec.n_samples, 0))
+    assert sampled.max() < 0.0  # the sampling would accept this P at this gamma
+    found, at = adversarial_search(design.P, gamma, spec, n_starts=8, seed=0)
+    assert found > 0.0, at  # the adversarial check does not
+    assert where < 0.0  # and at the design's own gamma it finds no violation
+
+
+def test_verify_runs_the_adversarial_check(design):
+    c = design.certificate
+    assert c.adversarial_starts == design.spec.adversarial_starts > 0
+    assert c.adversarial_eig >= c.worst_sampled_eig  # it starts from the worst samples
+    assert c.adversarial_eig < 0.0

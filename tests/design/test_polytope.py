@@ -175,8 +175,10 @@ def test_state_matrices_match_dynamics():
         np.testing.assert_allclose(K[i], stiffness_matrix(pert), rtol=1e-14)
 
 
-def test_schur_form_is_the_transformed_inequality_9():
-    """M Q (9) Q M = W + M Q H^T H Q M, the Schur complement of the block matrix (18)."""
+@pytest.mark.parametrize("f, k", [(1.0, 1.0), (1.2, 0.8), (0.8, 1.1)])
+def test_schur_form_is_the_transformed_inequality_9(f, k):
+    """M Q (9) Q M = W + M Q H^T H Q M, the Schur complement of the block matrix (18),
+    also for a true plant (mass x f, stiffness x k) under the nominal u_r."""
     spec = DesignSpec()
     rng = np.random.default_rng(RNG_SEED)
     H, D = spec.H_matrix, spec.D_matrix
@@ -185,9 +187,81 @@ def test_schur_form_is_the_transformed_inequality_9():
         Q = X @ X.T + 0.2 * np.eye(2)
         P = np.linalg.inv(Q)
         gamma = rng.uniform(0.9, 5.0)
-        M, C, K = state_matrices(rng.uniform(-3, 3, 1), rng.uniform(-8, 8, (1, 2)), spec.params)
-        M, C, K = M[0], C[0], K[0]
-        lhs = M @ Q @ hji_matrix(P, gamma, M, C, K, H, D) @ Q @ M
-        V = vertex_matrix(Q, 1 / gamma**2, M, C, K, H, D)
+        q2, dq = rng.uniform(-3, 3, 1), rng.uniform(-8, 8, (1, 2))
+        M, C, K = (x[0] for x in state_matrices(q2, dq, spec.params, f, k))
+        lhs = M @ Q @ hji_matrix(P, gamma, M, C, K, H, D, f, k) @ Q @ M
+        V = vertex_matrix(Q, 1 / gamma**2, M, C, K, H, D, f, k)
         schur = V[:2, :2] + V[:2, 2:] @ V[2:, :2]  # W - B (-I)^-1 B^T
         np.testing.assert_allclose(lhs, schur, rtol=1e-9, atol=1e-9 * np.abs(schur).max())
+
+
+@pytest.mark.parametrize("f, k", [(1.0, 1.0), (1.2, 0.8), (0.8, 1.2), (1.5, 0.9)])
+def test_inequality_9_is_the_dissipation_of_the_true_plant_under_the_nominal_u_r(f, k):
+    """s^T (9) s = dE/dt + |z|^2 - gamma^2 |w*|^2 for E = s^T P s along (16) of the true
+    plant (M = f M_n, K = k K_n), with u_r = -(D^T D)^-1 B2_n^T P s on the nominal model
+    and the worst disturbance w* = B1^T P s / gamma^2: the weight rho of the input term
+    (`mismatch_factor`) is derived, not assumed."""
+    spec = DesignSpec()
+    rng = np.random.default_rng(RNG_SEED + 1)
+    H, D = spec.H_matrix, spec.D_matrix
+    R = D.T @ D
+    for _ in range(20):
+        X = rng.normal(size=(2, 2))
+        P = X @ X.T + 0.3 * np.eye(2)
+        gamma = rng.uniform(0.9, 5.0)
+        q2, dq = rng.uniform(-3, 3, 1), rng.uniform(-8, 8, (1, 2))
+        M, C, K = (x[0] for x in state_matrices(q2, dq, spec.params, f, k))
+        Mn, _, Kn = (x[0] for x in state_matrices(q2, dq, spec.params))
+        A, B1, B2 = -np.linalg.solve(M, C), -np.linalg.inv(M), np.linalg.solve(M, K)
+        B2n = np.linalg.solve(Mn, Kn)
+        s = rng.normal(size=2)
+        u_r = -np.linalg.solve(R, B2n.T @ P @ s)
+        w = B1.T @ P @ s / gamma**2
+        z = H @ s + D @ u_r
+        dE = 2 * s @ P @ (A @ s + B1 @ w + B2 @ u_r)
+        supply = dE + z @ z - gamma**2 * w @ w
+        lhs = s @ hji_matrix(P, gamma, M, C, K, H, D, f, k) @ s
+        assert lhs == pytest.approx(supply, rel=1e-9, abs=1e-9)
+
+
+def test_mismatch_factor():
+    assert polytope.mismatch_factor() == -1.0  # the paper's (9)
+    assert polytope.mismatch_factor(1.2, 0.8) == pytest.approx(1.5**2 - 3.0)
+    assert polytope.mismatch_factor(2.0, 1.0) == 0.0  # f = 2 k: no dissipation left
+
+
+def test_sector_boxes_cover_the_circle_and_lie_closer_to_it():
+    """Every q2 lies in an arc whose (cos, sin) box holds (cos q2, sin q2); the boxes' far
+    corners are closer to the unit circle than the single box's (radius sqrt 2)."""
+    spec = DesignSpec(polytope="sectors", sectors=8)
+    edges = polytope.sector_edges(spec)
+    radius = []
+    for a0, a1 in itertools.pairwise(edges):
+        c, s = polytope.cos_range((a0, a1)), polytope.sin_range((a0, a1))
+        for q2 in np.linspace(a0, a1, 50):
+            assert c[0] - 1e-12 <= math.cos(q2) <= c[1] + 1e-12
+            assert s[0] - 1e-12 <= math.sin(q2) <= s[1] + 1e-12
+        radius.append(max(math.hypot(x, y) for x in c for y in s))
+    assert max(radius) == pytest.approx(math.sqrt(1 + 0.5), rel=1e-9)  # < sqrt 2
+    assert len(polytope.build_vertices(spec)) == 8 * 16
+
+
+def test_sector_vertices_cover_the_states_of_their_arc(max_eig):
+    """(19) is multi-affine in (cos q2, sin q2, dq1, dq2): the matrix at a random state
+    of an arc is the multilinear interpolation of its 16 corners, so it is below the
+    largest corner value (checked at random Q and states)."""
+    spec = DesignSpec(polytope="sectors", sectors=8)
+    rng = np.random.default_rng(RNG_SEED)
+    verts = polytope.build_vertices(spec)
+    H, D = spec.H_matrix, spec.D_matrix
+    edges = polytope.sector_edges(spec)
+    for _ in range(50):
+        X = rng.normal(size=(2, 2))
+        Q = X @ X.T + 0.1 * np.eye(2)
+        j = rng.integers(len(edges) - 1)
+        q2 = rng.uniform(edges[j], edges[j + 1])
+        dq = rng.uniform(-1, 1, 2) * spec.dq_max
+        M, C, K = (x[0] for x in state_matrices(np.array([q2]), dq[None, :], spec.params))
+        at_state = max_eig(vertex_matrix(Q, 0.25, M, C, K, H, D))
+        corners = max(max_eig(v.matrix(Q, 0.25, H, D)) for v in verts[16 * j : 16 * (j + 1)])
+        assert at_state <= corners + 1e-9

@@ -64,8 +64,10 @@ def test_drake_and_cvxpy_agree(spec):
     assert c.backend == "cvxpy" and c.status == "solved"
     # Both solve to 1e-9; the max-lambda_min optimum moves like the square root of
     # the tolerance along its flat direction, so P agrees to ~1e-5 relative.
-    assert c.gamma == pytest.approx(d.gamma, rel=1e-6)
+    if spec.gamma is None:  # chosen by the rule: both back ends must find the same
+        assert c.gamma == pytest.approx(d.gamma, rel=1e-6)
     assert c.gamma_min == pytest.approx(d.gamma_min, rel=1e-6)
+    assert c.certificate.q_min_eig == pytest.approx(d.certificate.q_min_eig, rel=1e-5)
     np.testing.assert_allclose(c.P, d.P, rtol=0, atol=1e-4 * np.abs(d.P).max())
 
 

@@ -15,6 +15,7 @@ from fjr_drake.laws.baseline import (
 )
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.signals import TrajectorySpec, reference_at
 
 NOMINAL = ArmParams()
 
@@ -74,3 +75,59 @@ def test_bad_constants_raise():
         BacksteppingConstants(lam=[1.0])
     with pytest.raises(ValueError, match="omega"):
         BaselineConstants(omega=0.0)
+
+
+def _nominal_flow(x0, ref_at, t0, dt, p):
+    """The state and reference after dt along the nominal model, as d/dt u_f2 assumes:
+    dq/dt = the nominal link acceleration for the measured theta, no tau_ext, and theta
+    moving at its measured speed (u_f2 does not depend on dtheta, so ddtheta is moot).
+    Classical RK4 with 20 substeps."""
+    x = np.array(x0, float)
+    n = 20
+    h = dt / n
+
+    def rate(x):
+        q, theta, dq, dtheta = dyn.split_state(x)
+        return np.concatenate([dq, dtheta, dyn.link_acceleration(q, dq, theta, p), 0 * dtheta])
+
+    for _ in range(n):
+        k1 = rate(x)
+        k2 = rate(x + 0.5 * h * k1)
+        k3 = rate(x + 0.5 * h * k2)
+        k4 = rate(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x, ref_at(t0 + dt)
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_du_f2_matches_finite_differences_away_from_zero_error(gain, law):
+    """d/dt u_f2 of the law, robust terms included, equals the central difference of u_f2
+    along the nominal flow, at states where e1 and e2 are far from zero (the boundary
+    layers are not where the derivative is checked)."""
+    spec = TrajectorySpec()
+    c = (
+        BacksteppingConstants.paper_robust_defaults()
+        if law == "paper_robust"
+        else (BacksteppingConstants())
+    )
+    rng = np.random.default_rng(11)
+
+    def ref_at(t):
+        return reference_at(spec, t).ravel()
+
+    for _ in range(6):
+        t0 = rng.uniform(0.3, 1.7)
+        q_d = reference_at(spec, t0)[0]
+        x = dyn.static_equilibrium(q_d + rng.normal(0, 0.05, 2), NOMINAL)
+        x[2:4] += rng.normal(0, 0.05, 2)  # theta off u_f1: e1 of order 0.05 rad
+        x[4:8] = rng.normal(0, 1.0, 4)
+        _, diag = backstepping_torque(x, ref_at(t0), NOMINAL, gain, c, law)
+        assert np.linalg.norm(diag.e1) > 0.01 and np.linalg.norm(diag.e2) > 0.1
+        h = 1e-5
+        values = []
+        for dt in (h, -h):
+            xh, rh = _nominal_flow(x, ref_at, t0, dt, NOMINAL)
+            values.append(backstepping_torque(xh, rh, NOMINAL, gain, c, law)[1].u_f2)
+        fd = (values[0] - values[1]) / (2 * h)
+        scale = max(1.0, float(np.max(np.abs(diag.du_f2))))
+        np.testing.assert_allclose(diag.du_f2, fd, rtol=0, atol=1e-5 * scale)

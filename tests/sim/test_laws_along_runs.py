@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fjr_drake.analysis.certified import box_usage
 from fjr_drake.laws.backstepping import (
     BacksteppingConstants,
     backstepping_torque,
@@ -14,7 +15,8 @@ from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.jet import deriv1, deriv2, jet_array, value
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
-from fjr_drake.sim.simulate import simulate
+from fjr_drake.sim.diagram import scenario_design
+from fjr_drake.sim.simulate import advance, collect, make_simulator, simulate
 
 NOMINAL = ArmParams()
 
@@ -59,3 +61,34 @@ def test_ce_derivatives_match_finite_differences_along_a_run(motion_log, gain):
     assert scale1 > 1.0 and scale2 > 1.0  # the motion really moves u_f1
     assert np.max(np.abs(fd1 - du[:, 1:-1])) < 1e-4 * scale1
     assert np.max(np.abs(fd2 - deriv2(f.u_f1)[:, 1:-1])) < 1e-3 * scale2
+
+
+@pytest.mark.parametrize("law", ["ce", "proposed"])
+def test_v_of_theorem_1_decreases_along_a_nominal_run(gain, law):
+    """V = c_E s^T P s + |e1|^2/2 + |e2|^2/2 (Theorem 1) decreases along a run of the
+    nominal plant without disturbance, from a state off the reference, while the states
+    stay inside the certified box (there (9) gives dV/dt < 0; the robust terms of the
+    proposed law only add negative terms)."""
+    sc = Scenario(controller=law, t_end=1.0)
+    sc.disturbance.shape = "none"
+    sc.simulator.integration_scheme = "runge_kutta5"
+    sc.simulator.accuracy = 1e-10
+    run = make_simulator(sc, gain=gain)
+    plant_context = run.parts.plant.GetMyMutableContextFromRoot(run.simulator.get_mutable_context())
+    x0 = dyn.static_equilibrium(np.array([0.05, -0.04]), NOMINAL)
+    x0[2:4] += [0.02, -0.03]  # the motors off their equilibrium
+    x0[4:8] = [0.5, -0.8, 0.3, 0.2]
+    plant_context.SetContinuousState(x0)
+    advance(run)
+    r = collect(run)
+    assert r.ok, r.error
+    c = BacksteppingConstants()
+    _, diag = backstepping_torque(r.x, r.reference, NOMINAL, gain, c, law)
+    s = diag.s
+    energy = np.einsum("in,ij,jn->n", s, gain.P, s)
+    V = gain.storage_weight(c) * energy + 0.5 * np.sum(diag.e1**2 + diag.e2**2, axis=0)
+    box = scenario_design(sc).spec
+    usage = box_usage(r.x[1], r.x[4:6], box.q2_range, box.dq_max)
+    assert max(usage.values()) <= 1.0  # (9) holds where the run goes
+    assert V[0] > 1e-2 and V[-1] < 1e-6 * V[0]
+    assert np.all(np.diff(V) <= 1e-12 * V[0]), np.max(np.diff(V))

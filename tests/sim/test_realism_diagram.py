@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from fjr_drake.laws.backstepping import BacksteppingConstants, backstepping_torque
+from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import (
     ENCODER_COUNTS,
     RealismSpec,
@@ -53,7 +55,10 @@ def test_sampled_data_controller_converges_to_the_continuous_one(continuous, con
     for rate in (10_000, 2_000):
         run = simulate(_sampled(1.0 / rate, controller))
         assert run.ok, run.error
-        dev[rate] = float(np.max(np.abs(run.q - ref.q)))
+        # the sampled run is logged every control period: compare on the 1 ms samples
+        at = np.searchsorted(run.t, ref.t - 1e-12)
+        np.testing.assert_allclose(run.t[at], ref.t, atol=1e-12)
+        dev[rate] = float(np.max(np.abs(run.q[:, at] - ref.q)))
     # at 10 kHz the link angles (hence the tracking errors: same q_d) stay within
     # 1e-5 rad of the continuous run (measured: 2e-7 proposed, 4e-6 baseline, over
     # the motion to t = 0.5 s), and the gap shrinks like T (ratio 0.2 here)
@@ -61,15 +66,28 @@ def test_sampled_data_controller_converges_to_the_continuous_one(continuous, con
     assert dev[10_000] < 0.3 * dev[2_000]
 
 
-def test_hold_keeps_the_torque_constant_between_samples(continuous):
-    run = simulate(_sampled(5e-3))  # 200 Hz against the 1 ms log
+def test_the_torque_log_is_the_torque_applied_at_the_logged_time(continuous, gain):
+    """At 200 Hz against the 1 ms log: the log at t_k = 5 k ms is the torque the law
+    computes from the state at t_k, the one the plant receives on [t_k, t_k+1); it is
+    constant in between and changes exactly at the samples."""
+    run = simulate(_sampled(5e-3))
     changes = np.flatnonzero(np.any(np.diff(run.tau, axis=1) != 0.0, axis=0)) + 1
-    # the log at t_k = 5 k ms reads the value held on [t_(k-1), t_k): it changes one
-    # log sample later, and only there
     assert changes.size > 0
-    assert np.all(changes % 5 == 1)
+    assert np.all(changes % 5 == 0)
+    samples = np.arange(0, run.t.size, 5)
+    law, _ = backstepping_torque(
+        run.x[:, samples], run.reference[:, samples], ArmParams(), gain, BacksteppingConstants()
+    )
+    np.testing.assert_allclose(run.tau[:, samples], law, rtol=1e-9, atol=1e-9)
     # the hold starts from the controller's output at t = 0, not from zero
     np.testing.assert_allclose(run.tau[:, 0], continuous["proposed"].tau[:, 0], rtol=1e-12)
+
+
+def test_the_log_follows_a_faster_control_period():
+    """At 2 kHz the logs are taken every 0.5 ms, so every held value is in the log."""
+    run = simulate(_sampled(5e-4))
+    np.testing.assert_allclose(np.diff(run.t), 5e-4, rtol=1e-9)
+    assert np.all(np.any(np.diff(run.tau, axis=1) != 0.0, axis=0))
 
 
 @pytest.mark.parametrize("period", [0.0, 1e-3])

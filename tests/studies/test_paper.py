@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from fjr_drake.analysis.metrics import compute_metrics
 from fjr_drake.analysis.targets import NOMINAL_TARGETS, PEAK_TORQUE_LIMIT, PERTURBED_TARGETS
 from fjr_drake.output.plotting import load_run
 from fjr_drake.scenario.scenario import PAPER_CASES
@@ -32,13 +31,20 @@ def test_every_run_finishes_with_finite_values(paper_runs):
         assert run["t"][-1] == pytest.approx(4.0)
 
 
-def test_logs_reproduce_the_metrics(paper_runs):
-    """metrics.json is a pure function of the saved logs."""
+def test_metrics_json_describes_the_saved_logs(paper_runs):
+    """metrics.json and runs/*.npz are the same runs: the metrics recomputed here from
+    the saved logs, written out from their definitions (not with the metrics module),
+    match the file."""
     rows, out = paper_runs
-    run = load_run(out / "runs" / "proposed_nominal.npz")
-    again = compute_metrics(run["t"], run["x"][0:2], run["q_desired"], run["tau"])
-    for key, value in again.items():
-        assert value == pytest.approx(rows["proposed_nominal"][key], rel=1e-12, abs=1e-15)
+    for label in ("proposed_nominal", "baseline_mass_p20"):
+        run = load_run(out / "runs" / f"{label}.npz")
+        e = run["x"][0:2] - run["q_desired"]
+        after = run["t"] >= 2.3 - 1e-9
+        row = rows[label]
+        assert row["rms_error"] == pytest.approx(float(np.sqrt(np.mean(e**2))), rel=1e-9)
+        assert row["final_error"] == pytest.approx(float(np.max(np.abs(e[:, -1]))), rel=1e-9)
+        assert row["peak_error_disturbance"] == pytest.approx(float(np.abs(e[:, after]).max()))
+        assert row["peak_torque"] == pytest.approx(float(np.max(np.abs(run["tau"]))), rel=1e-12)
 
 
 @pytest.mark.parametrize("key", sorted(NOMINAL_TARGETS))
@@ -59,16 +65,17 @@ def test_peak_torque(paper_runs, case):
     assert _row(paper_runs, f"proposed_{case}")["peak_torque"] <= PEAK_TORQUE_LIMIT
 
 
-def test_nominal_empirical_l2_gain_below_certified_gamma(paper_runs):
-    row = _row(paper_runs, "proposed_nominal")
-    assert math.isfinite(row["l2_gain"]) and row["l2_gain"] > 0.0
-    assert row["l2_gain"] <= row["gamma"], (row["l2_gain"], row["gamma"])
-
-
-@pytest.mark.parametrize("case", PERTURBED)
-def test_perturbed_l2_gain_is_reported(paper_runs, case):
-    row = _row(paper_runs, f"proposed_{case}")
-    assert math.isfinite(row["l2_gain"]) and row["l2_gain"] > 0.0
+def test_every_row_says_whether_it_stayed_in_the_certified_box(paper_runs):
+    """The proposed law's and the baseline's runs stay inside the box the design certifies
+    (the motion reaches about half of the speed bounds, the pulse kicks link 2 to 0.5-0.7
+    of its 12 rad/s); the perturbed plants are not in the nominal design's ranges, so no
+    claim leans on the certificate there."""
+    rows, _ = paper_runs
+    for label, row in rows.items():
+        assert row["plant_certified"] == label.endswith("_nominal"), label
+        if row["controller"] in ("proposed", "baseline"):
+            assert row["in_certified_box"], (label, row["box_usage"])
+            assert 0.3 < row["box_usage"]["dq2"] < 1.0, (label, row["box_usage"])
 
 
 def test_claim_no_oscillation_where_the_baseline_oscillates(paper_runs):

@@ -75,7 +75,7 @@ def judge(row: dict) -> list[str]:
         for k in METRIC_NAMES
         if not (isinstance(metrics.get(k), int | float) and math.isfinite(metrics[k]))
     ]
-    for failure in target_failures(metrics, case="perturbed"):
+    for failure in target_failures(metrics, nominal=False):
         if failure not in failures:
             failures.append(failure)
     return failures

@@ -1,0 +1,71 @@
+"""Figures of the L2-gain study (`studies.l2gain`): they read its summary, never simulate."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from fjr_drake.output.plotting import STYLES
+
+__all__ = ["plot_frequency", "plot_pose"]
+
+
+def plot_frequency(summary: dict, path: str | Path) -> Path:
+    """The worst ratio found against the sinusoid's frequency, per controller, with gamma."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for c, r in summary["controllers"].items():
+        data = r["ratio_by_frequency_hz"]
+        if not data:
+            continue
+        f = np.array([float(k) for k in data])
+        ax.plot(f, list(data.values()), marker="o", label=c, color=STYLES.get(c, {}).get("color"))
+        lw = r["linear_worst"]
+        if lw is not None and lw["peak_hz"] > 0:
+            ax.plot(
+                lw["peak_hz"], lw["hinf_norm"], "*", ms=10, color=STYLES.get(c, {}).get("color")
+            )
+    ax.axhline(summary["gamma"], color="k", ls="--", lw=1, label=f"gamma = {summary['gamma']:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("disturbance frequency [Hz] (sinusoid on one joint, at rest)")
+    ax.set_ylabel("sqrt(int |dz|^2 / int |w|^2)")
+    ax.set_title("L2 ratio of sinusoids, worst over poses and joints (star: linear peak)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_pose(summary: dict, path: str | Path) -> Path:
+    """The linearised loop's H-infinity norm against q2 (poses with q1 = 0), per controller."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for c, r in summary["controllers"].items():
+        rows = sorted(
+            (row for row in r["linear"] if row["pose"][0] == 0.0), key=lambda x: x["pose"][1]
+        )
+        if not rows:
+            continue
+        q2 = [row["pose"][1] for row in rows]
+        norm = [row["hinf_norm"] if row["stable"] else math.nan for row in rows]
+        ax.plot(q2, norm, marker="o", label=c, color=STYLES.get(c, {}).get("color"))
+    ax.axhline(summary["gamma"], color="k", ls="--", lw=1, label=f"gamma = {summary['gamma']:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("q2 [rad] (q1 = 0, at rest)")
+    ax.set_ylabel("H-infinity norm, w -> z")
+    ax.set_title("Linearised closed loop (Drake's Linearize)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
