@@ -2,8 +2,9 @@
 
 A caller can catch them by the builtin kind (`ValueError` for input that
 cannot be used, `RuntimeError` for a computation or a resource that failed),
-or by the precise class. The command line (`fjr_drake.cli`) turns each into
-a one-line message and exit status 2.
+or by the precise class, or all of the package's own by the mixin `FjrError`.
+The command line (`fjr_drake.cli`) turns each into a one-line message
+(`one_line`) and exit status 2.
 """
 
 from __future__ import annotations
@@ -11,14 +12,29 @@ from __future__ import annotations
 __all__ = [
     "CompilerNotFound",
     "DesignError",
+    "FjrError",
     "InfeasibleDesign",
+    "InputFileError",
     "SolverStatusError",
     "SweepClusterError",
+    "SweepDBError",
+    "SweepStoreError",
     "VerificationError",
+    "one_line",
 ]
 
 
-class DesignError(RuntimeError):
+def one_line(text: object) -> str:
+    """`text` (e.g. an exception) on one line: its lines joined with spaces, runs of
+    whitespace collapsed."""
+    return " ".join(str(text).split())
+
+
+class FjrError(Exception):
+    """Mixin of every exception of the package (each also has a builtin base)."""
+
+
+class DesignError(FjrError, RuntimeError):
     """Base of the errors by which the H-infinity design refuses to return a result."""
 
 
@@ -41,7 +57,7 @@ class VerificationError(DesignError):
     """A design does not pass the independent checks of `design.certificate.verify`."""
 
 
-class CompilerNotFound(RuntimeError):  # noqa: N818
+class CompilerNotFound(FjrError, RuntimeError):  # noqa: N818
     """The compiled engines need a C compiler and none was found."""
 
     def __init__(self, what: str = "the compiled paths"):
@@ -51,6 +67,22 @@ class CompilerNotFound(RuntimeError):  # noqa: N818
         )
 
 
-class SweepClusterError(RuntimeError):
+class SweepClusterError(FjrError, RuntimeError):
     """The Dask cluster could not run a sweep's tasks (not a failing sample); the rows
     committed so far are kept."""
+
+
+class SweepDBError(FjrError, ValueError):
+    """A file that cannot serve as this sweep's DB: not a sweep DB, another format, another
+    configuration, or a path where it cannot be read or written. Nothing was written."""
+
+
+class SweepStoreError(FjrError, RuntimeError):
+    """Reading or writing a sweep DB failed (disk full, I/O error, lock held too long); the
+    rows committed before are kept."""
+
+
+class InputFileError(FjrError, ValueError):
+    """An input file (scenario, uncertainty model) that cannot be loaded: missing, a directory,
+    not YAML, or a value its schema rejects. The message names the file (and the line when
+    the YAML parser knows it)."""

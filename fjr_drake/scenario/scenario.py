@@ -18,11 +18,13 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
+from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.laws.backstepping import LAWS, VARIANT_ALIASES, BacksteppingConstants
 from fjr_drake.laws.baseline import BaselineConstants
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
+from fjr_drake.scenario.yamlfile import read_yaml
 
 __all__ = [
     "CONTROLLERS",
@@ -168,20 +170,24 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a Scenario from YAML; unknown keys raise with the key's name."""
+    """Load a Scenario from YAML; unknown keys raise with the key's name.
+
+    Every problem is one line naming the file (`scenario.yamlfile`): a missing
+    file or a directory (FileNotFoundError, IsADirectoryError), a YAML syntax
+    error with its line, an empty file, a bad key or value (InputFileError, a
+    ValueError)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"scenario file not found: {path}")
+    text, _ = read_yaml(path, "scenario file")
     try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+        scenario = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as exc:
         # Drake names unknown keys, but a bad value only says what failed to
         # convert; find the key by loading one top-level entry at a time.
-        raise ValueError(f"{path}: {_name_bad_key(path.read_text())}{exc}") from None
+        raise InputFileError(f"{path}: {_name_bad_key(text)}{one_line(exc)}") from None
     try:
         validate(scenario)
     except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        raise InputFileError(f"{path}: {one_line(exc)}") from None
     return scenario
 
 

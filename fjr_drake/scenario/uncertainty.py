@@ -23,6 +23,8 @@ Rules chosen here:
   under it is redrawn from the same generator (at most `MAX_REDRAWS` times,
   then ValueError). Clipping instead would put a point mass at the bound.
 - A uniform distribution must lie in (0, inf): `min > 0`, `max >= min`.
+- A tagged distribution gives all its fields (`!Gaussian {mean: 1.0}` is refused:
+  Drake's loader would keep the default's stddev).
 """
 
 import math
@@ -30,15 +32,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Union
 
+import yaml
 from pydrake.common import RandomGenerator
 from pydrake.common.schema import Deterministic, Gaussian, Uniform
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.yamlfile import node_line, parse_yaml, read_yaml
 
 __all__ = [
     "FACTORS",
     "MAX_REDRAWS",
+    "REQUIRED_FIELDS",
     "FactorDistribution",
     "Uncertainty",
     "dump_uncertainty",
@@ -180,22 +186,61 @@ def dump_uncertainty(uncertainty: Uncertainty) -> str:
     return yaml_dump_typed(uncertainty)
 
 
-def uncertainty_from_yaml(text: str) -> Uncertainty:
-    """Inverse of `dump_uncertainty`; unknown keys or tags raise ValueError naming them."""
+#: The fields each tagged distribution must give: none is filled in from a default
+#: (Drake's loader would keep the default's value, e.g. `stddev: 0` or another `min`).
+REQUIRED_FIELDS = {
+    "Uniform": ("min", "max"),
+    "Gaussian": ("mean", "stddev"),
+    "Deterministic": ("value",),
+}
+
+
+def uncertainty_from_yaml(text: str, name: str | None = None) -> Uncertainty:
+    """Inverse of `dump_uncertainty`; unknown keys or tags raise ValueError naming them.
+
+    A tagged distribution must give all its fields (`REQUIRED_FIELDS`). `name`
+    (a file's path) starts every message; with a line number where it is known.
+    """
+    prefix = name or "uncertainty"
+    root = parse_yaml(text, prefix)
+    _check_fields(root, prefix)
     try:
         uncertainty = yaml_load_typed(schema=Uncertainty, data=text)
-    except RuntimeError as exc:
-        raise ValueError(f"uncertainty: {exc}") from None
-    uncertainty.__post_init__()  # yaml_load_typed assigns the fields directly
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise InputFileError(f"{prefix}: {one_line(exc)}") from None
+    try:
+        uncertainty.__post_init__()  # yaml_load_typed assigns the fields directly
+    except ValueError as exc:
+        if name is None:
+            raise
+        raise InputFileError(f"{name}: {one_line(exc)}") from None
     return uncertainty
 
 
+def _check_fields(root, name: str) -> None:
+    """Refuse a `!Uniform`, `!Gaussian` or `!Deterministic` that leaves out a field."""
+    for key, value in root.value:
+        kind = value.tag[1:] if value.tag.startswith("!") else ""
+        if kind not in REQUIRED_FIELDS:
+            continue
+        needed = REQUIRED_FIELDS[kind]
+        form = f"!{kind} {{{', '.join(needed)}}}"
+        where = f"{node_line(name, value)}: uncertainty.{key.value}"
+        if not isinstance(value, yaml.MappingNode):
+            raise InputFileError(f"{where}: write {form}")
+        given = {k.value for k, _ in value.value}
+        missing = [f for f in needed if f not in given]
+        if missing:
+            raise InputFileError(
+                f"{where}: !{kind} is missing {' and '.join(missing)} "
+                f"(write {form}; no field has a default)"
+            )
+
+
 def load_uncertainty(path: str | Path) -> Uncertainty:
-    """Load an `Uncertainty` from a YAML file (see scenarios/uncertainty_20.yaml)."""
+    """Load an `Uncertainty` from a YAML file (see scenarios/uncertainty_20.yaml).
+
+    Each problem is one line naming the file (and the line, where known)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"uncertainty file not found: {path}")
-    try:
-        return uncertainty_from_yaml(path.read_text())
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+    text, _ = read_yaml(path, "uncertainty file")
+    return uncertainty_from_yaml(text, name=str(path))

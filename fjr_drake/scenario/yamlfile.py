@@ -1,0 +1,77 @@
+"""Reading the YAML input files (scenarios, uncertainty models) with one-line errors.
+
+Drake's `yaml_load_typed` names an unknown key, but on its own a syntax error
+surfaces as PyYAML's multi-line message, an empty file as "YAML root was a
+NoneType" (or, given as text, a TypeError), and a path that is a directory as
+"not found". `read_yaml` checks the path and parses the text once with
+PyYAML, composing nodes only (a tag such as `!Uniform` needs no constructor
+there), and returns the text and the root node, so that a loader can also
+name the line of a node. Every problem is one line that starts with the
+file's name: `FILE:LINE:COLUMN: problem`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from fjr_drake.errors import InputFileError, one_line
+
+__all__ = ["node_line", "parse_yaml", "read_yaml"]
+
+
+def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
+    """The text of the YAML file at `path` and its root mapping node.
+
+    `what` names the file in messages ("scenario file"). Raises
+    FileNotFoundError, IsADirectoryError or InputFileError (a ValueError)
+    with one line each.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{what} {path} is a directory, not a YAML file")
+    if not path.exists():
+        raise FileNotFoundError(f"{what} not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(
+            f"{path}: not a YAML text file (byte {exc.start} is not UTF-8)"
+        ) from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read it ({exc.strerror})") from None
+    return text, parse_yaml(text, str(path))
+
+
+def parse_yaml(text: str, name: str) -> yaml.MappingNode:
+    """The root node of `text`, which must be one YAML mapping; `name` starts each message."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as exc:
+        raise InputFileError(_syntax_message(name, exc)) from None
+    except yaml.YAMLError as exc:
+        raise InputFileError(f"{name}: YAML error: {one_line(exc)}") from None
+    if root is None:
+        raise InputFileError(f"{name}: the file is empty (expected YAML `key: value` lines)")
+    if not isinstance(root, yaml.MappingNode):
+        kind = "list" if isinstance(root, yaml.SequenceNode) else "single value"
+        raise InputFileError(
+            f"{node_line(name, root)}: expected YAML `key: value` lines, got a {kind}"
+        )
+    return root
+
+
+def node_line(name: str, node: yaml.Node) -> str:
+    """`FILE:LINE` of a node (1-based)."""
+    return f"{name}:{node.start_mark.line + 1}"
+
+
+def _syntax_message(name: str, exc: yaml.MarkedYAMLError) -> str:
+    mark = exc.problem_mark or exc.context_mark
+    where = f"{name}:{mark.line + 1}:{mark.column + 1}" if mark is not None else name
+    problem = one_line(exc.problem or "invalid YAML")
+    context = ""
+    if exc.context and exc.context_mark is not None and exc.context_mark is not mark:
+        context = f" ({one_line(exc.context)} from line {exc.context_mark.line + 1})"
+    return f"{where}: YAML syntax error: {problem}{context}"
