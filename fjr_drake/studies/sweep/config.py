@@ -30,6 +30,7 @@ __all__ = [
     "DEFAULT_BLOCK",
     "FORMAT",
     "STATUS_FAILED",
+    "STATUS_LOST",
     "STATUS_OK",
     "STORED_METRICS",
     "SWEEP_ENGINES",
@@ -41,8 +42,11 @@ __all__ = [
 ]
 
 #: Version of the DB layout and of the config's meaning; a DB of another format is refused.
-FORMAT = 1
-STATUS_OK, STATUS_FAILED = "ok", "failed"
+#: 2: the `lost` status, the `drivers` and `leases` tables, the header's application_id.
+FORMAT = 2
+#: A sample's status: `ok` and `failed` (the run diverged or raised) are results; `lost`
+#: (its Dask worker kept dying under it) is not: the next run of the sweep runs it again.
+STATUS_OK, STATUS_FAILED, STATUS_LOST = "ok", "failed", "lost"
 #: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
 STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
 SWEEP_ENGINES = ("drake", "batched")

@@ -7,7 +7,7 @@ from pathlib import Path
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
 from fjr_drake.studies.sweep.config import SweepConfig
-from fjr_drake.studies.sweep.driver import SweepSummary, dask_client, run_sweep
+from fjr_drake.studies.sweep.driver import WORKER_TIMEOUT_S, SweepSummary, dask_client, run_sweep
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
@@ -43,6 +43,7 @@ def run_curve(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    worker_timeout: float = WORKER_TIMEOUT_S,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
@@ -64,5 +65,14 @@ def run_curve(
         return summaries
     with dask_client(workers, scheduler) as client:
         for db, config in configs:
-            summaries.append(run_sweep(db, samples, config, client=client, progress=progress))
+            summaries.append(
+                run_sweep(
+                    db,
+                    samples,
+                    config,
+                    client=client,
+                    progress=progress,
+                    worker_timeout=worker_timeout,
+                )
+            )
     return summaries

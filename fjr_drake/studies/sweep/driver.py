@@ -10,25 +10,44 @@ two tasks per worker in flight and commits each chunk's rows as soon as the
 chunk returns, so a row reaches the DB at most about `TARGET_CHUNK_S` after
 its sample finished (`--chunk-size 1`: at once). A killed driver loses at
 most its in-flight chunks.
+
+What survives what (README, "Faults"):
+
+- Several drivers on one DB share the work: each claims the samples it is about
+  to run (a lease in the DB, `SweepStore.claim`) and waits, at the end, for the
+  samples others hold; a killed driver's samples are taken over (at once on
+  the same machine, else when its lease lapses).
+- A task whose worker dies is rescheduled by Dask; after
+  `distributed.scheduler.allowed-failures` deaths Dask gives up on it
+  (KilledWorker): a chunk is then split into single samples, and a single sample
+  is submitted again, `LOST_AFTER` times in all; then it is stored as `lost`, no
+  result, and the command ends with an error that says to re-run it. A worker's
+  death is never a sample's `failed` result.
+- Every `CHECK_S` the driver counts the workers. A local cluster with fewer
+  workers than it started with is scaled back up (Dask's SpecCluster forgets a
+  worker that is not back within `distributed.deploy.lost-worker-timeout`, and
+  never replaces it); a cluster with no worker for `worker_timeout` seconds ends
+  the sweep with SweepClusterError. The committed rows are kept in every case.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
+import queue
 import time
 import uuid
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-from fjr_drake.errors import SweepClusterError
+from fjr_drake.errors import SweepClusterError, one_line
 from fjr_drake.sim.results import failure_text
-from fjr_drake.studies.sweep.config import STATUS_OK, SweepConfig
-from fjr_drake.studies.sweep.store import SweepStore
-from fjr_drake.studies.sweep.worker import block_of, failed_row, run_chunk
+from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, SweepConfig
+from fjr_drake.studies.sweep.store import Heartbeat, SweepStore, check_writable
+from fjr_drake.studies.sweep.worker import block_of, lost_row, run_chunk
 
-__all__ = ["SweepSummary", "chunk_ids", "dask_client", "default_workers", "run_sweep"]
+__all__ = ["SweepSummary", "dask_client", "default_workers", "run_sweep"]
 
 #: A task aims at about this much work (s): per-task overhead is then negligible,
 #: and a killed driver loses little.
@@ -39,17 +58,22 @@ IN_FLIGHT_PER_WORKER = 2
 #: `client.submit(retries=...)`: reruns of a task that raised. A task whose
 #: worker died is rescheduled by Dask itself (`distributed.scheduler.allowed-failures`).
 TASK_RETRIES = 2
-
-
-def chunk_ids(config: SweepConfig, pending: deque, size: int) -> list[int]:
-    """The next chunk from `pending`: `size` ids, or for the batched engine one block."""
-    if config.engine != "batched":
-        return [pending.popleft() for _ in range(min(size, len(pending)))]
-    first = pending.popleft()
-    ids = [first]
-    while pending and block_of(config, pending[0]) == block_of(config, first):
-        ids.append(pending.popleft())
-    return ids
+#: A single sample is submitted this many times in all while Dask gives up on it
+#: (KilledWorker); then it is stored as `lost`.
+LOST_AFTER = 3
+#: How often (s) the driver looks at the cluster while it waits for tasks ...
+CHECK_S = 1.0
+#: ... and at most how often it scales a local cluster back up.
+RESTORE_EVERY_S = 5.0
+#: A cluster with no worker for this long (s) ends the sweep (`--worker-timeout`).
+WORKER_TIMEOUT_S = 120.0
+#: Connecting to a Dask scheduler gives up after this long (s).
+CONNECT_TIMEOUT_S = 5.0
+#: Waiting for samples that other drivers hold, the driver looks again this often (s).
+POLL_S = 1.0
+#: Tasks that the cluster forgot (cancelled: e.g. a restarted scheduler) are submitted
+#: again; this many in one run end the sweep.
+MAX_RESUBMITS = 50
 
 
 @dataclass
@@ -59,10 +83,12 @@ class SweepSummary:
     db: Path
     samples: int  # requested N
     skipped: int  # already in the DB
-    ran: int  # rows committed by this call
+    ran: int  # results committed by this call
     failed: int  # of those, status 'failed'
     wall_s: float
     workers: int  # 0: in this process
+    lost: int = 0  # samples this call stored as `lost` (their workers kept dying)
+    by_others: int = 0  # results that other drivers committed meanwhile
 
     @property
     def rate(self) -> float:
@@ -87,30 +113,100 @@ _WORKER_IGNORES_SIGINT = "import signal\nsignal.signal(signal.SIGINT, signal.SIG
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None):
     """A Dask client: on the scheduler at `scheduler`, or on a new local cluster of
-    `workers` single-threaded worker processes (closed on exit)."""
+    `workers` single-threaded worker processes (closed on exit). A scheduler that
+    cannot be reached within `CONNECT_TIMEOUT_S`, or a local cluster that does not
+    start, raises SweepClusterError."""
     import logging
 
     from distributed import Client, LocalCluster
 
     if scheduler:
-        with Client(scheduler, timeout="30s") as client:
+        _reachable(scheduler)
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepClusterError(
+                f"cannot reach the Dask scheduler at {scheduler}: {one_line(exc)}"
+            ) from None
+        except Exception as exc:  # something answered, but not a Dask scheduler
+            raise SweepClusterError(
+                f"no Dask scheduler at {scheduler} (the handshake failed: "
+                f"{type(exc).__name__}: {one_line(exc)})"
+            ) from None
+        with client:
             yield client
         return
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise ValueError(f"a local Dask cluster needs --workers >= 1, got {workers}")
-    with (
-        LocalCluster(
+    try:
+        cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
+            # No dashboard, and the scheduler's HTTP routes on a free loopback port:
+            # its default, 8787, is taken by the first cluster on a machine.
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
             preload=[_WORKER_IGNORES_SIGINT],
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+        )
+    except Exception as exc:
+        raise SweepClusterError(
+            f"could not start a local Dask cluster of {workers} workers: {one_line(exc)}"
+        ) from None
+    with cluster, Client(cluster) as client:
         yield client
+
+
+def _reachable(scheduler: str) -> None:
+    """Fail at once, not after Dask's connect timeout, when nothing listens at a TCP
+    scheduler address (Dask retries a refused connection until its timeout)."""
+    import socket
+
+    from distributed.comm import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(scheduler)
+        if scheme not in ("tcp", "tls"):
+            return
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise SweepClusterError(
+            f"--scheduler {scheduler!r} is not a Dask address ({one_line(exc)}); "
+            "e.g. tcp://HOST:8786"
+        ) from None
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except ConnectionRefusedError:
+        raise SweepClusterError(
+            f"cannot reach the Dask scheduler at {scheduler}: connection refused "
+            "(no scheduler listens there)"
+        ) from None
+    except socket.gaierror as exc:
+        raise SweepClusterError(
+            f"cannot reach the Dask scheduler at {scheduler}: unknown host ({exc.strerror})"
+        ) from None
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else one_line(exc)
+        raise SweepClusterError(
+            f"cannot reach the Dask scheduler at {scheduler}: {reason} "
+            f"within {CONNECT_TIMEOUT_S:g} s"
+        ) from None
+
+
+def _todo(db: Path, config: SweepConfig, samples: int, retry_failed: bool):
+    """(ids to run, failed ids to run again) from the DB as it is, read-only: a DB of
+    another configuration is refused here, before a cluster starts or a file is made."""
+    store = SweepStore.reader(db)
+    if store is None:
+        check_writable(db)  # says why a new DB cannot be made there, if it cannot
+        return list(range(samples)), frozenset()
+    with store:
+        store.check_config(config)
+        done = store.done_ids()
+        retry = frozenset(store.ids_with_status("failed")) if retry_failed else frozenset()
+    return [k for k in range(samples) if k not in done or k in retry], retry
 
 
 def run_sweep(
@@ -122,6 +218,8 @@ def run_sweep(
     client=None,
     chunk_size: int | None = None,
     progress: bool = True,
+    retry_failed: bool = False,
+    worker_timeout: float = WORKER_TIMEOUT_S,
 ) -> SweepSummary:
     """Run the samples 0..samples-1 of `config` that `db` does not hold yet.
 
@@ -129,7 +227,8 @@ def run_sweep(
     the Dask scheduler at `scheduler`, or on a new local cluster of `workers`
     processes (default: one per CPU). `chunk_size` fixes the samples per task
     (default: sized from the measured cost, see the module docstring); it never
-    changes the results.
+    changes the results. `retry_failed` also runs again the samples stored as
+    `failed`. Other drivers may work on the same DB at the same time (leases).
     """
     from tqdm import tqdm
 
@@ -139,53 +238,104 @@ def run_sweep(
         raise ValueError(f"--chunk-size must be >= 1, got {chunk_size}")
     if workers is not None and workers < 0:
         raise ValueError(f"--workers must be >= 0, got {workers}")
+    if not (math.isfinite(worker_timeout) and worker_timeout > 0):
+        raise ValueError(f"--worker-timeout must be > 0 s, got {worker_timeout!r}")
     start = time.perf_counter()
-    with SweepStore(db) as store:
-        store.open_sweep(config, samples)
-        done = store.done_ids()
-        todo = [k for k in range(samples) if k not in done]
-        skipped = samples - len(todo)
-        bar = tqdm(
-            total=samples,
-            initial=skipped,
-            desc=f"sweep {config.controller}",
-            unit="sample",
-            disable=not progress,
-            dynamic_ncols=True,
-        )
-        counts = {"ran": 0, "failed": 0}
+    db = Path(db)
+    todo, retry = _todo(db, config, samples, retry_failed)
+    skipped = samples - len(todo)
+    counts = {"ran": 0, "failed": 0, "lost": 0}
+    n_workers = 0
+    if todo:
+        check_writable(db)
+        in_process = client is None and not scheduler and workers == 0
+        with contextlib.ExitStack() as stack:
+            if not in_process and client is None:
+                client = stack.enter_context(dask_client(workers, scheduler))
+            store = stack.enter_context(SweepStore(db))
+            store.open_sweep(config, samples)
+            me = store.register_driver()
+            stack.callback(_quietly, store.unregister_driver, me)  # after the heartbeat stops
+            stack.enter_context(Heartbeat(db, me))
+            bar = tqdm(
+                total=samples,
+                initial=skipped,
+                desc=f"sweep {config.controller}",
+                unit="sample",
+                disable=not progress,
+                dynamic_ncols=True,
+            )
+            stack.callback(bar.close)
 
-        def commit(rows):
-            store.put(rows)
-            counts["ran"] += len(rows)
-            counts["failed"] += sum(r["status"] != STATUS_OK for r in rows)
-            bar.update(len(rows))
+            def commit(rows):
+                stored = store.put(rows, me, retry)
+                results = [r for r in stored if r["status"] != STATUS_LOST]
+                counts["ran"] += len(results)
+                counts["failed"] += sum(r["status"] != STATUS_OK for r in results)
+                counts["lost"] += len(stored) - len(results)
+                bar.update(len(results))
 
-        n_workers = 0
-        try:
-            if not todo:
-                pass
-            elif client is None and not scheduler and workers == 0:
+            def idle():
+                """Other drivers hold the remaining samples: wait for them."""
+                time.sleep(POLL_S)
+                bar.n = store.result_count(samples)
+                bar.refresh()
+
+            work = _Work(store, me, config, todo, retry)
+            if in_process:
                 config_json = config.to_json()
-                queue = deque(todo)
-                while queue:
-                    commit(run_chunk(config_json, chunk_ids(config, queue, 1)))
-            elif client is not None:
-                n_workers = _run_on_dask(client, config, todo, commit, chunk_size)
+                while work.pending:
+                    ids = work.claim(1)
+                    if ids:
+                        commit(run_chunk(config_json, ids))
+                    elif work.pending:
+                        idle()
             else:
-                with dask_client(workers, scheduler) as own:
-                    n_workers = _run_on_dask(own, config, todo, commit, chunk_size)
-        finally:
-            bar.close()
+                n_workers = _run_on_dask(
+                    client, config, work, commit, idle, chunk_size, worker_timeout
+                )
+            others = store.result_count(samples) - skipped - counts["ran"]
+    else:
+        others = 0
     return SweepSummary(
-        Path(db),
+        db,
         samples,
         skipped,
         counts["ran"],
         counts["failed"],
         time.perf_counter() - start,
         n_workers,
+        lost=counts["lost"],
+        by_others=max(0, others),
     )
+
+
+def _quietly(fn, *args) -> None:
+    """Cleanup that must not hide the error being raised (a lease lapses anyway)."""
+    with contextlib.suppress(Exception):
+        fn(*args)
+
+
+class _Work:
+    """The samples this driver still has to see done, claimed from the DB chunk by chunk."""
+
+    def __init__(self, store: SweepStore, driver: int, config: SweepConfig, todo, retry):
+        self.store, self.driver, self.retry = store, driver, retry
+        self.pending = list(todo)
+        self.batched = config.engine == "batched"
+        self.group = (lambda k: block_of(config, k)) if self.batched else None
+
+    def claim(self, size: int) -> list[int]:
+        """Up to `size` samples leased to this driver (the batched engine: one block's);
+        [] when the rest is held by other drivers (or nothing is left)."""
+        if not self.pending:
+            return []
+        size = len(self.pending) if self.batched else size
+        claimed, settled = self.store.claim(self.driver, self.pending, size, self.group, self.retry)
+        drop = settled | set(claimed)
+        if drop:
+            self.pending = [k for k in self.pending if k not in drop]
+        return claimed
 
 
 class _Chunker:
@@ -211,72 +361,195 @@ class _Chunker:
         return max(1, min(size, fair))
 
 
-def _run_on_dask(client, config: SweepConfig, todo: list[int], commit, chunk_size) -> int:
-    """Feed chunks of `todo` to the cluster, committing rows as chunks complete.
+def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout) -> int:
+    """Feed chunks of `work` to the cluster, committing rows as chunks complete.
 
-    Returns the number of workers seen. Failing samples never fail a task
-    (`run_sample` records them). A task that kills its worker is rescheduled
-    by Dask until `distributed.scheduler.allowed-failures`; then a chunk is
-    split into single samples, and a single sample that still kills its
-    worker (a hard crash) is stored as failed, with the reason. Any other
-    task error (e.g. fjr_drake missing on a remote worker) is a problem of the
-    cluster, not of a sample: the sweep stops with `SweepClusterError`, keeping
-    the committed rows.
+    Returns the largest number of workers seen. Failing samples never fail a
+    task (`run_sample` records them). For worker deaths and a cluster without
+    workers, see the module docstring. Any other task error (e.g. fjr_drake
+    missing on a remote worker) is a problem of the cluster, not of a sample:
+    the sweep stops with `SweepClusterError`, keeping the committed rows.
     """
-    from distributed import KilledWorker, as_completed
+    from distributed import KilledWorker
 
-    if not client.nthreads():
-        try:
-            client.wait_for_workers(1, timeout=120)
-        except TimeoutError:
-            raise ValueError(f"no Dask worker joined {client.scheduler.address} in 120 s") from None
+    health = _ClusterHealth(client, worker_timeout)
+    health.wait_for_a_worker()
     config_json = config.to_json()
-    pending = deque(todo)
     chunker = _Chunker(chunk_size)
     tag = uuid.uuid4().hex[:8]
-    live: dict = {}  # key -> (future, sample ids)
-    futures = as_completed()
-    workers = max(1, len(client.nthreads()))
-    checked = time.monotonic()
+    serial = itertools.count()
+    live: dict = {}  # key -> (future, sample ids, submissions so far)
+    finished: queue.Queue = queue.Queue()  # futures, put by Dask's callback thread
+    resubmits = 0
 
-    def submit(ids: list[int]) -> None:
-        key = f"fjr-sweep-{tag}-{ids[0]}-{len(ids)}"
-        future = client.submit(
-            run_chunk, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
-        )
-        live[future.key] = (future, ids)
-        futures.add(future)
+    def submit(ids: list[int], attempt: int = 0) -> None:
+        key = f"fjr-sweep-{tag}-{next(serial)}-{ids[0]}-{len(ids)}"
+        try:
+            future = client.submit(
+                run_chunk, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
+            )
+        except Exception as exc:
+            raise SweepClusterError(
+                f"cannot submit sweep tasks to the cluster ({one_line(exc)}); "
+                "finished samples are kept, re-run the command to resume"
+            ) from None
+        live[future.key] = (future, ids, attempt)
+        future.add_done_callback(finished.put)
 
     def top_up() -> None:
-        while pending and len(live) < IN_FLIGHT_PER_WORKER * workers:
-            submit(chunk_ids(config, pending, chunker.size(len(pending), workers)))
+        while len(live) < IN_FLIGHT_PER_WORKER * health.workers:
+            ids = work.claim(chunker.size(len(work.pending), health.workers))
+            if not ids:
+                return
+            submit(ids)
+
+    def outcome(future, ids: list[int], attempt: int) -> None:
+        nonlocal resubmits
+        status = future.status
+        if status == "finished":
+            try:
+                rows = future.result()
+            except Exception:  # forgotten between its end and now
+                status = "cancelled"
+            else:
+                commit(rows)
+                chunker.observe(rows)
+                return
+        if status == "error":
+            exc = future.exception()
+            if not isinstance(exc, KilledWorker):
+                raise SweepClusterError(
+                    f"a sweep task failed on the cluster ({failure_text(exc)}); "
+                    "finished samples are kept, re-run the command to resume"
+                ) from exc
+            if len(ids) > 1:
+                for k in ids:
+                    submit([k])
+            elif attempt + 1 < LOST_AFTER:
+                submit(ids, attempt + 1)
+            else:
+                reason = (
+                    f"lost: its Dask worker died under it {LOST_AFTER} times over "
+                    f"({failure_text(exc)}): killed from outside (OOM killer, preemption) or "
+                    "crashed by this sample; re-run the sweep to run it again"
+                )
+                commit([lost_row(config, ids[0], reason)])
+            return
+        # cancelled or lost: the cluster forgot the task (e.g. its scheduler restarted)
+        resubmits += 1
+        if resubmits > MAX_RESUBMITS:
+            raise SweepClusterError(
+                f"the Dask cluster dropped {resubmits} of the sweep's tasks; finished "
+                "samples are kept, re-run the command to resume"
+            )
+        submit(ids, attempt)
 
     try:
-        top_up()
-        for future in futures:
-            _, ids = live.pop(future.key)
-            if future.status == "error":
-                exc = future.exception()
-                if not isinstance(exc, KilledWorker):
-                    raise SweepClusterError(
-                        f"a sweep task failed on the cluster ({failure_text(exc)}); "
-                        "finished samples are kept, re-run the command to resume"
-                    ) from exc
-                if len(ids) > 1:
-                    for k in ids:
-                        submit([k])
-                    continue
-                reason = f"the sample killed its Dask worker repeatedly ({failure_text(exc)})"
-                rows = [failed_row(config, ids[0], reason)]
-            else:
-                rows = future.result()  # raises if the cluster cancelled it
-            future.release()
-            commit(rows)
-            chunker.observe(rows)
-            if time.monotonic() - checked > 5.0:  # clusters may grow or shrink
-                workers, checked = max(1, len(client.nthreads())), time.monotonic()
+        while True:
             top_up()
+            if not live:
+                if not work.pending:
+                    break
+                idle()  # other drivers hold the remaining samples
+                continue
+            try:
+                ready = [finished.get(timeout=CHECK_S)]
+            except queue.Empty:
+                ready = []
+            while True:
+                try:
+                    ready.append(finished.get_nowait())
+                except queue.Empty:
+                    break
+            for future in ready:
+                entry = live.pop(future.key, None)
+                if entry is None or entry[0] is not future:
+                    continue
+                outcome(future, entry[1], entry[2])
+                future.release()
+            health.check()
     finally:
         if live:  # interrupted: leave no work running on a shared cluster
-            client.cancel([f for f, _ in live.values()])
-    return workers
+            with contextlib.suppress(Exception):
+                client.cancel([f for f, _, _ in live.values()])
+    return health.seen
+
+
+class _ClusterHealth:
+    """Counts the cluster's workers every `CHECK_S`: scales a local cluster back up, and
+    raises SweepClusterError after `worker_timeout` s without any worker."""
+
+    def __init__(self, client, worker_timeout: float):
+        from distributed.deploy.spec import SpecCluster
+
+        self.client = client
+        cluster = getattr(client, "cluster", None)
+        self.cluster = cluster if isinstance(cluster, SpecCluster) else None
+        self.wanted = len(self.cluster.worker_spec) if self.cluster is not None else 0
+        self.timeout = worker_timeout
+        self.workers = 1  # for the number of tasks in flight: at least one
+        self.seen = 0
+        self.restarts = 0
+        self._checked = self._restored = -math.inf
+        self._none_since: float | None = None
+
+    def _count(self) -> int:
+        try:
+            return len(self.client.nthreads())
+        except Exception:  # the scheduler cannot be reached: no worker either
+            return 0
+
+    def wait_for_a_worker(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        while not self.check(force=True):
+            if time.monotonic() > deadline:
+                raise SweepClusterError(
+                    f"no Dask worker joined {self._where()} in {self.timeout:g} s "
+                    "(--worker-timeout)"
+                )
+            time.sleep(CHECK_S)
+
+    def _where(self) -> str:
+        try:
+            return str(self.client.scheduler.address)
+        except Exception:
+            return "the cluster"
+
+    def check(self, force: bool = False) -> int:
+        """The number of workers now (0 if none), looked up at most every CHECK_S."""
+        now = time.monotonic()
+        if not force and now - self._checked < CHECK_S:
+            return self.workers
+        self._checked = now
+        n = self._count()
+        self.seen = max(self.seen, n)
+        if self.cluster is not None and n < self.wanted and now - self._restored > RESTORE_EVERY_S:
+            self._restored = now
+            self.restarts += 1
+            with contextlib.suppress(Exception):
+                self.cluster.sync(_restore_local_cluster, self.cluster, self.wanted)
+        if n:
+            self._none_since = None
+        elif self._none_since is None:
+            self._none_since = now
+        elif now - self._none_since > self.timeout and not force:
+            local = " (its local workers could not be restarted)" if self.cluster else ""
+            raise SweepClusterError(
+                f"the Dask cluster at {self._where()} has had no worker for "
+                f"{self.timeout:g} s{local}; the finished samples are stored, re-run the "
+                "command to resume"
+            )
+        self.workers = max(1, n)
+        return n
+
+
+async def _restore_local_cluster(cluster, n: int) -> None:
+    """Bring a local cluster back to `n` workers: drop the nannies that closed for good,
+    and let SpecCluster start one for every name it has no worker for."""
+    from distributed.core import Status
+
+    gone = (Status.closed, Status.closing, Status.closing_gracefully, Status.failed)
+    for name, nanny in list(cluster.workers.items()):
+        if nanny.status in gone:
+            cluster.worker_spec.pop(name, None)
+    cluster.scale(n)

@@ -25,7 +25,7 @@ from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, target_failures
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.uncertainty import FACTORS
-from fjr_drake.studies.sweep.config import STATUS_OK, STORED_METRICS
+from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, STORED_METRICS
 from fjr_drake.studies.sweep.curve import curve_db
 from fjr_drake.studies.sweep.store import SweepStore
 
@@ -106,7 +106,11 @@ def _reason_kind(reason: str) -> str:
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep."""
+    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep.
+
+    `lost` rows (their Dask worker kept dying: no result) are left out and counted apart."""
+    lost = sum(row["status"] == STATUS_LOST for row in rows)
+    rows = [row for row in rows if row["status"] != STATUS_LOST]
     judged = [(row, judge(row)) for row in rows]
     n = len(rows)
     ok = sum(row["status"] == STATUS_OK for row in rows)
@@ -141,6 +145,7 @@ def summarize(rows: list[dict]) -> dict:
     lo, hi = wilson_interval(successes, n)
     return {
         "samples": n,
+        "lost": lost,
         "ok_runs": ok,
         "failed_runs": n - ok,
         "successes": successes,
@@ -189,7 +194,13 @@ def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[
         f"- DB: `{db}` (created {meta.get('created_utc', '?')}, fjr_drake "
         f"{meta.get('fjr_drake_version', '?')}, Drake {meta.get('drake_version', '?')})",
         f"- samples: {summary['samples']} in the DB (requested {meta.get('samples', '?')}), "
-        f"master seed {config.seed}",
+        f"master seed {config.seed}"
+        + (
+            f"; {summary['lost']} more lost to dying Dask workers (no result, not counted: "
+            "re-run the sweep to run them)"
+            if summary["lost"]
+            else ""
+        ),
         f"- uncertainty (true plant; the controller keeps the nominal model): "
         f"{config.uncertainty.describe()}",
         f"- base scenario: t_end = {sc.t_end:g} s, disturbance {sc.disturbance.amplitude:g} N m "
@@ -347,10 +358,11 @@ def write_report(db: str | Path, out: str | Path) -> dict:
     the summary."""
     db, out = Path(db), Path(out)
     config, meta, rows = load_sweep(db)
+    summary = summarize(rows)
+    rows = [row for row in rows if row["status"] != STATUS_LOST]
     if not rows:
         raise ValueError(f"{db} holds no finished sample yet")
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(rows)
     title = f"{config.controller}: {config.uncertainty.describe()} (N = {len(rows)})"
     figures = [
         plot_histograms(rows, out / "metrics_hist.png", title).name,
@@ -379,6 +391,7 @@ def curve_points(out: str | Path, levels, controllers) -> list[dict]:
                     "controller": ctrl,
                     "level": level,
                     "samples": s["samples"],
+                    "lost": s["lost"],
                     "successes": s["successes"],
                     "failed_runs": s["failed_runs"],
                     "success_rate": s["success_rate"],

@@ -1,11 +1,33 @@
-"""The SQLite file of one sweep: its configuration and one row per sample.
+"""The SQLite file of one sweep: its configuration, one row per sample, and who runs what.
 
-WAL journal; table `samples` has one row per sample, table `config` holds the
-sweep's configuration. Re-running the same command skips the finished
-samples; a larger --samples extends the sweep; any other difference in the
-configuration is refused with the key that differs. Committed rows are
-durable (WAL, `synchronous=NORMAL`: safe against a killed process; the last
-transactions may be lost only to an OS crash or power cut).
+Tables: `config` (key, value) holds the sweep's configuration; `samples` one
+row per sample, with status `ok`, `failed` (the run diverged or raised: a
+result) or `lost` (its Dask worker kept dying: no result, run again by the
+next driver); `drivers` the running drivers and their heartbeats; `leases`
+which samples each driver has claimed. The header carries
+`PRAGMA application_id` (`APPLICATION_ID`) and `user_version` (`FORMAT`), so
+that a sweep DB is recognised before anything is written: an SQLite file of
+another application, or a sweep DB of another format, is refused untouched.
+
+Re-running the same command skips the finished samples; a larger --samples
+extends the sweep; any other difference in the configuration is refused with
+the key that differs. Committed rows are durable (WAL, `synchronous=NORMAL`:
+safe against a killed process; the last transactions may be lost only to an
+OS crash or power cut).
+
+Leases: a driver claims the samples it is about to run (`claim`), in a
+transaction, and its rows release them (`put`). A lease holds while its
+driver is alive: its heartbeat (`Heartbeat`, every `HEARTBEAT_S`) is younger
+than `LEASE_TIMEOUT_S`, and, on this host, its process exists. So drivers on
+one DB share the work, and the samples of a killed driver are taken over at
+once on the same machine (its pid is gone), else after `LEASE_TIMEOUT_S`. A
+row that is `ok` is never overwritten; if two drivers ever ran a sample (a
+driver stalled past its lease), the first row stays.
+
+Readers (`SweepStore(path, create=False)`) never write: `query_only`, and in a
+directory they cannot write SQLite's URI `mode=ro`, or `immutable=1` where
+`mode=ro` cannot create the `-shm` file that a WAL DB needs; immutable is exact
+when no `-wal` file holds rows (else they say to copy both files).
 """
 
 from __future__ import annotations
@@ -13,59 +35,267 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
+import socket
 import sqlite3
+import threading
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from fjr_drake.errors import SweepDBError, SweepStoreError, one_line
 from fjr_drake.studies.sweep.config import (
     FORMAT,
+    STATUS_FAILED,
+    STATUS_LOST,
+    STATUS_OK,
     SweepConfig,
     config_differences,
     config_value,
 )
 
-__all__ = ["SweepStore"]
+__all__ = [
+    "APPLICATION_ID",
+    "HEARTBEAT_S",
+    "LEASE_TIMEOUT_S",
+    "Heartbeat",
+    "SweepStore",
+    "check_writable",
+]
 
+#: `PRAGMA application_id` of a sweep DB: "FJRS".
+APPLICATION_ID = 0x464A5253
+#: A driver renews its heartbeat this often (s) ...
+HEARTBEAT_S = 5.0
+#: ... and its leases lapse when the heartbeat is older than this (s).
+LEASE_TIMEOUT_S = 60.0
+#: How long a statement waits for another connection's write lock (s).
+BUSY_TIMEOUT_S = 30.0
 
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS config (
+_SCHEMA = (
+    """CREATE TABLE IF NOT EXISTS config (
     key TEXT PRIMARY KEY,
     value TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS samples (
+)""",
+    """CREATE TABLE IF NOT EXISTS samples (
     sample_id INTEGER PRIMARY KEY,
     seed INTEGER NOT NULL,
     controller TEXT NOT NULL,
-    status TEXT NOT NULL CHECK (status IN ('ok', 'failed')),
+    status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'lost')),
     error TEXT NOT NULL,
     params_json TEXT NOT NULL,
     metrics_json TEXT NOT NULL,
     wall_s REAL NOT NULL,
-    finished_utc TEXT NOT NULL
-);
-"""
+    finished_utc TEXT NOT NULL,
+    driver INTEGER NOT NULL
+)""",
+    """CREATE TABLE IF NOT EXISTS drivers (
+    driver_id INTEGER PRIMARY KEY AUTOINCREMENT,
+    host TEXT NOT NULL,
+    pid INTEGER NOT NULL,
+    started_utc TEXT NOT NULL,
+    heartbeat REAL NOT NULL
+)""",
+    """CREATE TABLE IF NOT EXISTS leases (
+    sample_id INTEGER PRIMARY KEY,
+    driver_id INTEGER NOT NULL
+)""",
+)
+_TABLES = {"config", "samples", "drivers", "leases"}
+#: Statuses that are a sample's result (`lost` is not).
+_RESULTS = (STATUS_OK, STATUS_FAILED)
+
+
+def _wal(path: Path) -> Path:
+    return path.with_name(path.name + "-wal")
+
+
+def _probe(path: Path) -> sqlite3.Connection | None:
+    """A read-only connection to the sweep DB at `path`; None if there is no DB yet (no
+    file, an empty file, or an SQLite file without any table). Raises SweepDBError for
+    anything else; writes nothing."""
+    if path.is_dir():
+        raise SweepDBError(f"{path} is a directory, not a sweep DB file")
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    conn = _connect_ro(path)
+    try:
+        app_id = conn.execute("PRAGMA application_id").fetchone()[0]
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        old_format = None
+        if app_id != APPLICATION_ID and "config" in tables:
+            with contextlib.suppress(sqlite3.Error):
+                row = conn.execute("SELECT value FROM config WHERE key = 'format'").fetchone()
+                old_format = row[0] if row else None
+    except sqlite3.DatabaseError as exc:
+        conn.close()
+        raise SweepDBError(f"{path} is not a sweep DB ({one_line(exc)})") from None
+    if app_id == APPLICATION_ID and version == FORMAT and _TABLES <= tables:
+        return conn
+    conn.close()
+    if app_id == APPLICATION_ID or old_format is not None:
+        found = version if app_id == APPLICATION_ID else old_format
+        raise SweepDBError(
+            f"{path} is a sweep DB of format {found}; this fjr_drake reads format {FORMAT} only. "
+            "Run the sweep again into a new --db (the same options give the same samples), "
+            "or read this one with the fjr_drake version that wrote it"
+        )
+    if not tables and app_id == 0:
+        return None  # a blank SQLite file
+    listed = ", ".join(sorted(tables)[:5]) or "none"
+    raise SweepDBError(
+        f"{path} is an SQLite file but not a sweep DB (its tables: {listed}); "
+        "it was left untouched: give another --db"
+    )
+
+
+def _connect_ro(path: Path) -> sqlite3.Connection:
+    """A connection that cannot write to the DB at `path`.
+
+    In a directory it can write, `mode=rw` with `PRAGMA query_only` (a `mode=ro`
+    connection would leave empty -wal and -shm files behind: it cannot delete
+    them); in a read-only one `mode=ro` (it needs the -shm file of a WAL DB to
+    exist) or else `immutable=1`, which reads the DB file alone: exact unless a
+    -wal file holds rows."""
+    uri = path.absolute().as_uri()
+    writable_dir = os.access(path.parent, os.W_OK | os.X_OK)
+    try:
+        conn = sqlite3.connect(
+            f"{uri}?mode={'rw' if writable_dir else 'ro'}", uri=True, timeout=BUSY_TIMEOUT_S
+        )
+        conn.execute("PRAGMA query_only = 1")
+        conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+        return conn
+    except sqlite3.DatabaseError as exc:
+        if "not a database" in str(exc) or "malformed" in str(exc):
+            raise SweepDBError(f"{path} is not a sweep DB ({one_line(exc)})") from None
+        if writable_dir:
+            raise SweepDBError(f"cannot read {path}: {one_line(exc)}") from None
+    wal = _wal(path)
+    if wal.exists() and wal.stat().st_size > 0:
+        raise SweepDBError(
+            f"cannot read {path}: its directory is read-only and {wal.name} holds rows that "
+            f"are not in the DB file yet; copy {path.name} and {wal.name} to a writable "
+            "directory and read the copy"
+        )
+    try:
+        conn = sqlite3.connect(f"{uri}?immutable=1", uri=True)
+        conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+    except sqlite3.DatabaseError as exc:
+        raise SweepDBError(f"{path} is not a sweep DB ({one_line(exc)})") from None
+    return conn
+
+
+def check_writable(path: str | Path) -> bool:
+    """Raise SweepDBError (one line) unless a sweep can be written at `path`: a new file in a
+    directory that exists or can be made and can be written, or an existing sweep DB of
+    this format that can be written. Creates nothing; returns whether the DB exists."""
+    path = Path(path)
+    conn = _probe(path)
+    if conn is not None:
+        conn.close()
+    parent = path.parent
+    for ancestor in (parent, *parent.parents):
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise SweepDBError(f"cannot create {path}: {ancestor} is a file, not a directory")
+            if ancestor != parent and not os.access(ancestor, os.W_OK | os.X_OK):
+                raise SweepDBError(
+                    f"cannot create {path}: cannot create directories in {ancestor} (read-only)"
+                )
+            break
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        readers = (
+            " `fjr sweep report` and `replay` can read it there; to run samples, copy it to "
+            "a writable directory"
+            if conn is not None
+            else ""
+        )
+        raise SweepDBError(
+            f"cannot write {path}: its directory {parent} is read-only (SQLite writes "
+            f"{path.name}-wal and {path.name}-shm beside the DB).{readers}"
+        )
+    if path.exists() and not os.access(path, os.W_OK):
+        raise SweepDBError(f"cannot write {path}: the file is read-only")
+    return conn is not None
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process `pid` of this host runs (a zombie, killed but not yet reaped, does
+    not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # no /proc (not Linux): trust kill(0)
+    return stat.rsplit(")", 1)[-1].split()[0] != "Z"
 
 
 class SweepStore:
-    """One sweep's SQLite file: `config` (key, value) and `samples` (one row per sample)."""
+    """One sweep's SQLite file (see the module docstring).
 
-    def __init__(self, path: str | Path, create: bool = True):
+    `create=True` (a driver): the DB is created if absent and opened for writing;
+    `create=False` (report, replay): an existing sweep DB, read-only.
+    """
+
+    def __init__(self, path: str | Path, create: bool = True, _conn=None):
         self.path = Path(path)
-        if not create and not self.path.is_file():
-            raise FileNotFoundError(f"sweep DB not found: {self.path}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writable = create
+        if _conn is not None:
+            self._conn = _conn
+            return
+        if not create:
+            conn = _probe(self.path)
+            if conn is None:
+                if not self.path.exists():
+                    raise FileNotFoundError(f"sweep DB not found: {self.path}")
+                raise SweepDBError(f"{self.path} is not a sweep DB (it holds no sweep)")
+            self._conn = conn
+            return
+        new = not check_writable(self.path)
         try:
-            self._conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
-            self._conn.execute("PRAGMA journal_mode=WAL")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        except (OSError, sqlite3.Error) as exc:
+            raise SweepDBError(f"cannot open {self.path} for writing: {one_line(exc)}") from None
+        try:
+            mode = self._conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
+            if mode != "wal":
+                raise SweepDBError(f"{self.path}: SQLite refused WAL mode (got {mode!r})")
             self._conn.execute("PRAGMA synchronous=NORMAL")
-            if create:
-                self._conn.executescript(_SCHEMA)
-            tables = {r[0] for r in self._conn.execute("SELECT name FROM sqlite_master")}
-        except sqlite3.DatabaseError as exc:
-            raise ValueError(f"{self.path} is not a sweep DB: {exc}") from None
-        if not {"config", "samples"} <= tables:
+            if new:
+                self._initialise()
+        except sqlite3.Error as exc:
             self._conn.close()
-            raise ValueError(f"{self.path} is not a sweep DB (no `config` and `samples` tables)")
+            raise SweepStoreError(f"cannot initialise {self.path}: {one_line(exc)}") from None
+
+    @classmethod
+    def reader(cls, path: str | Path) -> SweepStore | None:
+        """The sweep DB at `path` opened read-only, or None if there is none yet (no file,
+        an empty file); SweepDBError for a file that is not a sweep DB of this format."""
+        conn = _probe(Path(path))
+        return None if conn is None else cls(path, create=False, _conn=conn)
+
+    def _initialise(self) -> None:
+        """Header and tables of a new DB, in one transaction (another driver may race us)."""
+        with self._transaction():
+            app_id = self._conn.execute("PRAGMA application_id").fetchone()[0]
+            tables = self._conn.execute("SELECT name FROM sqlite_master WHERE type='table'")
+            tables = {r[0] for r in tables}
+            if app_id == APPLICATION_ID:
+                return  # another driver made it meanwhile
+            if tables:
+                raise SweepDBError(f"{self.path} was changed by another program meanwhile")
+            self._conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+            self._conn.execute(f"PRAGMA user_version = {FORMAT}")
+            for statement in _SCHEMA:
+                self._conn.execute(statement)
 
     def close(self) -> None:
         self._conn.close()
@@ -79,18 +309,25 @@ class SweepStore:
     # -- config ------------------------------------------------------------ #
 
     def meta(self) -> dict[str, str]:
-        return dict(self._conn.execute("SELECT key, value FROM config"))
+        with self._errors("read"):
+            return dict(self._conn.execute("SELECT key, value FROM config"))
 
     def config(self) -> SweepConfig:
         meta = self.meta()
         if "config_json" not in meta:
-            raise ValueError(f"{self.path} holds no sweep configuration")
+            raise SweepDBError(f"{self.path} holds no sweep configuration yet")
         return SweepConfig.from_json(meta["config_json"])
+
+    def check_config(self, config: SweepConfig) -> None:
+        """Raise SweepDBError if the DB holds a sweep of another configuration."""
+        meta = self.meta()
+        if "config_json" in meta:
+            self._check_same(SweepConfig.from_json(meta["config_json"]), config)
 
     def open_sweep(self, config: SweepConfig, samples: int) -> None:
         """Record `config` in a new DB, or check it against the DB's; extend N if larger."""
         with self._transaction():  # BEGIN IMMEDIATE: read and write under one lock
-            meta = self.meta()
+            meta = dict(self._conn.execute("SELECT key, value FROM config"))
             if "config_json" not in meta:
                 from importlib.metadata import version
 
@@ -105,12 +342,6 @@ class SweepStore:
                     "samples": str(samples),
                 }
             else:
-                stored = json.loads(meta["config_json"])
-                if stored.get("format") != FORMAT:
-                    raise ValueError(
-                        f"{self.path} was written by sweep format {stored.get('format')}, "
-                        f"this is format {FORMAT}; use another --db"
-                    )
                 self._check_same(SweepConfig.from_json(meta["config_json"]), config)
                 values = {"samples": str(max(samples, int(meta.get("samples", 0))))}
             self._conn.executemany(
@@ -127,7 +358,7 @@ class SweepStore:
                 for d in diffs[:3]
             )
             more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
-            raise ValueError(
+            raise SweepDBError(
                 f"{self.path} holds a sweep with another configuration: {shown}{more}. "
                 "Re-run with the DB's options to resume it, or use another --db."
             )
@@ -135,15 +366,64 @@ class SweepStore:
     # -- samples ----------------------------------------------------------- #
 
     def done_ids(self) -> set[int]:
-        return {r[0] for r in self._conn.execute("SELECT sample_id FROM samples")}
+        """Samples with a result (`ok` or `failed`; a `lost` sample is still to run)."""
+        with self._errors("read"):
+            return {
+                r[0]
+                for r in self._conn.execute(
+                    "SELECT sample_id FROM samples WHERE status IN (?, ?)", _RESULTS
+                )
+            }
 
-    def put(self, rows: list[dict]) -> None:
-        """Insert rows in one transaction, committed on return."""
+    def ids_with_status(self, status: str) -> set[int]:
+        with self._errors("read"):
+            return {
+                r[0]
+                for r in self._conn.execute(
+                    "SELECT sample_id FROM samples WHERE status = ?", (status,)
+                )
+            }
+
+    def put(self, rows: list[dict], driver: int = 0, replace_failed: frozenset = frozenset()):
+        """Store rows in one transaction, committed on return, and release their leases.
+
+        A row never overwrites an `ok` row; it overwrites a `failed` row only when its
+        sample is in `replace_failed` (a `--retry-failed` run) and that row was stored by
+        another driver; a `lost` row is overwritten by anything and overwrites only
+        another `lost` row. Returns the rows stored.
+        """
         now = _now()
         with self._transaction():
+            ids = [r["sample_id"] for r in rows]
+            old = {}
+            for chunk in _chunks(ids):
+                marks = ",".join("?" * len(chunk))
+                old.update(
+                    (sid, (status, drv))
+                    for sid, status, drv in self._conn.execute(
+                        "SELECT sample_id, status, driver FROM samples "
+                        f"WHERE sample_id IN ({marks})",
+                        chunk,
+                    )
+                )
+            stored = []
+            for r in rows:
+                prev = old.get(r["sample_id"])
+                if prev is not None:
+                    status, by = prev
+                    if status == STATUS_OK:
+                        continue
+                    if status == STATUS_FAILED and not (
+                        r["sample_id"] in replace_failed
+                        and by != driver
+                        and r["status"] != STATUS_LOST
+                    ):
+                        continue
+                stored.append(r)
             self._conn.executemany(
                 "INSERT OR REPLACE INTO samples (sample_id, seed, controller, status, error, "
-                "params_json, metrics_json, wall_s, finished_utc) VALUES (?,?,?,?,?,?,?,?,?)",
+                "params_json, metrics_json, wall_s, finished_utc, driver) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?)",
                 [
                     (
                         r["sample_id"],
@@ -155,18 +435,26 @@ class SweepStore:
                         json.dumps(r["metrics"], sort_keys=True, allow_nan=False),
                         r["wall_s"],
                         now,
+                        driver,
                     )
-                    for r in rows
+                    for r in stored
                 ],
             )
+            self._conn.executemany(
+                "DELETE FROM leases WHERE sample_id = ? AND driver_id = ?",
+                [(k, driver) for k in ids],
+            )
+        return stored
 
     def rows(self) -> list[dict]:
         """All rows, by sample_id; JSON nulls (non-finite metrics) read back as nan."""
         out = []
-        for sid, seed, ctrl, status, error, params, metrics, wall in self._conn.execute(
-            "SELECT sample_id, seed, controller, status, error, params_json, metrics_json, "
-            "wall_s FROM samples ORDER BY sample_id"
-        ):
+        with self._errors("read"):
+            found = self._conn.execute(
+                "SELECT sample_id, seed, controller, status, error, params_json, metrics_json, "
+                "wall_s, driver FROM samples ORDER BY sample_id"
+            ).fetchall()
+        for sid, seed, ctrl, status, error, params, metrics, wall, driver in found:
             metrics = {k: (math.nan if v is None else v) for k, v in json.loads(metrics).items()}
             out.append(
                 dict(
@@ -178,19 +466,172 @@ class SweepStore:
                     params=json.loads(params),
                     metrics=metrics,
                     wall_s=wall,
+                    driver=driver,
                 )
             )
         return out
 
+    # -- drivers and leases ------------------------------------------------ #
+
+    def register_driver(self) -> int:
+        """A new driver's id (its row in `drivers`, with a fresh heartbeat)."""
+        with self._transaction():
+            cur = self._conn.execute(
+                "INSERT INTO drivers (host, pid, started_utc, heartbeat) VALUES (?, ?, ?, ?)",
+                (socket.gethostname(), os.getpid(), _now(), time.time()),
+            )
+            return int(cur.lastrowid)
+
+    def unregister_driver(self, driver: int) -> None:
+        """Release the driver's leases and remove it (a clean exit)."""
+        with self._transaction():
+            self._conn.execute("DELETE FROM leases WHERE driver_id = ?", (driver,))
+            self._conn.execute("DELETE FROM drivers WHERE driver_id = ?", (driver,))
+
+    def _live_drivers(self, me: int) -> set[int]:
+        host, now = socket.gethostname(), time.time()
+        live = {me}
+        for did, dhost, pid, beat in self._conn.execute(
+            "SELECT driver_id, host, pid, heartbeat FROM drivers"
+        ):
+            if now - beat > LEASE_TIMEOUT_S:
+                continue
+            if dhost == host and not _pid_alive(pid):
+                continue
+            live.add(did)
+        return live
+
+    def claim(
+        self,
+        driver: int,
+        pending: list[int],
+        size: int,
+        group=None,
+        retry: frozenset = frozenset(),
+    ) -> tuple[list[int], set[int]]:
+        """Lease up to `size` samples of `pending` (in its order) to `driver`.
+
+        A sample can be claimed when it has no row, a `lost` row, or (in `retry`) a
+        `failed` row stored by another driver, and no live driver holds it. With
+        `group` (a function of the id), the claimed ids share the first one's group
+        (the batched engine's block). Returns (claimed, settled): `settled` are ids of
+        `pending` that have a result and need no more work. Leases of dead drivers are
+        dropped on the way.
+        """
+        with self._transaction():
+            live = self._live_drivers(driver)
+            dead = [
+                d for (d,) in self._conn.execute("SELECT driver_id FROM drivers") if d not in live
+            ]
+            self._conn.executemany("DELETE FROM drivers WHERE driver_id = ?", [(d,) for d in dead])
+            held = {
+                sid: did
+                for sid, did in self._conn.execute("SELECT sample_id, driver_id FROM leases")
+                if did in live
+            }
+            self._conn.execute(
+                f"DELETE FROM leases WHERE driver_id NOT IN ({','.join('?' * len(live))})",
+                tuple(live),
+            )
+            status = {
+                sid: (st, by)
+                for sid, st, by in self._conn.execute(
+                    "SELECT sample_id, status, driver FROM samples"
+                )
+            }
+            claimed: list[int] = []
+            settled: set[int] = set()
+            for k in pending:
+                st = status.get(k)
+                if st is not None and st[0] in _RESULTS:
+                    if not (st[0] == STATUS_FAILED and k in retry and st[1] != driver):
+                        settled.add(k)
+                        continue
+                if k in held:
+                    continue
+                if claimed and group is not None and group(k) != group(claimed[0]):
+                    continue
+                claimed.append(k)
+                if len(claimed) >= size:
+                    break
+            self._conn.executemany(
+                "INSERT OR REPLACE INTO leases (sample_id, driver_id) VALUES (?, ?)",
+                [(k, driver) for k in claimed],
+            )
+        return claimed, settled
+
+    def result_count(self, samples: int) -> int:
+        """How many of the samples 0..samples-1 have a result."""
+        with self._errors("read"):
+            return self._conn.execute(
+                "SELECT COUNT(*) FROM samples WHERE sample_id < ? AND status IN (?, ?)",
+                (samples, *_RESULTS),
+            ).fetchone()[0]
+
+    # -- plumbing ---------------------------------------------------------- #
+
     @contextlib.contextmanager
-    def _transaction(self):
-        self._conn.execute("BEGIN IMMEDIATE")
+    def _errors(self, what: str):
         try:
             yield
-        except BaseException:
-            self._conn.execute("ROLLBACK")
-            raise
-        self._conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            raise SweepStoreError(f"cannot {what} {self.path}: {one_line(exc)}") from None
+
+    @contextlib.contextmanager
+    def _transaction(self):
+        with self._errors("write"):
+            self._conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+            self._conn.execute("COMMIT")
+
+
+class Heartbeat:
+    """Renews a driver's heartbeat every `HEARTBEAT_S` from a thread with its own connection,
+    so that its leases hold however long a sample runs. A context manager."""
+
+    def __init__(self, path: str | Path, driver: int):
+        self.path, self.driver = Path(path), driver
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="fjr-sweep-heartbeat", daemon=True)
+
+    def __enter__(self) -> Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=BUSY_TIMEOUT_S)
+
+    def _run(self) -> None:
+        conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            while not self._stop.wait(HEARTBEAT_S):
+                # A missed beat is harmless (the lease lasts LEASE_TIMEOUT_S); try again.
+                with contextlib.suppress(sqlite3.Error):
+                    conn.execute(
+                        "INSERT OR REPLACE INTO drivers (driver_id, host, pid, started_utc, "
+                        "heartbeat) VALUES (?, ?, ?, COALESCE((SELECT started_utc FROM drivers "
+                        "WHERE driver_id = ?), ?), ?)",
+                        (
+                            self.driver,
+                            socket.gethostname(),
+                            os.getpid(),
+                            self.driver,
+                            _now(),
+                            time.time(),
+                        ),
+                    )
+        finally:
+            conn.close()
+
+
+def _chunks(ids: list[int], size: int = 500):
+    for i in range(0, len(ids), size):
+        yield ids[i : i + size]
 
 
 def _now() -> str:

@@ -34,6 +34,7 @@ from fjr_drake.sim.results import failure_text
 from fjr_drake.sim.simulate import collect, make_simulator
 from fjr_drake.studies.sweep.config import (
     STATUS_FAILED,
+    STATUS_LOST,
     STATUS_OK,
     STORED_METRICS,
     SweepConfig,
@@ -41,7 +42,7 @@ from fjr_drake.studies.sweep.config import (
     sample_seed,
 )
 
-__all__ = ["block_of", "failed_row", "run_blocks", "run_chunk", "run_sample", "sample_row"]
+__all__ = ["block_of", "lost_row", "run_blocks", "run_chunk", "run_sample", "sample_row"]
 
 
 def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict:
@@ -153,11 +154,12 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
     return rows
 
 
-def failed_row(config: SweepConfig, k: int, error: str) -> dict:
-    """The row of a sample whose task could not complete (e.g. it killed its worker)."""
+def lost_row(config: SweepConfig, k: int, error: str) -> dict:
+    """The row of a sample whose task could not complete (its Dask worker kept dying): no
+    result, status `lost`; the next run of the sweep runs it again."""
     try:
         factors = draw_factors(config, k)
     except Exception:
         factors = {}
     seed = sample_seed(config.seed, k)
-    return jsonable(sample_row(config, k, seed, factors, STATUS_FAILED, error, {}, 0.0))
+    return jsonable(sample_row(config, k, seed, factors, STATUS_LOST, error, {}, 0.0))
