@@ -2,17 +2,57 @@
 
 Each command is an `_add_X` (its parser) and a `_cmd_X` (what it runs and
 prints). Errors are turned into one line and an exit status in `main`, in
-one place; the functions below raise.
+one place; the functions below raise. The rule: an error of the input or of
+the environment (`ERRORS`: a ValueError, an OSError, a YAML error, or one of
+the package's own, `fjr_drake.errors`) prints `fjr COMMAND: error: ONE LINE`
+and exits 2; any other exception is a bug, printed on one line too, exit 1;
+`fjr --debug ...` shows the traceback instead. Ctrl-C (or SIGTERM) exits 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from fjr_drake.errors import DesignError, SweepClusterError
+from fjr_drake.errors import FjrError, one_line
 
-__all__ = ["CURVE_SAMPLES", "build_parser", "curve_samples", "main"]
+__all__ = ["CURVE_SAMPLES", "ERRORS", "build_parser", "curve_samples", "main"]
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    import yaml
+
+    return (FjrError, ValueError, OSError, yaml.YAMLError)
+
+
+#: The kinds of error that `main` reports in one line with exit status 2.
+ERRORS = _errors()
+
+
+def _out_dir(path: str, option: str = "--out") -> Path:
+    """The output directory `path`, made if missing; one-line errors if it cannot be."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option} {out} is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {out}: cannot create the directory ({exc.strerror})") from None
+    import os
+
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {out}: the directory is not writable")
+    return out
+
+
+def _out_file(path: str, option: str = "--out") -> Path:
+    """The output file `path`: not a directory; its directory made if missing."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"{option} {out} is a directory, not a file")
+    _out_dir(str(out.parent), f"{option} {out}: its directory")
+    return out
 
 
 def _add_lmi(sub) -> None:
@@ -48,12 +88,9 @@ def _cmd_lmi(args) -> int:
         changes["solver"] = args.solver
     if changes:
         spec = dataclasses.replace(spec, **changes)
-    try:
-        design = solve_design(spec, args.backend)
-    except DesignError as exc:
-        print(f"fjr lmi: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
-    out = design.save(args.out)
+    out = _out_file(args.out)
+    design = solve_design(spec, args.backend)  # a DesignError is reported by `main`
+    out = design.save(out)
     print(design.summary())
     print(f"wrote {out} ({time.perf_counter() - start:.2f} s)")
     return 0
@@ -71,7 +108,6 @@ def _add_run(sub) -> None:
 
 def _cmd_run(args) -> int:
     import json
-    from pathlib import Path
 
     from fjr_drake.analysis.evaluate import evaluate
     from fjr_drake.output.jsonio import jsonable
@@ -80,8 +116,7 @@ def _cmd_run(args) -> int:
     from fjr_drake.studies.paper import write_block_diagram
 
     scenario = load_scenario(args.scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out_dir(args.out)
     result = simulate(scenario)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
     row = evaluate(result)
@@ -128,12 +163,11 @@ def _cmd_paper(args) -> int:
         raise ValueError("--workers must be >= 1")
     start = time.perf_counter()
     base = load_scenario(args.scenario) if args.scenario else None
+    _out_dir(args.out)
     rows = run_paper(args.out, base=base, workers=args.workers)
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/metrics.md, metrics.json, fig1..fig4, runs/ in {elapsed:.0f} s")
     if args.html:
-        from pathlib import Path
-
         from fjr_drake.output.animation import write_animation
 
         out = Path(args.out)
@@ -186,6 +220,7 @@ def _cmd_rates(args) -> int:
     cases = tuple(PAPER_CASES) if not args.cases else tuple(args.cases.split(","))
     start = time.perf_counter()
     base = load_scenario(args.scenario) if args.scenario else None
+    _out_dir(args.out)
     summary = run_rates(args.out, base=base, rates=rates, cases=cases, workers=args.workers)
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/rates.json, rates.md, rates.png, runs/ in {elapsed:.0f} s")
@@ -224,10 +259,20 @@ def _add_sweep_source(p, curve: bool = False) -> None:
         **keep,
     )
     where.add_argument("--scheduler", help="existing Dask scheduler, e.g. tcp://HOST:8786", **keep)
+    p.add_argument(
+        "--worker-timeout",
+        type=float,
+        help=f"end with an error when the cluster has had no worker for S seconds "
+        f"(default {WORKER_TIMEOUT_S:g})",
+        metavar="S",
+        **(keep or {"default": WORKER_TIMEOUT_S}),
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar", **keep)
 
 
 CURVE_SAMPLES = 50
+#: `--worker-timeout` (the driver's WORKER_TIMEOUT_S, not imported here to keep `fjr` light).
+WORKER_TIMEOUT_S = 120.0
 
 
 def curve_samples(args) -> int:
@@ -240,8 +285,8 @@ def _add_sweep(sub) -> None:
         "sweep",
         help="Monte Carlo robustness sweep over uncertain plants (Dask, SQLite, resumable)",
         description="Run N samples of the plant drawn from an uncertainty model, store one row "
-        "per sample in an SQLite DB; re-running the same command resumes. Subcommands: "
-        "report, curve, replay.",
+        "per sample in an SQLite DB; re-running the same command resumes, and several "
+        "drivers on one DB share the work. Subcommands: report, curve, replay.",
     )
     _add_sweep_source(p)
     p.add_argument("--db", help="SQLite file of the sweep (created, or resumed)")
@@ -272,11 +317,18 @@ def _add_sweep(sub) -> None:
         "--block samples in one fused simulation (fast; same parameters)",
     )
     p.add_argument("--block", type=int, default=64, help="samples per batched block (64)")
+    p.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="also run again the samples stored as failed (a `lost` sample is always run again)",
+    )
     p.set_defaults(func=_cmd_sweep)
     verbs = p.add_subparsers(dest="sweep_command", required=False, metavar="{report,curve,replay}")
+    # --db may come before the subcommand (`fjr sweep --db X replay ...`): SUPPRESS keeps it.
+    db = {"default": argparse.SUPPRESS, "help": "sweep DB (before or after the subcommand)"}
 
     r = verbs.add_parser("report", help="markdown summary, quantiles, worst samples, plots")
-    r.add_argument("--db", required=True, help="sweep DB")
+    r.add_argument("--db", **db)
     r.add_argument("--out", required=True, help="output directory")
     r.set_defaults(func=_cmd_sweep_report)
 
@@ -289,10 +341,16 @@ def _add_sweep(sub) -> None:
     c.set_defaults(func=_cmd_sweep_curve)
 
     k = verbs.add_parser("replay", help="re-run one sample; writes the same files as `fjr run`")
-    k.add_argument("--db", required=True, help="sweep DB")
+    k.add_argument("--db", **db)
     k.add_argument("--sample", type=int, required=True, help="sample id K")
     k.add_argument("--out", required=True, help="output directory")
     k.set_defaults(func=_cmd_sweep_replay)
+
+
+def _sweep_db(args) -> str:
+    if not getattr(args, "db", None):
+        raise ValueError(f"--db is required for `fjr sweep {args.sweep_command}`")
+    return args.db
 
 
 def _cmd_sweep_scenario(args):
@@ -302,6 +360,7 @@ def _cmd_sweep_scenario(args):
 
 
 def _cmd_sweep(args) -> int:
+    from fjr_drake.errors import SweepClusterError
     from fjr_drake.scenario.uncertainty import Uncertainty, load_uncertainty
     from fjr_drake.studies.sweep import report as sweep_report
     from fjr_drake.studies.sweep.config import SweepConfig
@@ -321,42 +380,49 @@ def _cmd_sweep(args) -> int:
         engine=args.engine,
         block=args.block,
     )
-    try:
-        done = run_sweep(
-            args.db,
-            args.samples,
-            config,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            chunk_size=args.chunk_size,
-            progress=not args.no_progress,
-        )
-    except KeyboardInterrupt:
-        print(f"interrupted: finished samples are in {args.db}; re-run to resume", file=sys.stderr)
-        return 130
-    except SweepClusterError as exc:
-        print(f"fjr sweep: error: {exc}", file=sys.stderr)
-        return 1
+    args.interrupted = f"finished samples are in {args.db}; re-run to resume"
+    done = run_sweep(
+        args.db,
+        args.samples,
+        config,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        chunk_size=args.chunk_size,
+        progress=not args.no_progress,
+        retry_failed=args.retry_failed,
+        worker_timeout=args.worker_timeout,
+    )
     where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
-    if done.ran:
+    others = f", {done.by_others} by other drivers" if done.by_others else ""
+    if done.ran or done.lost or done.by_others:
         print(
             f"{args.db}: {done.ran} samples run ({done.failed} failed runs) in {done.wall_s:.1f} s,"
-            f" {done.rate:.3f} samples/s on {where}; {done.skipped} were already done"
+            f" {done.rate:.3f} samples/s on {where}{others}; {done.skipped} were already done"
         )
     else:
         print(f"{args.db}: all {done.samples} samples were already done")
     _, _, rows = sweep_report.load_sweep(args.db)
     summary = sweep_report.summarize(rows)
     print(f"success: {sweep_report.rate_text(summary)}  [{config.uncertainty.describe()}]")
+    if done.lost:
+        raise SweepClusterError(
+            f"{done.lost} samples were lost: their Dask workers kept dying under them (killed "
+            "from outside, out of memory, or crashed by the sample); they are stored as `lost`, "
+            "not as results. Re-run the same command to run them"
+        )
     return 0
 
 
 def _cmd_sweep_report(args) -> int:
     from fjr_drake.studies.sweep import report as sweep_report
 
-    summary = sweep_report.write_report(args.db, args.out)
+    db = _sweep_db(args)
+    out = _out_dir(args.out)
+    summary = sweep_report.write_report(db, out)
     print(f"wrote {args.out}/summary.md, summary.json, metrics_hist.png, metrics_vs_params.png")
     print(f"success: {sweep_report.rate_text(summary)}")
+    if summary["lost"]:
+        print(f"  {summary['lost']} samples are lost (not counted): re-run the sweep to run them")
     return 0
 
 
@@ -365,23 +431,20 @@ def _cmd_sweep_curve(args) -> int:
     from fjr_drake.studies.sweep.curve import CURVE_CONTROLLERS, parse_levels, run_curve
 
     levels = parse_levels(args.levels)
-    try:
-        summaries = run_curve(
-            args.out,
-            levels,
-            curve_samples(args),
-            seed=args.seed,
-            scenario=_cmd_sweep_scenario(args),
-            workers=args.workers,
-            scheduler=args.scheduler,
-            progress=not args.no_progress,
-        )
-    except KeyboardInterrupt:
-        print(f"interrupted: finished samples are in {args.out}/*.db; re-run to resume")
-        return 130
-    except SweepClusterError as exc:
-        print(f"fjr sweep curve: error: {exc}", file=sys.stderr)
-        return 1
+    scenario = _cmd_sweep_scenario(args)
+    _out_dir(args.out)
+    args.interrupted = f"finished samples are in {args.out}/*.db; re-run to resume"
+    summaries = run_curve(
+        args.out,
+        levels,
+        curve_samples(args),
+        seed=args.seed,
+        scenario=scenario,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        worker_timeout=args.worker_timeout,
+    )
     ran = sum(s.ran for s in summaries)
     wall = sum(s.wall_s for s in summaries)
     points = sweep_report.write_curve(args.out, levels, CURVE_CONTROLLERS)
@@ -395,32 +458,41 @@ def _cmd_sweep_curve(args) -> int:
             f"  {p['controller']:9s} +-{100 * p['level']:4.0f} %: {100 * p['success_rate']:5.1f} % "
             f"[{100 * lo:.1f}, {100 * hi:.1f}] of {p['samples']}"
         )
+    lost = sum(s.lost for s in summaries)
+    if lost:
+        from fjr_drake.errors import SweepClusterError
+
+        raise SweepClusterError(
+            f"{lost} samples were lost to dying Dask workers (stored as `lost`, not counted); "
+            "re-run the same command to run them"
+        )
     return 0
 
 
 def _cmd_sweep_replay(args) -> int:
     import json
-    from pathlib import Path
 
     from fjr_drake.scenario.scenario import dump_scenario
     from fjr_drake.studies.sweep.replay import replay_differences, replay_scenario
 
-    scenario, stored = replay_scenario(args.db, args.sample)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    db = _sweep_db(args)
+    scenario, stored, engine = replay_scenario(db, args.sample)
+    out = _out_dir(args.out)
     path = out / "scenario.yaml"
     path.write_text(dump_scenario(scenario))
     # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
     _cmd_run(argparse.Namespace(scenario=str(path), out=str(out), html=False))
-    if stored is None:
-        print(f"sample {args.sample} is not in {args.db} yet: nothing to compare")
+    if stored is None or stored["status"] == "lost":
+        what = "not in" if stored is None else "lost in"
+        print(f"sample {args.sample} is {what} {db}: nothing to compare")
         return 0
     row = json.loads((out / "metrics.json").read_text())[0]
-    diffs = replay_differences(stored, row)
+    diffs = replay_differences(stored, row, engine)
+    how = "exactly" if engine == "drake" else f"within the {engine} engine's tolerance"
     if diffs:
-        print(f"replay differs from the stored sample: {'; '.join(diffs)}", file=sys.stderr)
+        print(f"replay differs from the stored sample ({how}): {'; '.join(diffs)}", file=sys.stderr)
         return 1
-    print(f"replay of sample {args.sample} matches the stored row exactly")
+    print(f"replay of sample {args.sample} matches the stored row {how}")
     return 0
 
 
@@ -435,7 +507,6 @@ def _add_bench(sub) -> None:
 
 def _cmd_bench(args) -> int:
     import json
-    from pathlib import Path
 
     from fjr_drake.studies.bench import bench_table, run_bench
 
@@ -446,8 +517,7 @@ def _cmd_bench(args) -> int:
     )
     print(bench_table(results))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(results, indent=2))
+        _out_file(args.json, "--json").write_text(json.dumps(results, indent=2))
         print(f"wrote {args.json}")
     return 0
 
@@ -455,6 +525,9 @@ def _cmd_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fjr", description="Robust backstepping H-infinity control of a flexible-joint arm."
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error (before COMMAND)"
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_run(sub)
@@ -466,14 +539,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command(args) -> str:
+    verb = getattr(args, "sweep_command", None)
+    return f"{args.command} {verb}" if verb else args.command
+
+
+def _sigterm_is_interrupt() -> None:
+    """SIGTERM (`kill`, a preempted node) stops a command as Ctrl-C does: cleanly."""
+    import signal
+    import threading
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The `fjr` command; returns its exit status (see the module docstring for the rule)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if argv is None:  # the real command line, not a test calling main([...])
+        _sigterm_is_interrupt()
+    name = _command(args)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"fjr {args.command}: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        hint = getattr(args, "interrupted", None)
+        print(f"fjr {name}: interrupted{f': {hint}' if hint else ''}", file=sys.stderr)
+        return 130
+    except ERRORS as exc:
+        if args.debug:
+            raise
+        print(f"fjr {name}: error: {_message(exc)}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(
+            f"fjr {name}: internal error: {type(exc).__name__}: {one_line(exc)} "
+            "(re-run with `fjr --debug ...` for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def _message(exc: BaseException) -> str:
+    """One line for an expected error: an OSError made by Python names its file."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    import yaml
+
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
+        mark = exc.problem_mark
+        return (
+            f"{mark.name}:{mark.line + 1}:{mark.column + 1}: YAML syntax error: "
+            f"{one_line(exc.problem)}"
+        )
+    return one_line(exc)
 
 
 if __name__ == "__main__":

@@ -75,7 +75,9 @@ def test_cli_lmi_with_scenario_and_gamma(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["gamma"] == 3.0 and data["solver"] == "csdp"
     assert data["bounds"]["dq_max"] == [6.0, 6.0]
-    assert cli.main(["lmi", "--gamma", "0.5", "--out", str(tmp_path / "x.json")]) == 1
-    assert "InfeasibleDesign" in capsys.readouterr().err
+    # A design that cannot be made is an error like any other: one line, exit 2.
+    assert cli.main(["lmi", "--gamma", "0.5", "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fjr lmi: error: infeasible design [") and err.count("\n") == 1
     assert not (tmp_path / "x.json").exists()
     assert cli.main(["lmi", "--scenario", str(tmp_path / "missing.yaml"), "--out", str(out)]) == 2

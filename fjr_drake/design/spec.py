@@ -350,6 +350,8 @@ def load_design_spec(path: str | Path, child_name: str = "design") -> DesignSpec
     from pydrake.common.yaml import yaml_load_typed
 
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"scenario file {path} is a directory, not a YAML file")
     if not path.is_file():
         raise FileNotFoundError(f"scenario file not found: {path}")
     try:

@@ -29,12 +29,14 @@ from fjr_drake.scenario.uncertainty import Uncertainty, dump_uncertainty, uncert
 __all__ = [
     "DEFAULT_BLOCK",
     "FORMAT",
+    "REPLAY_TOLERANCE",
     "STATUS_FAILED",
     "STATUS_LOST",
     "STATUS_OK",
     "STORED_METRICS",
     "SWEEP_ENGINES",
     "SweepConfig",
+    "check_judgeable",
     "config_differences",
     "config_value",
     "draw_factors",
@@ -50,6 +52,31 @@ STATUS_OK, STATUS_FAILED, STATUS_LOST = "ok", "failed", "lost"
 #: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
 STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
 SWEEP_ENGINES = ("drake", "batched")
+#: How closely `fjr sweep replay` (one run of the modular diagram, the "drake" engine's
+#: path) must repeat a stored row, by the engine that made it: None is bit for bit; else
+#: per metric (absolute, relative) tolerances, met when either holds. The batched engine
+#: shares the step sizes of a block, so its metrics differ within its integration
+#: accuracy. Measured against the "drake" engine on 256 samples (64 each at +-20 % and
+#: +-50 %, on a 0.3 s and the 4 s horizon): at most 1.1e-6 rad on the error metrics,
+#: 5.5e-5 relative on the peak torque, 2.4e-5 on the L2 gain, 7.2e-3 on the torque
+#: variation, and no difference in status, recovery time or oscillations. The bounds
+#: keep a margin of 3 to 20 over these, and allow one log sample on the recovery time
+#: and one count of oscillation.
+REPLAY_TOLERANCE: dict[str, dict[str, tuple[float, float]] | None] = {
+    "drake": None,
+    "batched": {
+        "rms_error": (1e-5, 0.0),
+        "max_error_motion": (1e-5, 0.0),
+        "peak_error_disturbance": (1e-5, 0.0),
+        "final_error": (1e-5, 0.0),
+        "recovery_time": (1.001e-3, 0.0),
+        "oscillations": (1.0, 0.0),
+        "peak_torque": (0.0, 5e-4),
+        "torque_variation": (0.0, 2e-2),
+        "l2_gain": (0.0, 5e-4),
+        "gamma": (0.0, 0.0),
+    },
+}
 #: Samples per batched simulation. Blocks are fixed by sample id (block b holds
 #: ids b*B .. b*B+B-1), so a sample's numbers never depend on N, the chunking
 #: or the workers: the whole block is simulated even when fewer ids are asked.
@@ -149,6 +176,24 @@ class SweepConfig:
             name=f"sample{k:06d}",
             plant=PlantSpec(**factors),
             seed=sample_seed(self.seed, k),
+        )
+
+
+def check_judgeable(scenario: Scenario) -> None:
+    """Raise ValueError unless the targets of a sweep can be judged on `scenario`'s runs.
+
+    A sweep judges the perturbed-case targets (recovery, oscillations, peak error after
+    the disturbance), so the run must go on after the disturbance is over. (`run_sweep`
+    checks it; a single `run_sample` does not need it.)"""
+    d = scenario.disturbance
+    end = d.start + d.duration if d.shape == "pulse" else d.start
+    if end >= scenario.t_end:
+        what = "ends" if d.shape == "pulse" else "starts"
+        raise ValueError(
+            f"the base scenario stops at t_end = {scenario.t_end:g} s, but its disturbance "
+            f"{what} at t = {end:g} s: the targets after the disturbance (recovery, "
+            "oscillations) could not be judged and every sample would miss them. Raise "
+            "t_end or move disturbance.start earlier in the --scenario"
         )
 
 

@@ -43,7 +43,7 @@ from pathlib import Path
 
 from fjr_drake.errors import SweepClusterError, one_line
 from fjr_drake.sim.results import failure_text
-from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, SweepConfig
+from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, SweepConfig, check_judgeable
 from fjr_drake.studies.sweep.store import Heartbeat, SweepStore, check_writable
 from fjr_drake.studies.sweep.worker import block_of, lost_row, run_chunk
 
@@ -240,6 +240,7 @@ def run_sweep(
         raise ValueError(f"--workers must be >= 0, got {workers}")
     if not (math.isfinite(worker_timeout) and worker_timeout > 0):
         raise ValueError(f"--worker-timeout must be > 0 s, got {worker_timeout!r}")
+    check_judgeable(config.scenario)
     start = time.perf_counter()
     db = Path(db)
     todo, retry = _todo(db, config, samples, retry_failed)

@@ -6,18 +6,26 @@ import math
 from pathlib import Path
 
 from fjr_drake.scenario.scenario import Scenario
-from fjr_drake.studies.sweep.config import STATUS_FAILED, STATUS_OK, STORED_METRICS, draw_factors
+from fjr_drake.studies.sweep.config import (
+    REPLAY_TOLERANCE,
+    STATUS_FAILED,
+    STATUS_OK,
+    STORED_METRICS,
+    draw_factors,
+)
 from fjr_drake.studies.sweep.store import SweepStore
 
 __all__ = ["replay_differences", "replay_scenario"]
 
 
-def replay_scenario(db: str | Path, k: int) -> tuple[Scenario, dict | None]:
-    """Sample k of the sweep in `db` as an ordinary scenario, and its stored row (if run).
+def replay_scenario(db: str | Path, k: int) -> tuple[Scenario, dict | None, str]:
+    """Sample k of the sweep in `db` as an ordinary scenario, its stored row (if run), and
+    the sweep engine that made the row.
 
     The factors are redrawn from the sample's seed and checked against the
-    stored ones, so `simulate(scenario)` (or `fjr run`) repeats the sample
-    exactly.
+    stored ones, so `simulate(scenario)` (or `fjr run`) repeats a sample of the
+    "drake" engine exactly, and one of the "batched" engine within its
+    tolerance (`REPLAY_TOLERANCE`).
     """
     if not (isinstance(k, int) and k >= 0):
         raise ValueError(f"--sample must be an integer >= 0, got {k!r}")
@@ -25,16 +33,19 @@ def replay_scenario(db: str | Path, k: int) -> tuple[Scenario, dict | None]:
         config = store.config()
         stored = next((r for r in store.rows() if r["sample_id"] == k), None)
     factors = draw_factors(config, k)
-    if stored is not None and stored["params"]["factors"] != factors:
+    drawn = stored["params"]["factors"] if stored is not None else None
+    if drawn and drawn != factors:
         raise ValueError(
             f"sample {k}: the factors redrawn from its seed differ from the stored ones "
-            f"({factors} != {stored['params']['factors']}); the DB was written by another version"
+            f"({factors} != {drawn}); the DB was written by another version"
         )
-    return config.sample_scenario(k, factors), stored
+    return config.sample_scenario(k, factors), stored, config.engine
 
 
-def replay_differences(stored: dict, row: dict) -> list[str]:
-    """Where a replayed `analysis.evaluate` row differs from the stored sample (empty: same)."""
+def replay_differences(stored: dict, row: dict, engine: str = "drake") -> list[str]:
+    """Where a replayed `analysis.evaluate` row differs from the stored sample made by the
+    sweep engine `engine`, beyond that engine's tolerance (empty: the same)."""
+    tolerance = REPLAY_TOLERANCE[engine]
     diffs = []
     status = STATUS_OK if row["ok"] else STATUS_FAILED
     if status != stored["status"]:
@@ -43,6 +54,14 @@ def replay_differences(stored: dict, row: dict) -> list[str]:
         a, b = row.get(name), stored["metrics"].get(name)
         a = math.nan if a is None else a
         b = math.nan if b is None else b
-        if not (a == b or (math.isnan(a) and math.isnan(b))):
+        if a == b or (math.isnan(a) and math.isnan(b)):
+            continue
+        if tolerance is not None and math.isfinite(a) and math.isfinite(b):
+            atol, rtol = tolerance[name]
+            gap = abs(a - b)
+            if gap <= atol or gap <= rtol * max(abs(a), abs(b)):
+                continue
+            diffs.append(f"{name} = {a!r} != stored {b!r} (beyond abs {atol:g} / rel {rtol:g})")
+        else:
             diffs.append(f"{name} = {a!r} != stored {b!r}")
     return diffs
