@@ -12,6 +12,7 @@ __all__ = [
     "CompilerNotFound",
     "DesignError",
     "InfeasibleDesign",
+    "ModelFileError",
     "SolverStatusError",
     "SweepClusterError",
     "VerificationError",
@@ -54,3 +55,10 @@ class CompilerNotFound(RuntimeError):  # noqa: N818
 class SweepClusterError(RuntimeError):
     """The Dask cluster could not run a sweep's tasks (not a failing sample); the rows
     committed so far are kept."""
+
+
+class ModelFileError(ValueError):
+    """A URDF or SDFormat model file that cannot be read as the package's arm (a serial
+    chain of two parallel revolute joints, fixed base, centres of mass on the links'
+    lines, gravity in the arm's plane), or a value it lacks and no argument gives. The
+    message says what was found and what is needed."""

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from pydrake.common.containers import namedview
@@ -122,3 +124,48 @@ class ArmParams:
 
     def to_dict(self) -> dict[str, float]:
         return {name: getattr(self, name) for name in PARAM_FIELDS}
+
+    def to_mapping(self) -> dict[str, float]:
+        """The fields as a plain mapping of Python floats in `PARAM_FIELDS` order, ready for
+        `yaml.safe_dump`; `from_mapping` reads it back."""
+        return {name: float(getattr(self, name)) for name in PARAM_FIELDS}
+
+    @classmethod
+    def from_mapping(
+        cls, mapping, *, defaults: ArmParams | None = None, where: str = "ArmParams"
+    ) -> ArmParams:
+        """ArmParams from a plain mapping (e.g. `yaml.safe_load` output), field by field.
+
+        Every field is required unless `defaults` is given (then a missing field keeps
+        its value there). An unknown key, a value that is not a real number (a string,
+        a bool, a list) and a value out of range each raise ValueError naming the field
+        as `{where}.{name}`."""
+        if not isinstance(mapping, Mapping):
+            raise ValueError(
+                f"{where} must be a mapping of the fields {', '.join(PARAM_FIELDS)}, "
+                f"got {type(mapping).__name__}"
+            )
+        unknown = [str(key) for key in mapping if key not in PARAM_FIELDS]
+        if unknown:
+            raise ValueError(
+                f"{where}: unknown key(s) {', '.join(unknown)}; the fields are "
+                f"{', '.join(PARAM_FIELDS)}"
+            )
+        missing = [name for name in PARAM_FIELDS if name not in mapping]
+        if missing and defaults is None:
+            raise ValueError(f"{where}: missing field(s) {', '.join(missing)}")
+        values = {} if defaults is None else defaults.to_dict()
+        for name, value in mapping.items():
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                hint = ""
+                if isinstance(value, str):
+                    hint = " (a string; YAML reads 1e3 as text, write 1.0e3)"
+                raise ValueError(f"{where}.{name} must be a real number, got {value!r}{hint}")
+            values[name] = float(value)
+        try:
+            return cls(**values)
+        except ValueError as exc:
+            message = str(exc)
+            if message.startswith("ArmParams."):
+                message = f"{where}.{message[len('ArmParams.') :]}"
+            raise ValueError(message) from None
