@@ -1,0 +1,218 @@
+"""`ArmSpec`: the arm of a scenario, `arm:` in its YAML (a proposed schema, issue 14).
+
+Two forms, one dataclass (so that Drake's `yaml_load_typed` reads it as a field of
+`Scenario`, and `scenario.validate` runs its checks):
+
+- the arm's own numbers, every field of `ArmParams`::
+
+      arm: {m1: 6.0, m2: 4.0, l1: 0.3, l2: 0.3, lc1: 0.15, lc2: 0.15, I1: 0.045,
+            I2: 0.03, k1: 1500.0, k2: 1200.0, b1: 0.05, b2: 0.05, J1: 0.1, J2: 0.1,
+            g: 9.81}
+
+- a URDF or SDFormat model file plus the values a file cannot give
+  (`systems.arm_file.load_arm_model` reads the rest)::
+
+      arm:
+        model: package://drake/examples/acrobot/Acrobot.urdf   # or a path
+        stiffness: [k1, k2]          # N m/rad, required
+        motor_inertia: [J1, J2]      # kg m^2 reflected; null where the file has
+                                     # drake:rotor_inertia; required elsewhere
+        damping: [b1, b2]            # N m s/rad, motor side; default: the file's
+        l2: 0.5                      # m, when there is no tip_frame and no geometry
+        tip_frame: hand              # a frame at link 2's tip
+        gravity: [0.0, 0.0, -9.81]   # m/s^2 in the file's world; default: Drake's
+        tolerance: 1.0e-06           # for parallel axes, gravity, centres of mass
+
+An empty `arm:` (or none) is the paper's arm, `ArmParams()`. Nothing here loads
+the file (that needs `pydrake.multibody`, in `systems/`); the checks are the
+values' own. `from_mapping` reads a plain mapping (unknown keys refused) and
+`to_mapping` writes one back.
+"""
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+
+from fjr_drake.model.params import PARAM_FIELDS, ArmParams
+
+__all__ = ["MODEL_KEYS", "ArmSpec"]
+
+#: The keys of the model-file form (besides the shared `l2`).
+MODEL_KEYS = ("model", "stiffness", "motor_inertia", "damping", "tip_frame", "gravity", "tolerance")
+_DEFAULT_TOLERANCE = 1e-6
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+@dataclass
+class ArmSpec:
+    """The arm of a scenario: a model file (`model`, with `stiffness`, ...) or the
+    fields of ArmParams (m1 ... g); empty: the paper's arm."""
+
+    model: str = ""  # URDF/SDFormat path or package:// URL
+    stiffness: list[float] = field(default_factory=list)  # [k1, k2], N m/rad
+    motor_inertia: list[float | None] = field(default_factory=list)  # [J1, J2], kg m^2
+    damping: list[float] = field(default_factory=list)  # [b1, b2], N m s/rad
+    tip_frame: str = ""  # a frame on link 2 at its tip
+    gravity: list[float] = field(default_factory=list)  # m/s^2, in the file's world
+    tolerance: float = _DEFAULT_TOLERANCE
+    # The fields of ArmParams (the second form; l2 also serves the first).
+    m1: float | None = None
+    m2: float | None = None
+    l1: float | None = None
+    l2: float | None = None
+    lc1: float | None = None
+    lc2: float | None = None
+    I1: float | None = None
+    I2: float | None = None
+    k1: float | None = None
+    k2: float | None = None
+    b1: float | None = None
+    b2: float | None = None
+    J1: float | None = None
+    J2: float | None = None
+    g: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, str):
+            raise ValueError(f"arm.model must be a path or URL (text), got {self.model!r}")
+        if not isinstance(self.tip_frame, str):
+            raise ValueError(f"arm.tip_frame must be a frame's name, got {self.tip_frame!r}")
+        given = {name: getattr(self, name) for name in PARAM_FIELDS}
+        given = {name: value for name, value in given.items() if value is not None}
+        if self.model:
+            self._check_model_form(given)
+        else:
+            self._check_params_form(given)
+        # numbers as floats (YAML's 1400 and 1400.0 are the same spec)
+        for name in ("stiffness", "motor_inertia", "damping", "gravity"):
+            setattr(self, name, [None if v is None else float(v) for v in getattr(self, name)])
+        for name in (*PARAM_FIELDS, "tolerance"):
+            if getattr(self, name) is not None:
+                setattr(self, name, float(getattr(self, name)))
+
+    # -- the model-file form
+    def _check_model_form(self, given) -> None:
+        extra = [name for name in given if name != "l2"]
+        if extra:
+            raise ValueError(
+                f"arm.{extra[0]}: with arm.model the file gives {', '.join(extra)}; remove "
+                "them (the values a file cannot give are stiffness: [k1, k2], "
+                "motor_inertia: [J1, J2], damping: [b1, b2], l2, tip_frame, gravity)"
+            )
+        _check_list("stiffness", self.stiffness, 2, "> 0", "N m/rad", required=True)
+        _check_list("motor_inertia", self.motor_inertia, 2, "> 0", "kg m^2", allow_none=True)
+        _check_list("damping", self.damping, 2, ">= 0", "N m s/rad")
+        _check_list("gravity", self.gravity, 3, "any", "m/s^2")
+        if self.l2 is not None:
+            if not (_is_number(self.l2) and math.isfinite(self.l2) and self.l2 > 0.0):
+                raise ValueError(f"arm.l2 must be a length > 0 (m), got {self.l2!r}")
+            if self.tip_frame:
+                raise ValueError("arm.l2 and arm.tip_frame both give link 2's length: keep one")
+        if not (
+            _is_number(self.tolerance)
+            and math.isfinite(self.tolerance)
+            and 0.0 < self.tolerance < 0.1
+        ):
+            raise ValueError(f"arm.tolerance must be in (0, 0.1), got {self.tolerance!r}")
+
+    # -- the ArmParams form
+    def _check_params_form(self, given) -> None:
+        for name in ("stiffness", "motor_inertia", "damping", "gravity"):
+            if getattr(self, name):
+                raise ValueError(
+                    f"arm.{name} is for a model file (arm.model); without one give the "
+                    "ArmParams fields (k1, k2, J1, J2, b1, b2, ...)"
+                )
+        if self.tip_frame:
+            raise ValueError("arm.tip_frame is for a model file (arm.model); give l2 instead")
+        if self.tolerance != _DEFAULT_TOLERANCE:
+            raise ValueError("arm.tolerance is for a model file (arm.model)")
+        if given:
+            ArmParams.from_mapping(given, where="arm")
+
+    @property
+    def is_model_file(self) -> bool:
+        return bool(self.model)
+
+    def params(self) -> ArmParams:
+        """The ArmParams of the second form (the paper's arm if the spec is empty)."""
+        if self.model:
+            raise ValueError(
+                f"arm.model {self.model!r}: the parameters come from the file; load them with "
+                "fjr_drake.systems.arm_file.arm_from_spec"
+            )
+        given = {name: getattr(self, name) for name in PARAM_FIELDS}
+        given = {name: value for name, value in given.items() if value is not None}
+        return ArmParams.from_mapping(given, where="arm") if given else ArmParams()
+
+    def load_options(self) -> dict:
+        """The keyword arguments of `systems.arm_file.load_arm_model` (besides the file)."""
+        if not self.model:
+            raise ValueError("arm.model is empty: there is no file to load")
+        return {
+            "stiffness": list(self.stiffness),
+            "motor_inertia": list(self.motor_inertia) or None,
+            "damping": list(self.damping) or None,
+            "l2": self.l2,
+            "tip_frame": self.tip_frame or None,
+            "gravity": list(self.gravity) or None,
+            "tolerance": self.tolerance,
+        }
+
+    def to_mapping(self) -> dict:
+        """The spec as a plain mapping (only the keys that are set); `from_mapping` reads
+        it back."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None or value == "" or value == []:
+                continue
+            if f.name == "tolerance" and value == _DEFAULT_TOLERANCE:
+                continue
+            out[f.name] = list(value) if isinstance(value, list) else value
+        return out
+
+    @classmethod
+    def from_mapping(cls, mapping) -> "ArmSpec":
+        """An ArmSpec from a plain mapping (`yaml.safe_load` of the `arm:` entry); an
+        unknown key raises ValueError naming it, each value is checked by name."""
+        if mapping is None:
+            return cls()
+        if not isinstance(mapping, Mapping):
+            raise ValueError(f"arm must be a mapping, got {type(mapping).__name__}")
+        known = [f.name for f in fields(cls)]
+        unknown = [str(key) for key in mapping if key not in known]
+        if unknown:
+            raise ValueError(
+                f"arm: unknown key(s) {', '.join(unknown)}; a model file takes "
+                f"{', '.join((*MODEL_KEYS, 'l2'))}, or give the ArmParams fields "
+                f"{', '.join(PARAM_FIELDS)}"
+            )
+        return cls(**dict(mapping))
+
+
+def _check_list(name, values, size, bound, unit, *, required=False, allow_none=False) -> None:
+    shape = {2: "[joint 1, joint 2]", 3: "[x, y, z]"}[size]
+    if not isinstance(values, list):
+        raise ValueError(f"arm.{name} must be a list {shape} ({unit}), got {values!r}")
+    if not values:
+        if required:
+            raise ValueError(f"arm.{name} {shape} ({unit}) is required with arm.model")
+        return
+    if len(values) != size:
+        raise ValueError(f"arm.{name} must have {size} entries {shape} ({unit}), got {values!r}")
+    for k, value in enumerate(values):
+        if value is None and allow_none:
+            continue
+        ok = _is_number(value) and math.isfinite(value)
+        if ok and bound == "> 0":
+            ok = value > 0.0
+        elif ok and bound == ">= 0":
+            ok = value >= 0.0
+        if not ok:
+            what = "finite" if bound == "any" else f"finite and {bound}"
+            raise ValueError(f"arm.{name}[{k}] must be a number, {what} ({unit}), got {value!r}")
