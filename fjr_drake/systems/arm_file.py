@@ -74,6 +74,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
+    BodyIndex,
     FixedOffsetFrame,
     JointActuatorIndex,
     JointIndex,
@@ -187,6 +188,21 @@ class ArmModel:
         for k in range(self.plant.num_actuators()):
             self.plant.get_joint_actuator(JointActuatorIndex(k)).SetRotorInertia(context, 0.0)
         return context
+
+    def depth_extent(self) -> tuple[float, float]:
+        """(min, max) of the y coordinate in the plane frame P (along -(joint 1's axis)) over
+        the file's visual geometry; the same at every pose, since the joints turn about y.
+        (0, 0) without visual geometry."""
+        context = self.plant.CreateDefaultContext()
+        bodies = [self.plant.get_body(BodyIndex(k)) for k in range(self.plant.num_bodies())]
+        y_P = self.X_WP.rotation().col(1)
+        o = float(self.X_WP.translation() @ y_P)
+        roles = (Role.kIllustration,)
+        high = _geometry_support(self.plant, self.scene_graph, context, bodies, y_P, roles)[0]
+        low = _geometry_support(self.plant, self.scene_graph, context, bodies, -y_P, roles)[0]
+        if high is None:
+            return 0.0, 0.0
+        return float(-low - o), float(high - o)
 
     def describe(self) -> str:
         """Several lines: every field with where it came from, and the angle map."""
