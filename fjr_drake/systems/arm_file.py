@@ -14,9 +14,9 @@ parallel revolute joints on a fixed base:
 - g: the magnitude of the plant's gravity (Drake's default, -9.81 m/s^2 along
   the world's z, unless `gravity` says otherwise), which must lie in the arm's
   plane; its direction defines "down";
-- l2: joint 2 to the tip of link 2: the origin of `tip_frame` if given, else how
-  far link 2's visual geometry (or, without any, its collision geometry) reaches
-  along the link, else the `l2` argument;
+- l2: joint 2 to the tip of link 2: the origin of `tip_frame` if given, else the
+  `l2` argument if given, else how far link 2's visual geometry (or, without any,
+  its collision geometry) reaches along the link;
 - J1, J2 (reflected motor inertia): Drake's actuator tags where the file has them
   (`drake:rotor_inertia`, `drake:gear_ratio`; J = rotor_inertia * gear_ratio^2,
   `JointActuator.default_reflected_inertia`), else `motor_inertia`;
@@ -26,7 +26,8 @@ parallel revolute joints on a fixed base:
   `B dtheta` in (14). Taking b = the file's damping keeps the dissipation of slow
   motions (where the joint deflection rate dtheta - dq is small next to dq) and
   moves it from the link to the motor: the link side is then undamped, and the
-  spring's oscillation (theta - q) is damped only through the motor;
+  spring's oscillation (theta - q) is damped only through the motor. Pass `damping`
+  for a measured motor-side value;
 - k1, k2: joint stiffness, which a URDF cannot express, from `stiffness`.
 
 The link's "line" is joint 1 to joint 2 for link 1 and joint 2 to the tip (or,
@@ -523,8 +524,8 @@ def load_arm_model(
             )
         if not lc > 0.0:
             refuse(
-                f"the centre of mass of link {k} is {-lc:.6g} m behind its joint along the "
-                f"line from {line}",
+                f"the centre of mass of link {k} is at {lc:.6g} m along the line from {line}, "
+                "not beyond its joint",
                 f"the arm needs lc{k} > 0",
             )
         return lc

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -129,3 +131,17 @@ def test_the_acrobot_scenario_example(tmp_path):
     rest = tmp_path / "rest.yaml"
     rest.write_text(yaml.safe_dump(data))
     assert load_scenario(rest).name == "acrobot_flexible"
+
+
+def test_the_spec_loads_no_multibody():
+    """scenario.arm describes a model file without loading it: no pydrake.multibody or
+    pydrake.systems (those are for systems/)."""
+    code = (
+        "import sys, fjr_drake.scenario.arm\n"
+        "bad = sorted(m for m in sys.modules if m.startswith(('pydrake.systems', "
+        "'pydrake.multibody')))\n"
+        "print(bad)\n"
+        "sys.exit(1 if bad else 0)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-500:]

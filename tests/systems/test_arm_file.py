@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from pydrake.common import FindResourceOrThrow
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
@@ -16,6 +17,7 @@ from fjr_drake.model import dynamics as dyn
 from fjr_drake.scenario.arm import ArmSpec
 from fjr_drake.systems.arm_file import arm_from_spec, cross_check, load_arm_model
 
+ROOT = Path(__file__).resolve().parents[2]
 ACROBOT = "package://drake/examples/acrobot/Acrobot.urdf"
 STIFFNESS, MOTOR_INERTIA = [1400.0, 2000.0], [0.3, 0.1]
 
@@ -409,3 +411,11 @@ def test_arm_from_spec(acrobot):
     assert params == acrobot.params and arm.joint_names == acrobot.joint_names
     params, arm = arm_from_spec(ArmSpec())
     assert arm is None and params.m1 == 6.0
+
+
+def test_the_acrobot_scenario_example_loads():
+    data = yaml.safe_load((ROOT / "scenarios" / "acrobot_flexible.yaml").read_text())
+    params, arm = arm_from_spec(ArmSpec.from_mapping(data["arm"]))
+    assert (params.k1, params.k2, params.J1, params.J2) == (1400.0, 2000.0, 0.3, 0.1)
+    assert params.l2 == pytest.approx(2.1, rel=1e-12)  # the "hand" frame
+    assert max(cross_check(arm, samples=50).values()) < 1e-12
