@@ -378,7 +378,11 @@ def load_arm_model(
     if l2 is not None and tip_frame:
         raise ValueError("give either l2 or tip_frame (link 2's length), not both")
     if l2 is not None:
-        l2 = _pair("l2", [l2, 1.0])[0]
+        if isinstance(l2, bool) or not isinstance(l2, (int, float, np.floating)):
+            raise ValueError(f"l2 must be a length in m, got {l2!r}")
+        if not (math.isfinite(l2) and l2 > 0.0):
+            raise ValueError(f"l2 must be finite and > 0 (m), got {l2!r}")
+        l2 = float(l2)
     if not (math.isfinite(tolerance) and 0.0 < tolerance < 0.1):
         raise ValueError(f"tolerance must be in (0, 0.1), got {tolerance!r}")
 
@@ -395,8 +399,6 @@ def load_arm_model(
             raise ValueError(f"gravity must be a finite 3-vector (m/s^2), got {gravity!r}")
         plant.mutable_gravity_field().set_gravity_vector(g_vec)
     plant.Finalize()
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, np.zeros(plant.num_positions()))
 
     # -- the joints: two revolute joints in series on a fixed base
     joints = [plant.get_joint(JointIndex(k)) for k in range(plant.num_joints())]
@@ -442,6 +444,8 @@ def load_arm_model(
     assert isinstance(joint1, RevoluteJoint) and isinstance(joint2, RevoluteJoint)
 
     # -- axes, origins and gravity at the file's zero pose, in the world frame
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.zeros(plant.num_positions()))
     X_WF1 = joint1.frame_on_parent().CalcPoseInWorld(context)
     X_WF2 = joint2.frame_on_parent().CalcPoseInWorld(context)
     o1, o2 = X_WF1.translation(), X_WF2.translation()

@@ -397,6 +397,7 @@ def _load_acrobot_with_frame(tmp_path):
         (dict(stiffness=STIFFNESS, motor_inertia=[0.1, "x"]), r"motor_inertia\[1\] must be a"),
         (dict(stiffness=STIFFNESS, damping=[-0.1, 0.0]), r"damping\[0\] must be finite and >= 0"),
         (dict(stiffness=STIFFNESS, l2=1.0, tip_frame="hand"), "either l2 or tip_frame"),
+        (dict(stiffness=STIFFNESS, l2=-1.0), r"l2 must be finite and > 0 \(m\)"),
         (dict(stiffness=STIFFNESS, gravity=[0.0, -9.81]), "gravity must be a finite 3-vector"),
     ],
 )
