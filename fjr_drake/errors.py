@@ -15,6 +15,7 @@ __all__ = [
     "FjrError",
     "InfeasibleDesign",
     "InputFileError",
+    "ModelFileError",
     "SolverStatusError",
     "SweepClusterError",
     "SweepDBError",
@@ -86,3 +87,10 @@ class InputFileError(FjrError, ValueError):
     """An input file (scenario, uncertainty model) that cannot be loaded: missing, a directory,
     not YAML, or a value its schema rejects. The message names the file (and the line when
     the YAML parser knows it)."""
+
+
+class ModelFileError(FjrError, ValueError):
+    """A URDF or SDFormat model file that cannot be read as the package's arm (a serial
+    chain of two parallel revolute joints, fixed base, centres of mass on the links'
+    lines, gravity in the arm's plane), or a value it lacks and no argument gives. The
+    message says what was found and what is needed."""
