@@ -36,6 +36,7 @@ __all__ = [
     "cache_key",
     "controller_state_size",
     "loop_function",
+    "loop_tape",
     "plant_function",
 ]
 
@@ -93,14 +94,10 @@ def controller_state_size(controller: str) -> int:
     return 2 if controller == "baseline" else 0
 
 
-def loop_function(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
-    """The closed loop's C function (layout "loop" above): the true plant's equations
-    (parameters as inputs) under the controller `controller` on the `nominal` model."""
+def loop_tape(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
+    """The traced closed loop (layout "loop" above): the tape and its outputs
+    [xdot (8), zdot (nz), tau (2)], for `loop_function` and the compiled stepper."""
     baseline = controller == "baseline"
-    key = cache_key(controller, nominal, constants)
-    key += cache_key(gain) if gain is not None else ""
-    if key in _CACHE:
-        return _CACHE[key]
     tape = Tape()
     x = tape.inputs(8)
     z = tape.inputs(2) if baseline else np.zeros(0)
@@ -111,5 +108,16 @@ def loop_function(controller: str, nominal: ArmParams, constants, gain: HinfGain
         tau, _ = backstepping_torque(x, ref, nominal, gain, constants, controller)
         zdot = np.zeros(0)
     xdot = dyn.state_derivative(x, tau, ParamsView(par), ext)
-    _CACHE[key] = compile_tape(tape, list(xdot) + list(zdot) + list(tau), "fjr_loop")
+    return tape, list(xdot) + list(zdot) + list(tau)
+
+
+def loop_function(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
+    """The closed loop's C function (layout "loop" above): the true plant's equations
+    (parameters as inputs) under the controller `controller` on the `nominal` model."""
+    key = cache_key(controller, nominal, constants)
+    key += cache_key(gain) if gain is not None else ""
+    if key in _CACHE:
+        return _CACHE[key]
+    tape, outputs = loop_tape(controller, nominal, constants, gain)
+    _CACHE[key] = compile_tape(tape, outputs, "fjr_loop")
     return _CACHE[key]

@@ -28,7 +28,16 @@ import numpy as np
 
 from fjr_drake.errors import CompilerNotFound
 
-__all__ = ["Compiled", "Sym", "Tape", "cache_dir", "compile_tape", "compiler", "source_digest"]
+__all__ = [
+    "Compiled",
+    "Sym",
+    "Tape",
+    "build_library",
+    "cache_dir",
+    "compile_tape",
+    "compiler",
+    "source_digest",
+]
 
 
 class Tape:
@@ -201,6 +210,31 @@ def source_digest(src: str) -> str:
     return hashlib.sha256(src.encode()).hexdigest()[:20]
 
 
+def build_library(src: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """Build the C source `src` into `cache_dir()/{name}_{digest}.so` (once; cached by the
+    hash of the source) and return the library's path."""
+    lib = cache_dir() / f"{name}_{source_digest(src)}.so"
+    if not lib.exists():
+        cc = compiler()
+        if cc is None:
+            raise CompilerNotFound()
+        # Build next to the cache and rename into place: os.replace is atomic on
+        # one filesystem, so a concurrent process never loads a half-written file.
+        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+            c_file = Path(tmp) / f"{name}.c"
+            c_file.write_text(src)
+            tmp_lib = Path(tmp) / lib.name
+            # -O2 without -ffast-math: the result must match Python's IEEE arithmetic.
+            command = [cc, *flags, "-shared", "-fPIC", "-std=c99", str(c_file), "-o"]
+            subprocess.run(
+                [*command, str(tmp_lib), "-lm"],
+                check=True,
+                capture_output=True,
+            )
+            os.replace(tmp_lib, lib)
+    return lib
+
+
 def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:
     """Write, build (cached by hash) and load the C function of `tape`."""
     outs = []
@@ -214,22 +248,5 @@ def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:
         f"    for (long i = 0; i < n; ++i) {name}(in + i * {tape.n_inputs}, "
         f"out + i * {len(outs)});\n}}\n"
     )
-    lib = cache_dir() / f"{name}_{source_digest(src)}.so"
-    if not lib.exists():
-        cc = compiler()
-        if cc is None:
-            raise CompilerNotFound()
-        # Build next to the cache and rename into place: os.replace is atomic on
-        # one filesystem, so a concurrent process never loads a half-written file.
-        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
-            c_file = Path(tmp) / f"{name}.c"
-            c_file.write_text(src)
-            tmp_lib = Path(tmp) / lib.name
-            # -O2 without -ffast-math: the result must match Python's IEEE arithmetic.
-            subprocess.run(
-                [cc, "-O2", "-shared", "-fPIC", "-std=c99", str(c_file), "-o", str(tmp_lib), "-lm"],
-                check=True,
-                capture_output=True,
-            )
-            os.replace(tmp_lib, lib)
+    lib = build_library(src, name)
     return Compiled(lib, tape.n_inputs, len(outs), name)
