@@ -1,9 +1,17 @@
 """The batched engine: N plants under one controller in one Drake simulation.
 
-`simulate_batch` wires the fused loop (`systems.fused.FusedArmLoop`) with the
-same trajectory and disturbance sources as the modular diagram, runs it with
-Drake's Simulator, and returns a `BatchResult`. `simulate(scenario)` with
-`engine: fused` is its one-arm case.
+`simulate_batch` runs N arms in one of two ways, and returns a `BatchResult`;
+`simulate(scenario)` with `engine: fused` is its one-arm case:
+
+- "stepped" (the default): `systems.fused.SteppedArmLoop`, the loop advanced by
+  compiled code in a periodic discrete update, each arm with its own
+  error-controlled steps, logged by a `VectorLogSink` once per period. An arm's
+  numbers do not depend on the batch, and an arm that diverges fails alone.
+- "continuous": `systems.fused.FusedArmLoop`, one continuous system integrated
+  by Drake's integrator (the scenario's `simulator:` config), wired to the same
+  trajectory and disturbance sources as the modular diagram; the arms share the
+  step sizes, and one diverging arm stops the batch. The batched sweeps of
+  `--engine batched` use it.
 """
 
 from __future__ import annotations
@@ -12,7 +20,7 @@ import time
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
 from fjr_drake.laws.backstepping import HinfGain
@@ -22,9 +30,12 @@ from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
 from fjr_drake.sim.diagram import load_gain
 from fjr_drake.sim.results import BatchResult, DivergenceMonitor, failure_text
-from fjr_drake.systems.fused import FusedArmLoop
+from fjr_drake.systems.fused import FusedArmLoop, SteppedArmLoop, StepperSettings
 
-__all__ = ["DENSE_LOG_MAX_STATES", "simulate_batch"]
+__all__ = ["BATCH_METHODS", "DENSE_LOG_MAX_STATES", "simulate_batch"]
+
+#: How `simulate_batch` advances the arms (module docstring).
+BATCH_METHODS = ("stepped", "continuous")
 
 
 #: Above this many state entries the log uses a VectorLogSink, not dense output:
@@ -34,20 +45,18 @@ DENSE_LOG_MAX_STATES = 40
 
 
 def simulate_batch(
-    scenario: Scenario, params: list[ArmParams], gain: HinfGain | None = None
+    scenario: Scenario,
+    params: list[ArmParams],
+    gain: HinfGain | None = None,
+    method: str = "stepped",
+    settings: StepperSettings | None = None,
 ) -> BatchResult:
     """Simulate N plants (one per parameter set) under the scenario's controller.
 
-    For a few arms the log is Drake's dense output of the integrator
-    (`StartDenseIntegration`), resampled on the scenario's uniform `log_period`
-    grid: a `VectorLogSink` with a publish period stops the integrator at every
-    sample (4,000 stops in 4 s), which caps the step at 1 ms although the error
-    control allows ~1.6 ms (the scenario's `max_step_size` still applies). For
-    larger batches a `VectorLogSink` is cheaper (`DENSE_LOG_MAX_STATES`). The
-    run is advanced to each disturbance edge in turn so that no step straddles
-    a discontinuity. The torque, reference and disturbance are evaluated on the
-    grid from the same functions afterwards.
-    """
+    `method` is one of `BATCH_METHODS` (module docstring); `settings` are the
+    stepped method's tolerances (`StepperSettings`)."""
+    if method not in BATCH_METHODS:
+        raise ValueError(f"method must be one of {BATCH_METHODS}, got {method!r}")
     if scenario.realism.enabled:
         raise ValueError(
             "the fused/batched engine models no sampling, saturation or sensors: "
@@ -55,6 +64,106 @@ def simulate_batch(
         )
     if scenario.controller != "baseline" and gain is None:
         gain = load_gain(scenario)
+    if method == "stepped":
+        return _simulate_stepped(scenario, list(params), gain, settings)
+    return _simulate_continuous(scenario, list(params), gain)
+
+
+def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
+    """The arms advanced by `SteppedArmLoop`; the log blocks read back onto the grid."""
+    builder = DiagramBuilder()
+    loop = builder.AddNamedSystem("arms", SteppedArmLoop(scenario, params, gain, settings))
+    sink = builder.AddNamedSystem("log", VectorLogSink(loop.log_port.size(), loop.period))
+    builder.Connect(loop.log_port, sink.get_input_port())
+    diagram = builder.Build()
+    # (with its own context: Simulator(diagram) alone costs ~9 ms more, measured)
+    simulator = Simulator(diagram, diagram.CreateDefaultContext())
+    n = len(params)
+    start = time.perf_counter()
+    budget = scenario.max_wall_s * n  # the per-run budget times the number of arms
+    stopped: list[str] = []
+
+    def monitor(root_context):
+        if time.perf_counter() - start > budget:
+            stopped.append(f"wall-clock budget of {budget:g} s spent")
+            return EventStatus.ReachedTermination(loop, stopped[-1])
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    context = simulator.get_mutable_context()
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(scenario.t_end)
+        diagram.ForcedPublish(context)  # the last block, when t_end is not an update time
+    except RuntimeError as exc:
+        stopped.append(failure_text(exc))
+    reached = context.get_time()
+    lp = scenario.log_period
+    count = int(np.floor(reached / lp + 1e-9)) + 1
+    grid = np.arange(count) * lp
+    samples = np.full((n, count, 10), np.nan)
+    log = sink.GetLog(sink.GetMyContextFromRoot(context))
+    times, data = log.sample_times(), log.data()
+    m, seen = loop.samples_per_period, set()
+    for j, t in enumerate(times):
+        if t <= 0.0:
+            continue  # the initial (empty) block
+        first = round(np.floor(t / loop.period - 1e-9) * loop.samples_per_period)
+        if first in seen or first >= count:
+            continue
+        seen.add(first)
+        take = min(m, count - first)
+        samples[:, first : first + take] = data[:, j].reshape(n, m, 10)[:, :take]
+    loop_context = loop.GetMyContextFromRoot(context)
+    t_arm, x_end, tau_end = loop.final_sample(loop_context)
+    done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp
+    samples[done, -1, :8], samples[done, -1, 8:] = x_end[done], tau_end[done]
+    failures = []
+    for t_fail, x in zip(loop.failure_times(loop_context), x_end, strict=True):
+        if np.isnan(t_fail):
+            failures.append("")
+        elif np.abs(x).max() <= scenario.divergence_bound:  # False for a NaN state
+            failures.append(f"step size underflow at t = {t_fail:.4f} s")
+        else:
+            failures.append(f"diverged at t = {t_fail:.4f} s")
+    # the reference and the disturbance the compiled loop saw, on the grid
+    ref = loop.stepper.reference(loop.traj, grid)
+    dist = loop.ext[np.searchsorted(loop.breaks, grid, side="right") - 1].T
+    wall = time.perf_counter() - start
+    halted = stopped[-1] if stopped else ""
+    reason = halted or next((f for f in failures if f), "")
+    return BatchResult(
+        scenario, params, grid, samples[:, :, :8].transpose(0, 2, 1),
+        samples[:, :, 8:].transpose(0, 2, 1), ref, np.ascontiguousarray(dist),
+        wall_s=wall, ok=not reason, error=reason, failures=failures, stopped=halted,
+    )  # fmt: skip
+
+
+def _reference_on(trajectory, grid) -> np.ndarray:
+    """(10, T): q_d and its derivatives 1 to 4 on the grid."""
+    return np.vstack(
+        [trajectory.vector_values(grid)]
+        + [
+            trajectory.derivative(k).vector_values(grid)
+            for k in range(1, REFERENCE_DERIVATIVES + 1)
+        ]
+    )
+
+
+def _simulate_continuous(scenario, params, gain) -> BatchResult:
+    """The arms as one continuous `FusedArmLoop` under Drake's integrator.
+
+       For a few arms
+    the log is Drake's dense output of the integrator
+       (`StartDenseIntegration`), resampled on the scenario's uniform `log_period`
+       grid: a `VectorLogSink` with a publish period stops the integrator at every
+       sample (4,000 stops in 4 s), which caps the step at 1 ms although the error
+       control allows ~1.6 ms (the scenario's `max_step_size` still applies). For
+       larger batches a `VectorLogSink` is cheaper (`DENSE_LOG_MAX_STATES`). The
+       run is advanced to each disturbance edge in turn so that no step straddles
+       a discontinuity. The torque, reference and disturbance are evaluated on the
+       grid from the same functions afterwards.
+    """
     builder = DiagramBuilder()
     loop = builder.AddNamedSystem("arms", FusedArmLoop(scenario, list(params), gain))
     trajectory = make_trajectory(scenario.trajectory, scenario.t_end)
@@ -115,13 +224,7 @@ def simulate_batch(
         log = sink.GetLog(sink.GetMyContextFromRoot(simulator.get_context()))
         grid, states = log.sample_times(), log.data()
         count = grid.size
-    ref = np.vstack(
-        [trajectory.vector_values(grid)]
-        + [
-            trajectory.derivative(k).vector_values(grid)
-            for k in range(1, REFERENCE_DERIVATIVES + 1)
-        ]
-    )
+    ref = _reference_on(trajectory, grid)
     dist = disturbance_traj.vector_values(grid)
     width = loop.width
     rows = np.zeros((count * n, loop.function.n_in))

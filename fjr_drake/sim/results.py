@@ -124,11 +124,18 @@ class BatchResult:
     wall_s: float
     ok: bool
     error: str
+    # Per arm: why arm k failed ("" if it did not), when the arms are integrated each on
+    # its own (the stepped engine); None: the batch fails or succeeds as one (`ok`, `error`).
+    failures: list[str] | None = None
+    stopped: str = ""  # what stopped the whole batch (e.g. the wall-clock budget)
 
     def result(self, k: int) -> SimResult:
         """Arm k as a `SimResult`, so that metrics, plots and files work unchanged."""
         x = self.x[k]
         ok, error = self.ok, self.error
+        if self.failures is not None:
+            reason = self.failures[k] or self.stopped
+            ok, error = not reason, reason
         if ok and not np.all(np.isfinite(x)):
             ok, error = False, "non-finite state"
         return SimResult(

@@ -11,21 +11,43 @@ It also takes a batch: N plants with their own parameters (all under the
 same nominal controller, reference and disturbance) advance in one Drake
 simulation, so a Monte Carlo block costs about as many Python callbacks as a
 single run (`sim.batched.simulate_batch`).
+
+`SteppedArmLoop` is the same loop with fewer Python callbacks still: the arms
+are discrete states advanced, in one periodic discrete update, by compiled
+code (`codegen.stepper`: the same traced loop under an error-controlled
+Runge-Kutta in C, the controller evaluated at every stage, so the model is
+the continuous loop, not a sampled one), the way `MultibodyPlant` advances
+itself in discrete mode. One callback per period (50 ms) replaces ~4
+derivative evaluations per integrator step; the log samples of each period
+are a discrete state that a `VectorLogSink` records once per period.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, DiscreteStateIndex, LeafSystem
 
 from fjr_drake.codegen.functions import N_PARAMS, controller_state_size, loop_function
+from fjr_drake.codegen.stepper import LOG_WIDTH, N_OPTIONS, stepper_function
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 
-__all__ = ["FusedArmLoop"]
+__all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
+
+
+def _controller_constants(scenario: Scenario):
+    return scenario.baseline if scenario.controller == "baseline" else scenario.backstepping
+
+
+def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -> np.ndarray:
+    """(n, 8 + nz): each arm at rest at the static equilibrium of q0, z = 0."""
+    q0 = np.asarray(scenario.trajectory.q0, float)
+    return np.array([np.concatenate([dyn.static_equilibrium(q0, p), np.zeros(nz)]) for p in params])
 
 
 class FusedArmLoop(LeafSystem):
@@ -42,14 +64,9 @@ class FusedArmLoop(LeafSystem):
             raise ValueError("FusedArmLoop needs at least one parameter set")
         self.n = len(params)
         self.nz = controller_state_size(scenario.controller)
-        constants = (
-            scenario.baseline if scenario.controller == "baseline" else scenario.backstepping
-        )
+        constants = _controller_constants(scenario)
         self.function = loop_function(scenario.controller, ArmParams(), constants, gain)
-        q0 = np.asarray(scenario.trajectory.q0, float)
-        x0 = np.concatenate(
-            [np.concatenate([dyn.static_equilibrium(q0, p), np.zeros(self.nz)]) for p in params]
-        )
+        x0 = _initial_loop_states(scenario, params, self.nz).ravel()
         self._param_index = self.DeclareNumericParameter(
             BasicVector(np.concatenate([p.to_vector() for p in params]))
         )
@@ -95,3 +112,117 @@ class FusedArmLoop(LeafSystem):
 
     def _calc_tau(self, context, output):
         output.SetFromVector(self._evaluate(context)[:, self.width :].ravel())
+
+
+@dataclass(frozen=True)
+class StepperSettings:
+    """How `SteppedArmLoop` integrates: its tolerances, first step and update period.
+
+    rtol = atol = 1e-7: the loosest decade with which the tracking error of both
+    controllers on the paper's five plants stays within 1e-6 rad of the RK5 1e-10
+    reference (measured worst case: 1.7e-8 rad proposed, 6.1e-7 rad baseline; at
+    1e-6: 1.1e-7 and 3.6e-6 rad). The period changes no number (the steps never
+    stop at it), only the cost: one Python callback and one log record per period."""
+
+    rtol: float = 1e-7
+    atol: float = 1e-7
+    h_init: float = 1e-4  # s, the first step to try
+    period: float = 0.05  # s, rounded to a whole number of log periods
+
+    def describe(self) -> str:
+        """What fixes the numbers (a sweep's identity): the scheme and its tolerances."""
+        return f"bogacki_shampine3 rtol {self.rtol:g} atol {self.atol:g} h_init {self.h_init:g}"
+
+
+class SteppedArmLoop(LeafSystem):
+    """N flexible-joint arms under the scenario's controller, advanced by compiled code.
+
+    Discrete state 0: the arms' integrators (`codegen.stepper`, n x state_size);
+    discrete state 1: the log samples of the last period (n x m x 10: x[:8], tau),
+    also the output port "log". A periodic discrete update (`period`) advances
+    every arm until its integration covers the next update time. The N
+    parameter sets are a numeric parameter (15 N), as in `FusedArmLoop`.
+    The reference and the disturbance are the scenario's, in closed form in the
+    compiled code (`TrajectorySpec`, `DisturbanceSpec` edges and values).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        params: list[ArmParams],
+        gain: HinfGain | None,
+        settings: StepperSettings | None = None,
+    ):
+        super().__init__()
+        if not params:
+            raise ValueError("SteppedArmLoop needs at least one parameter set")
+        settings = StepperSettings() if settings is None else settings
+        self.settings = settings
+        self.n = len(params)
+        self.nz = controller_state_size(scenario.controller)
+        self.width = 8 + self.nz
+        self.stepper = stepper_function(
+            scenario.controller, ArmParams(), _controller_constants(scenario), gain
+        )
+        lp = scenario.log_period
+        self.samples_per_period = max(1, round(settings.period / lp))
+        self.period = self.samples_per_period * lp
+        self.t_end = scenario.t_end
+        spec = scenario.trajectory
+        self.traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration], float)
+        self.breaks = np.array([0.0, *scenario.disturbance.edges(scenario.t_end)])
+        self.ext = np.ascontiguousarray([scenario.disturbance.value_at(b) for b in self.breaks])
+        self.options = np.zeros(N_OPTIONS)
+        self.options[:] = [
+            settings.rtol,
+            settings.atol,
+            scenario.simulator.max_step_size,
+            scenario.divergence_bound,
+            lp,
+            settings.h_init,
+            scenario.t_end,
+        ]
+        x0 = _initial_loop_states(scenario, params, self.nz)
+        self._state = self.stepper.initial_state(x0, settings.h_init)
+        self._params = np.array([p.to_vector() for p in params], float)
+        self._log = np.zeros((self.n, self.samples_per_period, LOG_WIDTH))
+        self._advance = self.stepper.bind(
+            self.options, self.traj, self.breaks, self.ext, self._params, self._state, self._log
+        )
+        self.evaluations = 0
+        self._param_index = self.DeclareNumericParameter(BasicVector(self._params.ravel()))
+        self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
+        self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.log_port = self.DeclareStateOutputPort("log", DiscreteStateIndex(1))
+        self.integrators_port = self.DeclareStateOutputPort("integrators", DiscreteStateIndex(0))
+
+    def _update(self, context, discrete_state):
+        t0 = context.get_time()
+        self._state.ravel()[:] = context.get_discrete_state(0).get_value()
+        self._params.ravel()[:] = context.get_numeric_parameter(self._param_index).get_value()
+        self.evaluations += self._advance(t0, min(t0 + self.period, self.t_end))
+        discrete_state.get_mutable_vector(0).SetFromVector(self._state.ravel())
+        discrete_state.get_mutable_vector(1).SetFromVector(self._log.ravel())
+
+    def integrator_states(self, context) -> np.ndarray:
+        """(n, state_size): the arms' integrators in `context` (a copy)."""
+        return context.get_discrete_state(0).CopyToVector().reshape(self.n, -1)
+
+    def failure_times(self, context) -> np.ndarray:
+        """(n,): the time each arm left the bound, NaN for the arms still running."""
+        fail = self.integrator_states(context)[:, self.stepper.index["fail"]]
+        return np.where(fail >= 0.0, fail, np.nan)
+
+    def final_sample(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times reached (n,), x[:8] (n, 8), tau (n, 2)) at the end of each arm's integration."""
+        state = self.integrator_states(context)
+        params = context.get_numeric_parameter(self._param_index).CopyToVector()
+        tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
+        return state[:, 0], state[:, 1:9], tau
+
+    def statistics(self, context) -> dict:
+        """Accepted and rejected steps and derivative evaluations, summed over the arms."""
+        state = self.integrator_states(context)
+        i = self.stepper.index
+        return {k: int(state[:, i[k]].sum()) for k in ("steps", "rejects", "evals")}

@@ -1,0 +1,133 @@
+"""The compiled stepper (issue 13): the same loop, advanced in C inside a discrete update."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pydrake.systems.primitives import TrajectorySource
+
+from fjr_drake.codegen.functions import loop_function
+from fjr_drake.codegen.stepper import stepper_function
+from fjr_drake.codegen.tape import compiler
+from fjr_drake.laws.backstepping import BacksteppingConstants
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import PlantSpec, Scenario
+from fjr_drake.scenario.signals import (
+    DisturbanceSpec,
+    TrajectorySpec,
+    make_trajectory,
+    reference_at,
+)
+from fjr_drake.sim.batched import simulate_batch
+from fjr_drake.systems.fused import StepperSettings
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+
+NOMINAL = ArmParams()
+#: 0.6 s with the pulse inside, its edges off the 50 ms update grid
+SHORT = Scenario(
+    t_end=0.6,
+    trajectory=TrajectorySpec(qf=[0.6, 0.3], duration=0.4, t0=0.05),
+    disturbance=DisturbanceSpec(start=0.3013, duration=0.0107, amplitude=40.0),
+)
+
+
+def test_compiled_reference_is_the_trajectory(gain):
+    spec = SHORT.trajectory
+    stepper = stepper_function("proposed", NOMINAL, SHORT.backstepping, gain)
+    traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
+    times = np.array([0.0, 0.03, 0.05, 0.0501, 0.2, 0.37, 0.449999, 0.45, 0.5])
+    got = stepper.reference(traj, times)
+    for k, t in enumerate(times):
+        np.testing.assert_allclose(got[:, k], reference_at(spec, t).ravel(), rtol=1e-12, atol=1e-9)
+    # and the TrajectorySource of the modular diagram
+    source = TrajectorySource(
+        make_trajectory(spec, SHORT.t_end), output_derivative_order=REFERENCE_DERIVATIVES
+    )
+    context = source.CreateDefaultContext()
+    for k, t in enumerate(times):
+        context.SetTime(t)
+        out = source.get_output_port().Eval(context)
+        np.testing.assert_allclose(got[:, k], out, rtol=1e-9, atol=1e-7)
+
+
+@pytest.mark.parametrize("controller", ["proposed", "baseline"])
+def test_a_step_evaluates_the_traced_loop(gain, controller):
+    """The stepper's derivative is `loop_function`'s: a tiny first step moves x by h xdot."""
+    sc = replace(SHORT, controller=controller)
+    constants = sc.baseline if controller == "baseline" else sc.backstepping
+    loop = loop_function(controller, NOMINAL, constants, gain if controller != "baseline" else None)
+    stepper = stepper_function(
+        controller, NOMINAL, constants, gain if controller != "baseline" else None
+    )
+    w = stepper.width
+    rng = np.random.default_rng(1)
+    x0 = np.concatenate([rng.normal(size=8) * 0.1, np.zeros(w - 8)])
+    spec = sc.trajectory
+    traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
+    params = np.array([PlantSpec(mass=1.1).params().to_vector()])
+    breaks, ext = np.array([0.0]), np.array([[3.0, -2.0]])
+    h = 1e-9
+    options = np.array([1.0, 1.0, h, 1e3, 1e-3, h, 1.0])
+    state = stepper.initial_state(x0[None, :], h)
+    log = np.zeros((1, 1, 10))
+    stepper.bind(options, traj, breaks, ext, params, state, log)(0.0, h)
+    row = np.concatenate([x0, reference_at(spec, 0.0).ravel(), ext[0], params[0]])
+    out = loop(row)
+    np.testing.assert_allclose((state[0, 1 : 1 + w] - x0) / h, out[:w], rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(log[0, 0, :8], x0[:8])  # the t = 0 sample, and its torque
+    np.testing.assert_allclose(log[0, 0, 8:], out[w:], rtol=1e-12)
+
+
+def test_numbers_depend_neither_on_the_period_nor_on_the_batch(gain):
+    params = [PlantSpec(mass=m).params() for m in (0.85, 1.0, 1.15)]
+    base = simulate_batch(SHORT, params, gain)
+    assert base.ok and base.t.size == 601
+    for period in (0.001, 0.013, 1.0):
+        other = simulate_batch(SHORT, params, gain, settings=StepperSettings(period=period))
+        np.testing.assert_array_equal(other.x, base.x)
+        np.testing.assert_array_equal(other.tau, base.tau)
+    for k, p in enumerate(params):  # alone, and in another batch
+        alone = simulate_batch(SHORT, [p], gain)
+        np.testing.assert_array_equal(alone.x[0], base.x[k])
+        np.testing.assert_array_equal(alone.tau[0], base.tau[k])
+    reordered = simulate_batch(SHORT, params[::-1], gain)
+    np.testing.assert_array_equal(reordered.x[::-1], base.x)
+
+
+def test_a_diverging_arm_fails_alone(gain):
+    robust = replace(
+        SHORT,
+        controller="paper_robust",
+        backstepping=BacksteppingConstants.paper_robust_defaults(),
+    )
+    good = simulate_batch(SHORT, [NOMINAL], gain).result(0)
+    mixed = simulate_batch(robust, [NOMINAL, NOMINAL], gain)
+    assert not mixed.ok and all(f.startswith("diverged at t = ") for f in mixed.failures)
+    assert not mixed.result(0).ok and mixed.result(0).error.startswith("diverged at t = ")
+    t_fail = float(mixed.failures[0].split("=")[1].split()[0])
+    assert 0.0 < t_fail < SHORT.t_end
+    # the samples after the failure are NaN, those before are finite
+    before = mixed.t < t_fail - 1e-3
+    assert np.all(np.isfinite(mixed.x[0][:, before])) and np.isnan(mixed.x[0][:, -1]).all()
+    assert good.ok
+
+
+def test_the_torque_log_is_the_loops_torque_at_the_logged_state(gain):
+    run = simulate_batch(SHORT, [NOMINAL], gain).result(0)
+    loop = loop_function("proposed", NOMINAL, SHORT.backstepping, gain)
+    rows = np.column_stack(
+        [
+            run.x.T,
+            run.reference.T,
+            run.disturbance.T,
+            np.tile(NOMINAL.to_vector(), (run.t.size, 1)),
+        ]
+    )
+    np.testing.assert_allclose(loop.batch(rows)[:, 8:].T, run.tau, rtol=1e-12, atol=1e-9)
+    # the disturbance log holds the pulse, on [start, start + duration)
+    on = (run.t >= 0.3013) & (run.t < 0.3013 + 0.0107)
+    assert np.all(run.disturbance[:, on] == 40.0) and np.all(run.disturbance[:, ~on] == 0.0)
