@@ -266,12 +266,18 @@ def _add_sweep(sub) -> None:
     )
     p.add_argument(
         "--engine",
-        choices=["drake", "batched"],
-        default="drake",
-        help="drake: each sample through RandomSimulation (default); batched: blocks of "
-        "--block samples in one fused simulation (fast; same parameters)",
+        choices=["fused", "drake", "batched"],
+        help="fused: a task's samples advance together in the compiled stepped engine, each "
+        "with its own steps (the default of a new sweep; an existing DB resumes with its own "
+        "engine); drake: each sample through RandomSimulation; batched: fixed blocks of "
+        "--block samples as one continuous system (same parameters in all three)",
     )
-    p.add_argument("--block", type=int, default=64, help="samples per batched block (64)")
+    p.add_argument(
+        "--block",
+        type=int,
+        help="batched: samples per block (64, part of the sweep); fused: at most this many "
+        "samples per simulation (64; changes no number)",
+    )
     p.set_defaults(func=_cmd_sweep)
     verbs = p.add_subparsers(dest="sweep_command", required=False, metavar="{report,curve,replay}")
 
@@ -304,11 +310,12 @@ def _cmd_sweep_scenario(args):
 def _cmd_sweep(args) -> int:
     from fjr_drake.scenario.uncertainty import Uncertainty, load_uncertainty
     from fjr_drake.studies.sweep import report as sweep_report
-    from fjr_drake.studies.sweep.config import SweepConfig
+    from fjr_drake.studies.sweep.config import SweepConfig, resume_options
     from fjr_drake.studies.sweep.driver import run_sweep
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
+    engine, block = resume_options(args.db, args.engine, args.block)
     if args.uncertainty:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
@@ -318,8 +325,8 @@ def _cmd_sweep(args) -> int:
         args.controller,
         _cmd_sweep_scenario(args),
         uncertainty,
-        engine=args.engine,
-        block=args.block,
+        engine=engine,
+        block=block,
     )
     try:
         done = run_sweep(
@@ -375,6 +382,7 @@ def _cmd_sweep_curve(args) -> int:
             workers=args.workers,
             scheduler=args.scheduler,
             progress=not args.no_progress,
+            engine=getattr(args, "engine", None),  # `fjr sweep --engine E curve ...`
         )
     except KeyboardInterrupt:
         print(f"interrupted: finished samples are in {args.out}/*.db; re-run to resume")

@@ -1,5 +1,17 @@
 """What defines a sweep (`SweepConfig`), and the seed and plant factors of each sample.
 
+The engines (`SWEEP_ENGINES`): "drake" runs each sample through Drake's
+`RandomSimulation` (the modular diagram); "batched" advances fixed blocks of
+`block` samples as one continuous fused system (the arms share the step
+sizes, so the block is part of the sweep's identity); "fused" advances the
+samples of a task together in the stepped fused engine
+(`systems.fused.SteppedArmLoop`), each arm with its own steps, so a sample's
+numbers depend on neither the batch nor the block, and replaying it alone
+(`fjr sweep replay`) repeats its row exactly. A new sweep made without
+`--engine` uses "fused" (`DEFAULT_ENGINE`); re-running the command of an
+existing DB without `--engine` resumes it with the DB's engine
+(`resume_options`).
+
 Sample k has its own seed, `sample_seed(seed, k)`: the first 32-bit word of
 numpy's `SeedSequence(seed, spawn_key=(k,))`, i.e. of the k-th child of
 `SeedSequence(seed).spawn(...)`. It depends on (seed, k) only, so neither N,
@@ -25,10 +37,13 @@ from fjr_drake.scenario.scenario import (
     scenario_from_yaml,
 )
 from fjr_drake.scenario.uncertainty import Uncertainty, dump_uncertainty, uncertainty_from_yaml
+from fjr_drake.systems.fused import StepperSettings
 
 __all__ = [
     "DEFAULT_BLOCK",
+    "DEFAULT_ENGINE",
     "FORMAT",
+    "FUSED_BLOCK",
     "STATUS_FAILED",
     "STATUS_OK",
     "STORED_METRICS",
@@ -36,7 +51,9 @@ __all__ = [
     "SweepConfig",
     "config_differences",
     "config_value",
+    "default_block",
     "draw_factors",
+    "resume_options",
     "sample_seed",
 ]
 
@@ -45,11 +62,17 @@ FORMAT = 1
 STATUS_OK, STATUS_FAILED = "ok", "failed"
 #: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
 STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
-SWEEP_ENGINES = ("drake", "batched")
+SWEEP_ENGINES = ("drake", "batched", "fused")
+#: The engine of a new sweep made without --engine (`fjr sweep`, `fjr sweep curve`).
+DEFAULT_ENGINE = "fused"
 #: Samples per batched simulation. Blocks are fixed by sample id (block b holds
 #: ids b*B .. b*B+B-1), so a sample's numbers never depend on N, the chunking
 #: or the workers: the whole block is simulated even when fewer ids are asked.
 DEFAULT_BLOCK = 64
+#: At most this many samples per simulation of the "fused" engine (a task's samples
+#: are split into such batches); it changes no number, only the speed and the
+#: memory (10 log entries per sample and ms). Measured with `fjr bench`.
+FUSED_BLOCK = 64
 
 
 def sample_seed(seed: int, k: int) -> int:
@@ -67,20 +90,28 @@ class SweepConfig:
     scenario: Scenario = field(default_factory=Scenario)  # the base run; its plant is nominal
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
     # "drake": each sample through RandomSimulation (modular diagram);
-    # "batched": blocks of `block` samples advance together in the fused engine.
+    # "batched": blocks of `block` samples advance together as one continuous system;
+    # "fused": a task's samples advance together, each with its own steps (module doc).
     engine: str = "drake"
     block: int = DEFAULT_BLOCK
+    # "fused": what fixes its numbers (`StepperSettings.describe()`); "" takes this
+    # version's. Stored with the sweep, so a DB made with other tolerances is refused.
+    stepper: str = ""
 
     def __post_init__(self) -> None:
         if self.engine not in SWEEP_ENGINES:
             raise ValueError(f"--engine must be one of {SWEEP_ENGINES}, got {self.engine!r}")
         if not (isinstance(self.block, int) and self.block >= 1):
             raise ValueError(f"--block must be an integer >= 1, got {self.block!r}")
-        if self.engine == "batched" and self.scenario.realism.enabled:
+        if self.engine in ("batched", "fused") and self.scenario.realism.enabled:
             raise ValueError(
-                "--engine batched models no sampling, saturation or sensors; "
+                f"--engine {self.engine} models no sampling, saturation or sensors; "
                 "use --engine drake for a scenario with a realism section"
             )
+        if self.engine == "fused" and not self.stepper:
+            self.stepper = StepperSettings().describe()
+        elif self.engine != "fused":
+            self.stepper = ""
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
             raise ValueError(f"--seed must be an integer >= 0, got {self.seed!r}")
         if self.controller not in CONTROLLERS:
@@ -103,6 +134,7 @@ class SweepConfig:
                 "uncertainty": dump_uncertainty(self.uncertainty),
                 "engine": self.engine,
                 "block": self.block,
+                **({"stepper": self.stepper} if self.engine == "fused" else {}),
             },
             sort_keys=True,
         )
@@ -119,11 +151,12 @@ class SweepConfig:
             uncertainty=uncertainty_from_yaml(data["uncertainty"]),
             engine=data.get("engine", "drake"),
             block=data.get("block", DEFAULT_BLOCK),
+            stepper=data.get("stepper", ""),
         )
 
     def identity(self) -> dict:
         """Plain nested values compared between a command and a DB."""
-        return {
+        identity = {
             "format": FORMAT,
             "seed": self.seed,
             "controller": self.controller,
@@ -131,20 +164,27 @@ class SweepConfig:
             "uncertainty": self.uncertainty.to_plain(),
             "engine": self.engine,
             # the block fixes which samples share a batched simulation (and so
-            # the step sizes); it is no part of a per-sample sweep's identity
+            # the step sizes); it is no part of a per-sample sweep's identity,
+            # nor of a "fused" one's (each arm has its own steps)
             "block": self.block if self.engine == "batched" else None,
         }
+        if self.engine == "fused":  # only there: the identity of older DBs is unchanged
+            identity["stepper"] = self.stepper
+        return identity
 
     def sample_scenario(self, k: int, factors: dict[str, float]) -> Scenario:
         """Sample k as an ordinary scenario: the base run with the sampled plant factors.
 
         Its `seed` (which drives the sensor noise of a realism section) is the
-        sample's own seed, so samples see independent noise."""
+        sample's own seed, so samples see independent noise. A "fused" sweep's
+        sample has `engine: fused`, so that `simulate` (and `fjr sweep replay`)
+        repeats its row exactly."""
         return replace(
             self.scenario,
             name=f"sample{k:06d}",
             plant=PlantSpec(**factors),
             seed=sample_seed(self.seed, k),
+            **({"engine": "fused"} if self.engine == "fused" else {}),
         )
 
 
@@ -166,6 +206,34 @@ def config_value(tree, dotted: str):
             return "(absent)"
         tree = tree[part]
     return tree
+
+
+def default_block(engine: str) -> int:
+    """The --block of an engine when none is given."""
+    return FUSED_BLOCK if engine == "fused" else DEFAULT_BLOCK
+
+
+def resume_options(db, engine: str | None = None, block: int | None = None) -> tuple[str, int]:
+    """The (engine, block) of a sweep command on `db`: as given; else, for an existing
+    sweep DB, the ones it was made with (so the command that made it resumes it, from
+    before or after the default engine changed); else the defaults (`DEFAULT_ENGINE`)."""
+    from pathlib import Path
+
+    stored = None
+    if (engine is None or block is None) and Path(db).is_file():
+        from fjr_drake.studies.sweep.store import SweepStore
+
+        try:
+            with SweepStore(db, create=False) as store:
+                stored = store.config()
+        except ValueError:
+            stored = None  # not a sweep DB (yet): `run_sweep` says so, or creates it
+    if engine is None:
+        engine = stored.engine if stored is not None else DEFAULT_ENGINE
+    if block is None:
+        block = stored.block if stored is not None and stored.engine == engine else None
+        block = default_block(engine) if block is None else block
+    return engine, block
 
 
 def draw_factors(config: SweepConfig, k: int) -> dict[str, float]:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
-from fjr_drake.studies.sweep.config import SweepConfig
+from fjr_drake.studies.sweep.config import SweepConfig, resume_options
 from fjr_drake.studies.sweep.driver import SweepSummary, dask_client, run_sweep
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
@@ -43,20 +43,24 @@ def run_curve(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    engine: str | None = None,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
-    Each point is an ordinary, resumable sweep DB under `out` (`curve_db`).
+    Each point is an ordinary, resumable sweep DB under `out` (`curve_db`); `engine`
+    None: a point's DB resumes with its own engine, a new one uses the default
+    (`config.resume_options`).
     """
     scenario = Scenario() if scenario is None else scenario
-    configs = [
-        (
-            curve_db(out, ctrl, level),
-            SweepConfig(seed, ctrl, scenario, Uncertainty.uniform(level)),
-        )
-        for ctrl in controllers
-        for level in levels
-    ]
+    configs = []
+    for ctrl in controllers:
+        for level in levels:
+            db = curve_db(out, ctrl, level)
+            kind, block = resume_options(db, engine)
+            config = SweepConfig(
+                seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
+            )
+            configs.append((db, config))
     summaries = []
     if workers == 0 and not scheduler:
         for db, config in configs:

@@ -13,7 +13,9 @@ not start a chunk at k.)
 The output callback reads the loggers from the context at the final time (or
 where the divergence monitor stopped the run) and evaluates the metrics with
 `analysis.evaluate`. A run that diverges, or raises, is a row with status
-'failed' and the reason; the sweep goes on. `run_chunk(config_json,
+'failed' and the reason; the sweep goes on. The "batched" engine runs blocks
+(`run_blocks`), the "fused" engine a task's samples in batches of at most
+`block` (`run_fused`); both draw the factors exactly as the per-sample path. `run_chunk(config_json,
 sample_ids) -> rows` is the Dask task, a plain function of text and ints.
 """
 
@@ -41,7 +43,15 @@ from fjr_drake.studies.sweep.config import (
     sample_seed,
 )
 
-__all__ = ["block_of", "failed_row", "run_blocks", "run_chunk", "run_sample", "sample_row"]
+__all__ = [
+    "block_of",
+    "failed_row",
+    "run_blocks",
+    "run_chunk",
+    "run_fused",
+    "run_sample",
+    "sample_row",
+]
 
 
 def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict:
@@ -104,6 +114,8 @@ def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
     gain = load_gain(config.scenario) if config.controller != "baseline" else None
     if config.engine == "batched":
         return [jsonable(row) for row in run_blocks(config, sample_ids, gain)]
+    if config.engine == "fused":
+        return [jsonable(row) for row in run_fused(config, sample_ids, gain)]
     return [jsonable(run_sample(config, k, gain)) for k in sample_ids]
 
 
@@ -130,7 +142,7 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
         scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
         params = [sc.plant.params() for sc in scenarios]
         start = time.perf_counter()
-        batch = simulate_batch(config.scenario, params, gain=gain)
+        batch = simulate_batch(config.scenario, params, gain=gain, method="continuous")
         per_sample = (time.perf_counter() - start) / len(ids)
         for i, k in enumerate(ids):
             if k not in wanted:
@@ -139,7 +151,9 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
                 result, wall = batch.result(i), per_sample
             else:
                 t0 = time.perf_counter()
-                result = simulate_batch(scenarios[i], [params[i]], gain=gain).result(0)
+                result = simulate_batch(
+                    scenarios[i], [params[i]], gain=gain, method="continuous"
+                ).result(0)
                 wall = time.perf_counter() - t0
             result.scenario = scenarios[i]
             try:
@@ -150,6 +164,50 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
                 status, error, metrics = STATUS_FAILED, failure_text(exc), {}
             seed = sample_seed(config.seed, k)
             rows.append(sample_row(config, k, seed, factors[i], status, error, metrics, wall))
+    return rows
+
+
+def _row_of(config: SweepConfig, k: int, factors, result, sim_wall: float) -> dict:
+    """The row of sample k from its run (`evaluate` here; its time is the row's too)."""
+    start = time.perf_counter()
+    try:
+        ev = evaluate(result)
+        status = STATUS_OK if ev["ok"] else STATUS_FAILED
+        error, metrics = ev["error"], ev
+    except Exception as exc:
+        status, error, metrics = STATUS_FAILED, failure_text(exc), {}
+    wall = sim_wall + time.perf_counter() - start
+    return sample_row(config, k, sample_seed(config.seed, k), factors, status, error, metrics, wall)
+
+
+def run_fused(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dict]:
+    """The "fused" engine: the samples in batches of at most `config.block`, each batch
+    one stepped simulation (`simulate_batch`, method "stepped").
+
+    Each arm is integrated with its own steps and fails alone, so a row depends on
+    neither the batch nor the order: the rows are those of simulating each sample
+    on its own (`simulate` of `config.sample_scenario`, as `fjr sweep replay` does).
+    """
+    rows = []
+    for first in range(0, len(sample_ids), config.block):
+        ids = list(sample_ids[first : first + config.block])
+        factors = [draw_factors(config, k) for k in ids]
+        scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
+        start = time.perf_counter()
+        try:
+            batch = simulate_batch(config.scenario, [sc.plant.params() for sc in scenarios], gain)
+        except Exception as exc:  # a batch that cannot run at all: every sample says why
+            error = failure_text(exc)
+            wall = (time.perf_counter() - start) / len(ids)
+            for k, f in zip(ids, factors, strict=True):
+                seed = sample_seed(config.seed, k)
+                rows.append(sample_row(config, k, seed, f, STATUS_FAILED, error, {}, wall))
+            continue
+        per_sample = (time.perf_counter() - start) / len(ids)
+        for i, k in enumerate(ids):
+            result = batch.result(i)
+            result.scenario = scenarios[i]
+            rows.append(_row_of(config, k, factors[i], result, per_sample))
     return rows
 
 
