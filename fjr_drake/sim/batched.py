@@ -73,8 +73,6 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     """The arms advanced by `SteppedArmLoop`; the log blocks read back onto the grid."""
     builder = DiagramBuilder()
     loop = builder.AddNamedSystem("arms", SteppedArmLoop(scenario, params, gain, settings))
-    sink = builder.AddNamedSystem("log", VectorLogSink(loop.log_port.size(), loop.period))
-    builder.Connect(loop.log_port, sink.get_input_port())
     diagram = builder.Build()
     # (with its own context: Simulator(diagram) alone costs ~9 ms more, measured)
     simulator = Simulator(diagram, diagram.CreateDefaultContext())
@@ -101,19 +99,7 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     lp = scenario.log_period
     count = int(np.floor(reached / lp + 1e-9)) + 1
     grid = np.arange(count) * lp
-    samples = np.full((n, count, 10), np.nan)
-    log = sink.GetLog(sink.GetMyContextFromRoot(context))
-    times, data = log.sample_times(), log.data()
-    m, seen = loop.samples_per_period, set()
-    for j, t in enumerate(times):
-        if t <= 0.0:
-            continue  # the initial (empty) block
-        first = round(np.floor(t / loop.period - 1e-9) * loop.samples_per_period)
-        if first in seen or first >= count:
-            continue
-        seen.add(first)
-        take = min(m, count - first)
-        samples[:, first : first + take] = data[:, j].reshape(n, m, 10)[:, :take]
+    samples = loop.recorded[:, :count]
     loop_context = loop.GetMyContextFromRoot(context)
     t_arm, x_end, tau_end = loop.final_sample(loop_context)
     done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp

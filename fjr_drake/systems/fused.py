@@ -19,7 +19,7 @@ Runge-Kutta in C, the controller evaluated at every stage, so the model is
 the continuous loop, not a sampled one), the way `MultibodyPlant` advances
 itself in discrete mode. One callback per period (50 ms) replaces ~4
 derivative evaluations per integrator step; the log samples of each period
-are a discrete state that a `VectorLogSink` records once per period.
+are a discrete state, which the system's own periodic publish event records.
 """
 
 from __future__ import annotations
@@ -140,10 +140,14 @@ class SteppedArmLoop(LeafSystem):
     Discrete state 0: the arms' integrators (`codegen.stepper`, n x state_size);
     discrete state 1: the log samples of the last period (n x m x 10: x[:8], tau),
     also the output port "log". A periodic discrete update (`period`) advances
-    every arm until its integration covers the next update time. The N
-    parameter sets are a numeric parameter (15 N), as in `FusedArmLoop`.
-    The reference and the disturbance are the scenario's, in closed form in the
-    compiled code (`TrajectorySpec`, `DisturbanceSpec` edges and values).
+    every arm until its integration covers the next update time; a periodic
+    publish at the same times (and a forced one, for a last partial period)
+    copies the samples into `recorded` (n x samples x 10, NaN where none: a
+    logger like `VectorLogSink`, without its per-record copy of the whole
+    width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
+    parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
+    are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
+    `DisturbanceSpec` edges and values).
     """
 
     def __init__(
@@ -194,6 +198,10 @@ class SteppedArmLoop(LeafSystem):
         self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
         self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
+        self.recorded = np.full((self.n, count, LOG_WIDTH), np.nan)
+        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
+        self.DeclareForcedPublishEvent(self._record)
         self.log_port = self.DeclareStateOutputPort("log", DiscreteStateIndex(1))
         self.integrators_port = self.DeclareStateOutputPort("integrators", DiscreteStateIndex(0))
 
@@ -204,6 +212,18 @@ class SteppedArmLoop(LeafSystem):
         self.evaluations += self._advance(t0, min(t0 + self.period, self.t_end))
         discrete_state.get_mutable_vector(0).SetFromVector(self._state.ravel())
         discrete_state.get_mutable_vector(1).SetFromVector(self._log.ravel())
+
+    def _record(self, context):
+        """The samples of the period before now (written by the update at its start)."""
+        t = context.get_time()
+        if t <= 0.0:
+            return  # nothing advanced yet
+        m = self.samples_per_period
+        first = round(np.floor(t / self.period - 1e-9)) * m
+        take = min(m, self.recorded.shape[1] - first)
+        if take > 0:
+            block = context.get_discrete_state(1).get_value().reshape(self.n, m, LOG_WIDTH)
+            self.recorded[:, first : first + take] = block[:, :take]
 
     def integrator_states(self, context) -> np.ndarray:
         """(n, state_size): the arms' integrators in `context` (a copy)."""
