@@ -276,7 +276,7 @@ def _add_sweep(sub) -> None:
         "--block",
         type=int,
         help="batched: samples per block (64, part of the sweep); fused: at most this many "
-        "samples per simulation (64; changes no number)",
+        "samples per simulation (32; changes no number)",
     )
     p.set_defaults(func=_cmd_sweep)
     verbs = p.add_subparsers(dest="sweep_command", required=False, metavar="{report,curve,replay}")

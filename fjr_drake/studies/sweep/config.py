@@ -72,7 +72,7 @@ DEFAULT_BLOCK = 64
 #: At most this many samples per simulation of the "fused" engine (a task's samples
 #: are split into such batches); it changes no number, only the speed and the
 #: memory (10 log entries per sample and ms). Measured with `fjr bench`.
-FUSED_BLOCK = 64
+FUSED_BLOCK = 32
 
 
 def sample_seed(seed: int, k: int) -> int:
