@@ -51,7 +51,10 @@ class BacksteppingController(LeafSystem):
         self._compiled = None
         if compiled:  # the same law, traced and compiled to C (codegen.functions)
             self._compiled = backstepping_function(nominal, gain, constants, law)
-            self._buffer = np.zeros(self._compiled.n_in)
+            # preallocated rows and a bound call: no allocation per evaluation
+            self._buffer = np.zeros((1, self._compiled.n_in))
+            self._tau = np.zeros((1, self._compiled.n_out))
+            self._call = self._compiled.bind(self._buffer, self._tau)
         self.state_port = self.DeclareVectorInputPort("state", 8)
         self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self.tau_port = self.DeclareVectorOutputPort("tau", 2, self._calc_tau)
@@ -60,8 +63,10 @@ class BacksteppingController(LeafSystem):
         x = self.state_port.Eval(context)
         ref = self.reference_port.Eval(context)
         if self._compiled is not None:
-            self._buffer[0:8], self._buffer[8:18] = x, ref
-            output.SetFromVector(self._compiled(self._buffer))
+            buf = self._buffer[0]
+            buf[0:8], buf[8:18] = x, ref
+            self._call()
+            output.SetFromVector(self._tau[0])
             return
         tau, _ = backstepping_torque(x, ref, self.nominal, self.gain, self.constants, self.law)
         output.SetFromVector(tau)
@@ -80,7 +85,9 @@ class BaselineController(LeafSystem):
         self._compiled = None
         if compiled:  # the same law, traced and compiled to C (codegen.functions)
             self._compiled = baseline_function(nominal, constants)
-            self._buffer = np.zeros(self._compiled.n_in)
+            self._buffer = np.zeros((1, self._compiled.n_in))
+            self._out = np.zeros((1, self._compiled.n_out))
+            self._call = self._compiled.bind(self._buffer, self._out)
         self.state_port = self.DeclareVectorInputPort("state", 8)
         self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self.DeclareContinuousState(BasicVector(np.zeros(2)), 0, 0, 2)
@@ -90,11 +97,12 @@ class BaselineController(LeafSystem):
 
     def _law(self, context):
         if self._compiled is not None:
-            buf = self._buffer
+            buf = self._buffer[0]
             buf[0:8] = self.state_port.Eval(context)
             buf[8:18] = self.reference_port.Eval(context)
             buf[18:20] = context.get_continuous_state_vector().CopyToVector()
-            out = self._compiled(buf)
+            self._call()
+            out = self._out[0].copy()
             return out[0:2], out[2:4]
         return baseline_torque(
             self.state_port.Eval(context),

@@ -44,7 +44,10 @@ def FlexibleJointArm_(T):
             self._compiled = None
             if compiled and T is float:
                 self._compiled = plant_function()
-                self._buffer = np.zeros(self._compiled.n_in)
+                # preallocated rows and a bound call: no allocation per evaluation
+                self._buffer = np.zeros((1, self._compiled.n_in))
+                self._xdot = np.zeros((1, self._compiled.n_out))
+                self._call = self._compiled.bind(self._buffer, self._xdot)
             self.params = ArmParams() if params is None else params
             self.q0 = np.zeros(2) if q0 is None else np.asarray(q0, dtype=float)
             if not isinstance(self.params, ArmParams):
@@ -58,9 +61,8 @@ def FlexibleJointArm_(T):
             )
             self.tau_port = self.DeclareVectorInputPort("tau", 2)
             self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
-            self.state_port = self.DeclareVectorOutputPort(
-                "state", 8, self._calc_state, prerequisites_of_calc={self.all_state_ticket()}
-            )
+            # computed by Drake (C++), not by a Python callback
+            self.state_port = self.DeclareStateOutputPort("state", self._state_index)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, other.q0, converter=converter)
@@ -86,17 +88,15 @@ def FlexibleJointArm_(T):
             else:
                 tau_ext = None
             if self._compiled is not None:
-                buf = self._buffer
+                buf = self._buffer[0]
                 buf[0:8], buf[8:10] = x, tau
                 buf[10:12] = 0.0 if tau_ext is None else tau_ext
                 buf[12:] = context.get_numeric_parameter(self._param_index).get_value()
-                derivatives.get_mutable_vector().SetFromVector(self._compiled(buf))
+                self._call()
+                derivatives.get_mutable_vector().SetFromVector(self._xdot[0])
                 return
             xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext)
             derivatives.get_mutable_vector().SetFromVector(xdot)
-
-        def _calc_state(self, context, output):
-            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
 
     return Impl
 
