@@ -433,11 +433,18 @@ def _cmd_sweep_replay(args) -> int:
 
 
 def _add_bench(sub) -> None:
-    p = sub.add_parser("bench", help="time the closed loop side by side (Drake paths vs scipy)")
+    p = sub.add_parser(
+        "bench",
+        help="time the closed loop side by side: the Drake paths, CasADi/CVODES, scipy",
+    )
     p.add_argument("--json", help="write the results as JSON to this path")
-    p.add_argument("--repeats", type=int, default=3, help="timed repeats per path (median)")
-    p.add_argument("--samples", type=int, default=256, help="samples for the sweep throughput")
+    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds per path (median)")
+    p.add_argument(
+        "--samples", type=int, default=1000, help="sweep samples (0: no sweep comparison)"
+    )
+    p.add_argument("--workers", type=int, default=2, help="workers of both sweeps (2)")
     p.add_argument("--python", action="store_true", help="also time the all-Python engine")
+    p.add_argument("--no-scipy", action="store_true", help="skip scipy's solve_ivp")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -447,10 +454,14 @@ def _cmd_bench(args) -> int:
 
     from fjr_drake.studies.bench import bench_table, run_bench
 
-    if args.repeats < 1 or args.samples < 2:
-        raise ValueError("--repeats must be >= 1 and --samples >= 2")
+    if args.repeats < 1 or args.samples < 0 or args.workers < 1:
+        raise ValueError("--repeats and --workers must be >= 1 and --samples >= 0")
     results = run_bench(
-        repeats=args.repeats, include_python=args.python, sweep_samples=args.samples
+        repeats=args.repeats,
+        include_python=args.python,
+        sweep_samples=args.samples,
+        scipy=not args.no_scipy,
+        workers=args.workers,
     )
     print(bench_table(results))
     if args.json:

@@ -7,16 +7,17 @@ over an interval [t0, t1]. `systems.fused.SteppedArmLoop` calls it from a
 periodic discrete update of a Drake system, so the Python callbacks are one
 per update period instead of two per derivative evaluation.
 
-The integrator is Bogacki-Shampine 3(2) (the scheme of Drake's
-`runge_kutta3`, FSAL: three new evaluations per step) with its own step-size
+The integrator is an explicit FSAL Runge-Kutta pair (`TABLEAUX`):
+Bogacki-Shampine 3(2) (the scheme of Drake's `runge_kutta3`, three new
+evaluations per step) or Dormand-Prince 5(4) (six), with its own step-size
 control per arm, on the error norm
 
     sqrt(mean_i (err_i / (atol + rtol max(|x_i|, |x_new_i|)))^2) <= 1,
 
 a step never crossing a disturbance edge (the pulse), and the 1 ms log
-samples by cubic Hermite interpolation of each accepted step (the step's own
-third-order continuous extension), the torque evaluated at the interpolated
-state. Each arm is integrated on its own, with its own steps, so an arm's
+samples by cubic Hermite interpolation of each accepted step (from the
+states and derivatives at its ends; bs3's own continuous extension), the
+torque evaluated at the interpolated state. Each arm is integrated on its own, with its own steps, so an arm's
 numbers do not depend on which arms share its batch (the batched sweeps rely
 on it). An arm whose state leaves `bound` (or is not finite) stops; its
 failure time is kept in its state and its later samples are NaN.
@@ -207,7 +208,7 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
         /* the samples of the last step that reach into [t0, t1) */
         evals += fjr_emit(&c, lg, m, &logged, &next, lp, t0, t1, s[S_TP], s + S_XP, s + S_FP,
                           s[S_T], x, f, (long)s[S_PIECE], s[S_TP] >= s[S_T]);
-        double k2[W], k3[W], k4[W], xn[W], xs[W], tau_n[2];
+        double {stage_arrays}xn[W], xs[W], tau_n[2];
         const double eps_t = 1e-12 * (fabs(t_end) + 1.0);
         while (s[S_T] < t1 - eps_t && s[S_T] < t_end - eps_t) {{
             const double t = s[S_T];
@@ -221,26 +222,10 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
             double hh = s[S_H] < hmax ? s[S_H] : hmax;
             int clipped = 0;
             if (t + hh >= stop - eps_t) {{ hh = stop - t; clipped = 1; }}
-            for (int i = 0; i < W; ++i) xs[i] = x[i] + 0.5 * hh * f[i];
-            fjr_eval(&c, t + 0.5 * hh, xs, piece, k2, 0);
-            for (int i = 0; i < W; ++i) xs[i] = x[i] + 0.75 * hh * k2[i];
-            fjr_eval(&c, t + 0.75 * hh, xs, piece, k3, 0);
-            for (int i = 0; i < W; ++i)
-                xn[i] = x[i] + hh * (2.0 / 9.0 * f[i] + 1.0 / 3.0 * k2[i] + 4.0 / 9.0 * k3[i]);
-            const double tn = clipped ? stop : t + hh;
-            fjr_eval(&c, tn, xn, piece, k4, tau_n);
-            evals += 3;
-            double norm = 0.0;
-            for (int i = 0; i < W; ++i) {{
-                const double e = hh * (-5.0 / 72.0 * f[i] + 1.0 / 12.0 * k2[i]
-                                       + 1.0 / 9.0 * k3[i] - 0.125 * k4[i]);
-                const double ax = fabs(x[i]) > fabs(xn[i]) ? fabs(x[i]) : fabs(xn[i]);
-                const double sc = e / (atol + rtol * ax);
-                norm += sc * sc;
-            }}
+{stages}
             norm = sqrt(norm / W);
             if (!(norm <= 1.0)) {{  /* rejected (also a non-finite estimate) */
-                const double g = norm == norm ? 0.9 * pow(norm, -1.0 / 3.0) : 0.2;
+                const double g = norm == norm ? 0.9 * pow(norm, {exponent}) : 0.2;
                 s[S_H] = hh * (g < 0.2 ? 0.2 : g);
                 s[S_REJECTS] += 1.0;
                 if (!(s[S_H] > 1e-14 * (fabs(t) + 1.0))) {{ s[S_FAIL] = t; break; }}
@@ -249,14 +234,14 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
             s[S_STEPS] += 1.0;
             s[S_TP] = t;
             for (int i = 0; i < W; ++i) {{
-                s[S_XP + i] = x[i]; s[S_FP + i] = f[i]; x[i] = xn[i]; f[i] = k4[i];
+                s[S_XP + i] = x[i]; s[S_FP + i] = f[i]; x[i] = xn[i]; f[i] = {last}[i];
             }}
             s[S_T] = tn;
             evals += fjr_emit(&c, lg, m, &logged, &next, lp, t0, t1, t, s + S_XP, s + S_FP,
                               tn, x, f, piece, 0);
             if (fjr_bad(x, bound)) {{ s[S_FAIL] = tn; break; }}
             /* the next step size; a step shortened to reach `stop` keeps the longer one */
-            double g = norm > 0.0 ? 0.9 * pow(norm, -1.0 / 3.0) : 5.0;
+            double g = norm > 0.0 ? 0.9 * pow(norm, {exponent}) : 5.0;
             g = g > 5.0 ? 5.0 : g;
             if (!clipped || hh * g > s[S_H]) s[S_H] = hh * g;
         }}
@@ -300,6 +285,78 @@ def s_index(width: int) -> dict[str, int]:
     w = width
     return {"h": 2 + 4 * w, "piece": 3 + 4 * w, "fail": 4 + 4 * w, "steps": 5 + 4 * w,
             "rejects": 6 + 4 * w, "evals": 7 + 4 * w}  # fmt: skip
+
+
+#: Explicit FSAL Runge-Kutta pairs: nodes c, rows of A (the last row is b, at c = 1),
+#: the error weights e = b - b_hat, and the order of the error estimate.
+TABLEAUX = {
+    "bs3": {  # Bogacki-Shampine 3(2), Drake's runge_kutta3
+        "c": (0.0, 0.5, 0.75, 1.0),
+        "a": ((0.5,), (0.0, 0.75), (2 / 9, 1 / 3, 4 / 9)),
+        "e": (-5 / 72, 1 / 12, 1 / 9, -1 / 8),
+        "order": 2,
+    },
+    "dp5": {  # Dormand-Prince 5(4)
+        "c": (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0),
+        "a": (
+            (1 / 5,),
+            (3 / 40, 9 / 40),
+            (44 / 45, -56 / 15, 32 / 9),
+            (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+            (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+            (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+        ),
+        "e": (
+            71 / 57600,
+            0.0,
+            -71 / 16695,
+            71 / 1920,
+            -17253 / 339200,
+            22 / 525,
+            -1 / 40,
+        ),
+        "order": 4,
+    },
+}
+
+
+def _stages_source(method: str) -> dict:
+    """The C of one step of `method` (format fields of the driver)."""
+    tab = TABLEAUX[method]
+    stages = len(tab["c"])
+    names = ["f"] + [f"k{j}" for j in range(1, stages)]
+    lines = []
+    for s, row in enumerate(tab["a"], start=1):
+        terms = " + ".join(f"{_c(a)} * {names[j]}[i]" for j, a in enumerate(row) if a != 0.0)
+        last = s == stages - 1
+        target = "xn" if last else "xs"
+        lines.append(
+            f"            for (int i = 0; i < W; ++i) {target}[i] = x[i] + hh * ({terms});"
+        )
+        if last:
+            lines.append("            const double tn = clipped ? stop : t + hh;")
+            lines.append(f"            fjr_eval(&c, tn, xn, piece, {names[s]}, tau_n);")
+        else:
+            lines.append(
+                f"            fjr_eval(&c, t + {_c(tab['c'][s])} * hh, xs, piece, {names[s]}, 0);"
+            )
+    lines.append(f"            evals += {stages - 1};")
+    lines.append("            double norm = 0.0;")
+    lines.append("            for (int i = 0; i < W; ++i) {")
+    err = " + ".join(f"{_c(e)} * {names[j]}[i]" for j, e in enumerate(tab["e"]) if e != 0.0)
+    lines.append(f"                const double e = hh * ({err});")
+    lines.append(
+        "                const double ax = fabs(x[i]) > fabs(xn[i]) ? fabs(x[i]) : fabs(xn[i]);"
+    )
+    lines.append("                const double sc = e / (atol + rtol * ax);")
+    lines.append("                norm += sc * sc;")
+    lines.append("            }")
+    return {
+        "stages": "\n".join(lines),
+        "stage_arrays": "".join(f"{n}[W], " for n in names[1:]),
+        "exponent": _c(-1.0 / (tab["order"] + 1)),
+        "last": names[-1],
+    }
 
 
 class Stepper:
@@ -386,11 +443,14 @@ _CACHE: dict[str, Stepper] = {}
 
 
 def stepper_function(
-    controller: str, nominal: ArmParams, constants, gain: HinfGain | None
+    controller: str, nominal: ArmParams, constants, gain: HinfGain | None, method: str = "bs3"
 ) -> Stepper:
-    """The compiled stepper of the closed loop `functions.loop_tape(...)` (cached)."""
+    """The compiled stepper of the closed loop `functions.loop_tape(...)` under the
+    Runge-Kutta pair `method` (`TABLEAUX`), cached."""
+    if method not in TABLEAUX:
+        raise ValueError(f"method must be one of {tuple(TABLEAUX)}, got {method!r}")
     # repr of the (dataclass) inputs: the in-process key, cheaper than `cache_key`'s JSON
-    key = repr((controller, nominal, constants))
+    key = repr((controller, nominal, constants, method))
     if gain is not None:
         key += gain.P.tobytes().hex() + gain.dtd_inv.tobytes().hex()
     if key in _CACHE:
@@ -412,6 +472,7 @@ def stepper_function(
             n_par=tape.n_inputs - width - REFERENCE_SIZE - 2,
             log_w=LOG_WIDTH,
             name=name,
+            **_stages_source(method),
         )
     )
     _CACHE[key] = Stepper(build_library(src, name), width, name)

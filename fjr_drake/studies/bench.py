@@ -1,20 +1,33 @@
-"""`fjr bench`: side-by-side timings of the closed loop, medians in one process.
+"""`fjr bench`: the closed loop side by side with its peers, medians and ratios in one process.
 
-1. the default Drake path (modular diagram, compiled equations) for one reference
-   run, the paper's nominal scenario with the proposed controller over 4 s;
-   also the fused engine, and optionally the all-Python modular engine;
-2. the same closed loop through `scipy.integrate.solve_ivp` (RK45 and LSODA, the
-   faster of those that reach the accuracy target is kept) on a plain numpy
-   right-hand side: the package's pure functions, the way a python-control user
-   would write it;
-3. the sweep throughput in samples per second, for 1 and 2 workers;
-4. the accuracy: every path's tracking error against a tight reference run
-   (RK5, accuracy 1e-10) must stay within 1e-5 rad.
+1. One reference run (the paper's nominal scenario, proposed law, 4 s) by each
+   path, timed interleaved (one run of each path per round, medians over the
+   rounds): the default Drake path (modular diagram, compiled equations), the
+   fused engine (`engine: fused`, the stepped loop), the fused loop as one
+   continuous system under Drake's RK3 (the fused engine before issue 13), and
+   the peer a performance-minded control engineer would pick: the same loop
+   in CasADi, integrated by CVODES (BDF, exact AD Jacobian), interpreted and
+   compiled (`studies.casadi_peer`), at the tolerances the issue measured it
+   with (TIGHT, 2e-10 rad) and at the loosest decade within 1e-6 rad (LOOSE).
+   Every ratio is to CasADi interpreted at TIGHT, measured in the same rounds.
+2. The same loop through `scipy.integrate.solve_ivp` (RK45 and LSODA, the
+   loosest tolerance of a ladder that meets the accuracy target) on a plain
+   numpy right-hand side: the package's pure functions.
+3. Sweep throughput: the samples of `fjr sweep --samples N --level 0.2
+   --workers 2` without --engine (a new DB: the fused engine), beside a
+   CasADi sweep of the same samples (compiled CVODES at LOOSE, each row made
+   like `fjr sweep`'s, `analysis.evaluate` included) in a pool of 2 forked
+   processes; both include their workers' start. Also the fused engine's
+   block size against throughput, in this process.
+4. The accuracy: every path's tracking error against a tight reference run
+   (Drake RK5, accuracy 1e-10); the fast paths must stay within 1e-5 rad, the
+   peer within 1e-6 rad.
 """
 
 from __future__ import annotations
 
 import itertools
+import os
 import statistics
 import tempfile
 import time
@@ -22,21 +35,37 @@ from pathlib import Path
 
 import numpy as np
 
+from fjr_drake.codegen.tape import compiler
 from fjr_drake.laws.backstepping import backstepping_torque
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import reference_at
 from fjr_drake.scenario.uncertainty import Uncertainty
+from fjr_drake.sim.batched import simulate_batch
 from fjr_drake.sim.diagram import load_gain
-from fjr_drake.sim.simulate import simulate
-from fjr_drake.studies.sweep.config import SweepConfig
+from fjr_drake.sim.simulate import advance, collect, make_simulator, simulate
+from fjr_drake.studies import casadi_peer
+from fjr_drake.studies.sweep.config import STORED_METRICS, SweepConfig, resume_options
 from fjr_drake.studies.sweep.driver import run_sweep
+from fjr_drake.studies.sweep.store import SweepStore
+from fjr_drake.studies.sweep.worker import run_fused
 
-__all__ = ["ACCURACY_TARGET", "bench_table", "run_bench", "scipy_closed_loop", "sweep_throughput"]
+__all__ = [
+    "ACCURACY_TARGET",
+    "PEER_ACCURACY",
+    "bench_table",
+    "run_bench",
+    "scipy_closed_loop",
+    "sweep_comparison",
+]
 
-ACCURACY_TARGET = 1e-5  # rad, issue 6
+ACCURACY_TARGET = 1e-5  # rad, issue 6: every fast path
+PEER_ACCURACY = 1e-6  # rad, issue 13: the CasADi peer
 SCIPY_RTOLS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+CASADI_LADDER = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+#: The issue's targets, as ratios to CasADi interpreted (TIGHT).
+TARGETS = {"drake_run_s": 3.0, "fused_run_s": 1.0}
 
 
 def _median_time(fn, repeats: int):
@@ -46,6 +75,13 @@ def _median_time(fn, repeats: int):
         out = fn()
         times.append(time.perf_counter() - start)
     return statistics.median(times), times, out
+
+
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:  # pragma: no cover
+        return float("nan")
 
 
 def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float):
@@ -84,109 +120,360 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
     return grid, out
 
 
-def run_bench(repeats: int = 3, include_python: bool = False, sweep_samples: int = 100):
-    scenario = Scenario()
-    gain = load_gain(scenario)
-    results: dict = {"repeats": repeats, "scenario": "paper nominal, proposed, 4 s"}
+def _drake_default(scenario, gain):
+    """The default path, with the integrator's counters."""
 
-    tight = Scenario(engine="compiled")
-    tight.simulator.integration_scheme = "runge_kutta5"
-    tight.simulator.accuracy = 1e-10
-    reference = simulate(tight, gain=gain)
-    e_ref = reference.q - reference.q_desired
+    def run():
+        prepared = make_simulator(scenario, gain=gain)
+        advance(prepared)
+        result = collect(prepared)
+        integrator = prepared.simulator.get_integrator()
+        result.counters = {
+            "steps": integrator.get_num_steps_taken(),
+            "derivative_evaluations": integrator.get_num_derivative_evaluations(),
+            "publishes": prepared.simulator.get_num_publishes(),
+        }
+        return result
 
-    def deviation(q, q_d):
-        return float(np.max(np.abs((q - q_d) - e_ref)))
+    return run
 
-    errors = {}
-    for key, engine in (("drake_run_s", "auto"), ("fused_run_s", "fused")):
-        sc = Scenario(engine=engine)
-        simulate(sc, gain=gain)  # warm-up: compile and cache the C code
-        med, times, run = _median_time(lambda sc=sc: simulate(sc, gain=gain), repeats)
-        results[key], results[key + "_all"] = med, times
-        errors[engine] = deviation(run.q, run.q_desired)
+
+def _single_runs(scenario: Scenario, gain, repeats: int, include_python: bool, e_ref) -> dict:
+    """Every path on the reference run, interleaved rounds, medians and errors."""
+    paths: dict = {}
+    paths["drake_run_s"] = _drake_default(scenario, gain)
+    fused = Scenario(engine="fused")
+    paths["fused_run_s"] = lambda: simulate(fused, gain=gain)
+    paths["fused_continuous_run_s"] = lambda: simulate_batch(
+        fused, [fused.plant.params()], gain, method="continuous"
+    ).result(0)
+    loops = {}
+    compiled = compiler() is not None
+    for key, mode, tol in (
+        ("casadi_run_s", "interpreted", casadi_peer.TIGHT),
+        ("casadi_compiled_run_s", "compiled", casadi_peer.TIGHT),
+        ("casadi_loose_run_s", "interpreted", casadi_peer.LOOSE),
+        ("casadi_loose_compiled_run_s", "compiled", casadi_peer.LOOSE),
+    ):
+        if mode == "compiled" and not compiled:
+            continue
+        loops[key] = casadi_peer.CasadiLoop(scenario, mode, *tol, gain=gain)
+        paths[key] = loops[key].run
+    for fn in paths.values():  # warm-up: compile and cache the C code, load libraries
+        fn()
+    times: dict = {key: [] for key in paths}
+    last: dict = {}
+    for _ in range(repeats):
+        for key, fn in paths.items():
+            start = time.perf_counter()
+            last[key] = fn()
+            times[key].append(time.perf_counter() - start)
+    out: dict = {}
+    for key, run in last.items():
+        if key in loops:
+            e = run.q - loops[key].reference()[0:2]
+            extra = {"cvodes": run.stats, "mode": loops[key].mode}
+            extra["rtol"], extra["atol"] = loops[key].rtol, loops[key].atol
+        else:
+            e = run.q - run.q_desired
+            extra = {"counters": getattr(run, "counters", None)} if key == "drake_run_s" else {}
+        out[key] = {
+            "median_s": statistics.median(times[key]),
+            "times_s": times[key],
+            "error_vs_reference_rad": float(np.max(np.abs(e - e_ref))),
+            **extra,
+        }
     if include_python:
         sc = Scenario(engine="python")
-        med, times, run = _median_time(lambda: simulate(sc, gain=gain), 1)
-        results["python_run_s"] = med
-        errors["python"] = deviation(run.q, run.q_desired)
+        med, times_p, run = _median_time(lambda: simulate(sc, gain=gain), 1)
+        out["python_run_s"] = {
+            "median_s": med,
+            "times_s": times_p,
+            "error_vs_reference_rad": float(np.max(np.abs(run.q - run.q_desired - e_ref))),
+        }
+    return out
 
-    # For each method, the loosest tolerance of the ladder that still meets the
-    # accuracy target: "the same accuracy" as the Drake paths, generous to scipy.
-    q_d = np.array([reference_at(scenario.trajectory, ti)[0] for ti in reference.t]).T
-    scipy_runs = {}
+
+def _fused_counters(scenario, gain) -> dict:
+    """Steps, rejections and evaluations of the stepped loop on the reference run."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from fjr_drake.systems.fused import SteppedArmLoop
+
+    builder = DiagramBuilder()
+    loop = builder.AddSystem(SteppedArmLoop(scenario, [scenario.plant.params()], gain))
+    diagram = builder.Build()
+    simulator = Simulator(diagram, diagram.CreateDefaultContext())
+    simulator.AdvanceTo(scenario.t_end)
+    counters = loop.statistics(loop.GetMyContextFromRoot(simulator.get_context()))
+    counters["python_callbacks"] = round(scenario.t_end / loop.period)
+    return counters
+
+
+def _casadi_ladder(scenario, gain, e_ref) -> list[dict]:
+    """CVODES compiled (or interpreted) at rtol = atol down the ladder: counts, errors."""
+    mode = "compiled" if compiler() is not None else "interpreted"
+    rows = []
+    for tol in CASADI_LADDER:
+        loop = casadi_peer.CasadiLoop(scenario, mode, tol, tol, gain=gain)
+        run = loop.run()
+        e = run.q - loop.reference()[0:2]
+        rows.append(
+            {
+                "mode": mode,
+                "rtol": tol,
+                "atol": tol,
+                "error_vs_reference_rad": float(np.max(np.abs(e - e_ref))),
+                "cvodes": run.stats,
+            }
+        )
+    return rows
+
+
+def _scipy(scenario, repeats, q_d, e_ref) -> dict:
+    """For each method, the loosest tolerance of the ladder within the accuracy target."""
+
+    def deviation(q):
+        return float(np.max(np.abs((q - q_d) - e_ref)))
+
+    runs = {}
     for method in ("RK45", "LSODA"):
         for rtol in SCIPY_RTOLS:
             med, _, (_, x) = _median_time(
                 lambda m=method, r=rtol: scipy_closed_loop(scenario, m, r, r * 1e-2), 1
             )
-            err = deviation(x[0:2], q_d)
-            scipy_runs[method] = {"run_s": med, "error_vs_reference_rad": err, "rtol": rtol}
+            err = deviation(x[0:2])
+            runs[method] = {"run_s": med, "error_vs_reference_rad": err, "rtol": rtol}
             if err <= ACCURACY_TARGET:
                 break
-    ok = {m: v for m, v in scipy_runs.items() if v["error_vs_reference_rad"] <= ACCURACY_TARGET}
-    best = min(ok or scipy_runs, key=lambda m: scipy_runs[m]["run_s"])
-    if repeats > 1:  # the chosen method, timed like the Drake paths
-        rtol = scipy_runs[best]["rtol"]
-        med, _, _ = _median_time(
+    ok = {m: v for m, v in runs.items() if v["error_vs_reference_rad"] <= ACCURACY_TARGET}
+    best = min(ok or runs, key=lambda m: runs[m]["run_s"])
+    if repeats > 1:
+        rtol = runs[best]["rtol"]
+        runs[best]["run_s"], _, _ = _median_time(
             lambda: scipy_closed_loop(scenario, best, rtol, rtol * 1e-2), repeats
         )
-        scipy_runs[best]["run_s"] = med
-    results["scipy_methods"] = scipy_runs
-    results["scipy_method"] = best
-    results["scipy_run_s"] = scipy_runs[best]["run_s"]
-    results["speedup_vs_scipy"] = results["scipy_run_s"] / results["drake_run_s"]
-    results["speedup_fused_vs_scipy"] = results["scipy_run_s"] / results["fused_run_s"]
+    return {"methods": runs, "best": best}
 
-    results["sweep_samples_per_s"] = sweep_throughput(sweep_samples)
-    results["errors_vs_reference_rad"] = errors
-    results["max_error_vs_reference_rad"] = max(errors.values())
+
+def sweep_comparison(n_samples: int, workers: int = 2, level: float = 0.2) -> dict:
+    """`fjr sweep` without --engine against a CasADi sweep of the same samples.
+
+    Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
+    engine and block of a new DB, `resume_options`), through `run_sweep`: a
+    local Dask cluster started for it, SQLite, metrics; the rate includes the
+    cluster's start. The peer: `casadi_peer.casadi_sweep` (compiled CVODES at
+    LOOSE, interpreted without a compiler) in W forked processes, its rate
+    including the pool's start. Also how far their metrics differ."""
+    out: dict = {"samples": n_samples, "workers": workers, "level": level}
+    with tempfile.TemporaryDirectory() as tmp:
+        db = Path(tmp) / "bench.db"
+        engine, block = resume_options(db)
+        config = SweepConfig(
+            0, "proposed", Scenario(), Uncertainty.uniform(level), engine=engine, block=block
+        )
+        load = _load()
+        summary = run_sweep(db, n_samples, config, workers=workers, progress=False)
+        with SweepStore(db, create=False) as store:
+            ours = {r["sample_id"]: r for r in store.rows()}
+    out["fjr_sweep"] = {
+        "engine": engine,
+        "block": block,
+        "samples_per_s": summary.rate,
+        "wall_s": summary.wall_s,
+        "failed": summary.failed,
+        "load_before": load,
+    }
+    mode = "compiled" if compiler() is not None else "interpreted"
+    load = _load()
+    peer = casadi_peer.casadi_sweep(n_samples, config, workers=workers, mode=mode)
+    theirs = {r["sample_id"]: r for r in peer["rows"]}
+    out["casadi"] = {
+        "mode": mode,
+        "rtol": casadi_peer.LOOSE[0],
+        "atol": casadi_peer.LOOSE[1],
+        "samples_per_s": peer["samples_per_s"],
+        "samples_per_s_without_startup": peer["samples_per_s_without_startup"],
+        "startup_s": peer["startup_s"],
+        "failed": peer["failed"],
+        "processes_seen": peer["processes_seen"],
+        "cvodes_steps_median": statistics.median(r["cvodes_steps"] for r in peer["rows"]),
+        "load_before": load,
+    }
+    same = all(ours[k]["params"] == theirs[k]["params"] for k in ours)
+    diffs = {}
+    for name in STORED_METRICS:
+        a = np.array([ours[k]["metrics"].get(name, np.nan) for k in sorted(ours)], float)
+        b = np.array([theirs[k]["metrics"].get(name, np.nan) for k in sorted(ours)], float)
+        d = np.abs(a - b)
+        if np.any(np.isfinite(d)):
+            diffs[name] = float(np.nanmax(d))
+    out["same_samples"] = same and set(ours) == set(theirs)
+    out["max_metric_difference"] = diffs
+    return out
+
+
+def block_scan(n_samples: int, blocks=(8, 32, 128)) -> dict:
+    """Samples per second of the fused engine's worker in this process, by block size
+    (simulation and `evaluate`, as a sweep task does), for the same samples."""
+    config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(0.2), engine="fused")
+    gain = load_gain(config.scenario)
+    run_fused(config, [0], gain)  # warm-up
+    out = {}
+    for block in blocks:
+        cfg = SweepConfig(
+            0, "proposed", Scenario(), Uncertainty.uniform(0.2), engine="fused", block=block
+        )
+        start = time.perf_counter()
+        run_fused(cfg, list(range(n_samples)), gain)
+        out[str(block)] = n_samples / (time.perf_counter() - start)
+    return out
+
+
+def run_bench(
+    repeats: int = 5,
+    include_python: bool = False,
+    sweep_samples: int = 1000,
+    scipy: bool = True,
+    workers: int = 2,
+) -> dict:
+    scenario = Scenario()
+    gain = load_gain(scenario)
+    results: dict = {
+        "repeats": repeats,
+        "scenario": "paper nominal, proposed, 4 s",
+        "load_at_start": _load(),
+        "cpus": os.cpu_count(),
+    }
+
+    tight = Scenario(engine="compiled" if compiler() else "python")
+    tight.simulator.integration_scheme = "runge_kutta5"
+    tight.simulator.accuracy = 1e-10
+    reference = simulate(tight, gain=gain)
+    e_ref = reference.q - reference.q_desired
+
+    runs = _single_runs(scenario, gain, repeats, include_python, e_ref)
+    base = runs["casadi_run_s"]["median_s"]
+    for key, run in runs.items():
+        results[key] = run["median_s"]
+        run["ratio_to_casadi_interpreted"] = run["median_s"] / base
+    results["runs"] = runs
+    results["ratios_to_casadi_interpreted"] = {k: v["median_s"] / base for k, v in runs.items()}
+    if "casadi_loose_run_s" in runs:
+        loose = runs["casadi_loose_run_s"]["median_s"]
+        results["ratios_to_casadi_interpreted_loose"] = {
+            k: v["median_s"] / loose for k, v in runs.items()
+        }
+    results["targets"] = {
+        key: {
+            "ratio": results["ratios_to_casadi_interpreted"][key],
+            "target_ratio": target,
+            "met": results["ratios_to_casadi_interpreted"][key] <= target,
+        }
+        for key, target in TARGETS.items()
+    }
+    results["fused_counters"] = _fused_counters(Scenario(engine="fused"), gain)
+    results["casadi_tolerance_ladder"] = _casadi_ladder(scenario, gain, e_ref)
+    results["load_after_single_runs"] = _load()
+
+    if scipy:
+        q_d = np.array([reference_at(scenario.trajectory, ti)[0] for ti in reference.t]).T
+        sp = _scipy(scenario, min(repeats, 3), q_d, e_ref)
+        results["scipy_methods"] = sp["methods"]
+        results["scipy_method"] = sp["best"]
+        results["scipy_run_s"] = sp["methods"][sp["best"]]["run_s"]
+        results["speedup_vs_scipy"] = results["scipy_run_s"] / results["drake_run_s"]
+        results["speedup_fused_vs_scipy"] = results["scipy_run_s"] / results["fused_run_s"]
+
+    if sweep_samples:
+        sweep = sweep_comparison(sweep_samples, workers=workers)
+        results["sweep"] = sweep
+        results["sweep_samples_per_s"] = sweep["fjr_sweep"]["samples_per_s"]
+        results["casadi_sweep_samples_per_s"] = sweep["casadi"]["samples_per_s"]
+        results["targets"]["sweep_samples_per_s"] = {
+            "ratio": results["sweep_samples_per_s"] / results["casadi_sweep_samples_per_s"],
+            "target_ratio": 1.0,
+            "met": results["sweep_samples_per_s"] >= results["casadi_sweep_samples_per_s"],
+        }
+        results["fused_block_scan_samples_per_s"] = block_scan(min(sweep_samples, 128))
+
+    fast = {k: v["error_vs_reference_rad"] for k, v in runs.items() if not k.startswith("casadi")}
+    peer = {k: v["error_vs_reference_rad"] for k, v in runs.items() if k.startswith("casadi")}
+    results["errors_vs_reference_rad"] = {**fast, **peer}
+    results["max_error_vs_reference_rad"] = max(fast.values())
+    results["max_peer_error_vs_reference_rad"] = max(peer.values())
     results["accuracy_target_rad"] = ACCURACY_TARGET
+    results["peer_accuracy_rad"] = PEER_ACCURACY
+    results["accuracy_met"] = (
+        results["max_error_vs_reference_rad"] <= ACCURACY_TARGET
+        and results["max_peer_error_vs_reference_rad"] <= PEER_ACCURACY
+    )
+    results["load_at_end"] = _load()
     return results
 
 
-def sweep_throughput(n_samples: int) -> dict:
-    """Samples per second of `fjr sweep --engine batched --level 0.2`, 1 and 2 workers.
-
-    Everything a sweep does is included (local Dask cluster, SQLite, metrics),
-    except the process start; `docs/performance.md` has the whole-command time.
-    """
-    config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(0.2), engine="batched")
-    out = {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory() as tmp:
-            summary = run_sweep(
-                Path(tmp) / "bench.db", n_samples, config, workers=workers, progress=False
-            )
-        out[str(workers)] = summary.rate
-    return out
+_LABELS = {
+    "casadi_compiled_run_s": "CasADi compiled, CVODES rtol 1e-10 atol 1e-12",
+    "casadi_run_s": "CasADi interpreted, CVODES rtol 1e-10 atol 1e-12 (the 1x)",
+    "casadi_loose_compiled_run_s": "CasADi compiled, CVODES rtol = atol = 1e-7",
+    "casadi_loose_run_s": "CasADi interpreted, CVODES rtol = atol = 1e-7",
+    "fused_run_s": "`engine: fused` (stepped: compiled BS3 in a discrete update)",
+    "fused_continuous_run_s": "fused loop as one continuous system, Drake RK3 (before)",
+    "drake_run_s": "default path (modular diagram, compiled equations)",
+    "python_run_s": "all-Python modular engine",
+}
 
 
 def bench_table(results: dict) -> str:
     """The results as a markdown table."""
     lines = [
-        "| measure | value |",
-        "|---|---|",
-        f"| default Drake path, one 4 s run (median of {results['repeats']}) "
-        f"| {results['drake_run_s']:.3f} s |",
-        f"| fused engine, one run (median) | {results['fused_run_s']:.3f} s |",
+        f"load average {results['load_at_start']:.2f} at start, "
+        f"{results['load_at_end']:.2f} at end ({results['cpus']} CPUs); "
+        f"medians of {results['repeats']} interleaved rounds",
+        "",
+        "| one 4 s run | median | ratio to CasADi interpreted | error vs RK5 [rad] |",
+        "|---|---|---|---|",
     ]
-    if "python_run_s" in results:
-        lines.append(f"| all-Python modular engine, one run | {results['python_run_s']:.2f} s |")
-    for m, v in results["scipy_methods"].items():
+    order = sorted(results["runs"], key=lambda k: results["runs"][k]["median_s"])
+    for key in order:
+        run = results["runs"][key]
         lines.append(
-            f"| scipy solve_ivp {m} (rtol {v['rtol']:g}) | {v['run_s']:.2f} s, "
-            f"error {v['error_vs_reference_rad']:.1e} rad |"
+            f"| {_LABELS.get(key, key)} | {1e3 * run['median_s']:.1f} ms "
+            f"| {run['ratio_to_casadi_interpreted']:.2f} | {run['error_vs_reference_rad']:.1e} |"
         )
-    lines += [
-        f"| speedup vs scipy ({results['scipy_method']}), default path "
-        f"| {results['speedup_vs_scipy']:.1f}x |",
-        f"| speedup vs scipy, fused | {results['speedup_fused_vs_scipy']:.1f}x |",
-    ]
-    for w, rate in results["sweep_samples_per_s"].items():
-        lines.append(f"| sweep throughput, {w} worker(s) | {rate:.1f} samples/s |")
+    if "scipy_methods" in results:
+        for m, v in results["scipy_methods"].items():
+            lines.append(
+                f"| scipy solve_ivp {m} (rtol {v['rtol']:g}) | {v['run_s']:.2f} s "
+                f"| {v['run_s'] / results['casadi_run_s']:.0f} "
+                f"| {v['error_vs_reference_rad']:.1e} |"
+            )
+    if "sweep" in results:
+        sw = results["sweep"]
+        lines += [
+            "",
+            f"| sweep, {sw['samples']} samples at +-{100 * sw['level']:g} %, "
+            f"{sw['workers']} workers | samples/s |",
+            "|---|---|",
+            f"| `fjr sweep` without --engine ({sw['fjr_sweep']['engine']}, block "
+            f"{sw['fjr_sweep']['block']}; Dask start included) "
+            f"| {sw['fjr_sweep']['samples_per_s']:.1f} |",
+            f"| CasADi {sw['casadi']['mode']} sweep, same samples (pool start included) "
+            f"| {sw['casadi']['samples_per_s']:.1f} |",
+            f"| the same, without the pool's start "
+            f"| {sw['casadi']['samples_per_s_without_startup']:.1f} |",
+        ]
+    lines += ["", "| target | measured | met |", "|---|---|---|"]
+    for key, t in results["targets"].items():
+        if key == "sweep_samples_per_s":
+            what = "`fjr sweep` / CasADi sweep >= 1"
+        else:
+            what = f"{key} <= {t['target_ratio']:g}x CasADi interpreted"
+        lines.append(f"| {what} | {t['ratio']:.2f}x | {t['met']} |")
     lines.append(
-        f"| max tracking-error deviation from the RK5 1e-10 reference "
-        f"| {results['max_error_vs_reference_rad']:.1e} rad (target {ACCURACY_TARGET:g}) |"
+        f"| fast paths within {ACCURACY_TARGET:g} rad, peer within {PEER_ACCURACY:g} rad "
+        f"| {results['max_error_vs_reference_rad']:.1e}, "
+        f"{results['max_peer_error_vs_reference_rad']:.1e} | {results['accuracy_met']} |"
     )
     return "\n".join(lines)

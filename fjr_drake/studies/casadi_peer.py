@@ -167,11 +167,9 @@ class LoopGraph:
         )
 
     def tau_function(self):
+        """(t, x) -> tau: the controller sees neither the true plant nor the disturbance."""
         ca = casadi()
-        return ca.Function(
-            f"fjr_tau_{self.controller}", [self.t, self.x, self.p], [self.tau], ["t", "x", "p"],
-            ["tau"],
-        )  # fmt: skip
+        return ca.Function(f"fjr_tau_{self.controller}", [self.t, self.x], [self.tau])
 
     def dae_dict(self) -> dict:
         return {"t": self.t, "x": self.x, "p": self.p, "ode": self.ode}
@@ -302,6 +300,28 @@ class _Piece:
     index: np.ndarray  # the grid samples this piece outputs
     keep: np.ndarray  # which of the piece's output times are grid samples
     tau_ext: np.ndarray
+    call: object = None  # the integrator bound to numpy buffers (`_bind`)
+    x0: np.ndarray | None = None
+    p: np.ndarray | None = None
+    xf: np.ndarray | None = None  # (outputs, nx): column-major (nx, outputs)
+
+
+def _bind(function, args: list, results: list):
+    """A zero-argument call of `function` reading `args` and writing `results` in place
+    (`Function.buffer()`: no DM conversion; CasADi's matrices are column-major, so a
+    numpy array (columns, rows) in C order is the matrix (rows, columns))."""
+    buffer, trigger = function.buffer()
+    for i, a in enumerate(args):
+        buffer.set_arg(i, memoryview(a))
+    for i, r in enumerate(results):
+        buffer.set_res(i, memoryview(r))
+
+    def call() -> None:
+        trigger()
+
+    call.stats = buffer.stats  # the counters of the last call
+    call.keepalive = (buffer, trigger, args, results)
+    return call
 
 
 STAT_KEYS = ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "n_call_jacF")
@@ -328,7 +348,7 @@ class CasadiLoop:
         self.graph = loop_graph(self.scenario, self.gain)
         n = round(self.scenario.t_end / self.scenario.log_period) + 1
         self.grid = np.arange(n) * self.scenario.log_period
-        tau_map = self.graph.tau_function().map(n)
+        tau_map = self.graph.tau_function().map(n)  # serial: one C loop in compiled mode
         if self.mode == "compiled":
             dae = self.graph.dae_function()
             self.library = compile_functions(
@@ -351,7 +371,18 @@ class CasadiLoop:
             keep = np.concatenate([np.ones(inside.sum(), bool), [bool(at_end.any())]])
             integrator = ca.integrator(f"fjr_cvodes_{i}", "cvodes", self.dae, a, out_t, opts)
             tau_ext = self.scenario.disturbance.value_at(0.5 * (a + b))
-            self.pieces.append(_Piece(integrator, np.flatnonzero(inside | at_end), keep, tau_ext))
+            piece = _Piece(integrator, np.flatnonzero(inside | at_end), keep, tau_ext)
+            nx, nt = self.graph.nx, out_t.size
+            piece.x0, piece.p, piece.xf = np.zeros(nx), np.zeros(N_P), np.zeros((nt, nx))
+            empty = [np.zeros(0)] * (integrator.n_in() - 2)
+            args = [piece.x0, empty[0], piece.p, *empty[1:]]
+            results = [piece.xf] + [np.zeros(0)] * (integrator.n_out() - 1)
+            piece.call = _bind(integrator, args, results)
+            self.pieces.append(piece)
+        # the torque on the grid, bound to the grid and the states' buffer
+        self._xs = np.zeros((n, self.graph.nx))  # column-major (nx, n)
+        self._tau = np.zeros((n, 2))
+        self._tau_call = _bind(self.tau_map, [self.grid.copy(), self._xs], [self._tau])
 
     def initial_state(self, params: ArmParams) -> np.ndarray:
         x0 = dyn.static_equilibrium(np.asarray(self.scenario.trajectory.q0, float), params)
@@ -364,21 +395,22 @@ class CasadiLoop:
         pvec = np.asarray(params.to_vector(), float)
         start = time.perf_counter()
         x = self.initial_state(params)
-        xs = np.empty((self.graph.nx, self.grid.size))
-        xs[:, 0] = x
+        xs = self._xs  # (n, nx)
+        xs[0] = x
         stats = dict.fromkeys(STAT_KEYS, 0)
         for piece in self.pieces:
-            res = piece.integrator(x0=x, p=np.concatenate([pvec, piece.tau_ext]))
-            out = res["xf"].full()
-            xs[:, piece.index] = out[:, piece.keep]
-            x = out[:, -1]
-            st = piece.integrator.stats()
+            piece.x0[:] = x
+            piece.p[:N_PARAMS], piece.p[N_PARAMS:] = pvec, piece.tau_ext
+            piece.call()
+            xs[piece.index] = piece.xf[piece.keep]
+            x = piece.xf[-1]
+            st = piece.call.stats()
             for key in STAT_KEYS:
                 stats[key] += int(st.get(key, 0))
-        run = CasadiRun(self.grid, xs, stats, 0.0)
+        run = CasadiRun(self.grid, xs.T.copy(), stats, 0.0)
         if torque:
-            p_all = np.vstack([np.repeat(pvec[:, None], self.grid.size, 1), self.disturbance])
-            run.tau = self.tau_map(self.grid[None, :], xs, p_all).full()
+            self._tau_call()
+            run.tau = self._tau.T.copy()
         run.wall_s = time.perf_counter() - start
         return run
 

@@ -116,22 +116,34 @@ class FusedArmLoop(LeafSystem):
 
 @dataclass(frozen=True)
 class StepperSettings:
-    """How `SteppedArmLoop` integrates: its tolerances, first step and update period.
+    """How `SteppedArmLoop` integrates: the Runge-Kutta pair (`codegen.stepper.TABLEAUX`),
+    its tolerances, its first step and the update period.
 
-    rtol = atol = 1e-7: the loosest decade with which the tracking error of both
-    controllers on the paper's five plants stays within 1e-6 rad of the RK5 1e-10
-    reference (measured worst case: 1.7e-8 rad proposed, 6.1e-7 rad baseline; at
-    1e-6: 1.1e-7 and 3.6e-6 rad). The period changes no number (the steps never
-    stop at it), only the cost: one Python callback and one log record per period."""
+    `for_controller` gives the measured choice: for each controller the cheapest
+    (pair, decade of rtol = atol) whose tracking error on the paper's five plants
+    stays well within 1e-6 rad of the RK5 1e-10 reference (a tenth of the fast
+    paths' 1e-5 rad, for the perturbed plants of a sweep). Measured worst case
+    over the five plants (`docs/performance.md`): backstepping laws, bs3 1e-6:
+    1.1e-7 rad (bs3 1e-5: 9.7e-7; dp5 is no cheaper, its steps are held by the
+    ~3000 rad/s modes like bs3's); baseline, dp5 1e-6: 4.8e-7 rad with 7,400
+    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations). The period
+    changes no number (the steps never stop at it), only the cost: one Python
+    callback and one log record per period."""
 
-    rtol: float = 1e-7
-    atol: float = 1e-7
+    method: str = "bs3"
+    rtol: float = 1e-6
+    atol: float = 1e-6
     h_init: float = 1e-4  # s, the first step to try
     period: float = 0.05  # s, rounded to a whole number of log periods
 
+    @classmethod
+    def for_controller(cls, controller: str) -> StepperSettings:
+        """The measured default of `controller` (class docstring)."""
+        return cls(method="dp5") if controller == "baseline" else cls()
+
     def describe(self) -> str:
-        """What fixes the numbers (a sweep's identity): the scheme and its tolerances."""
-        return f"bogacki_shampine3 rtol {self.rtol:g} atol {self.atol:g} h_init {self.h_init:g}"
+        """What fixes the numbers (a sweep's identity): the pair and its tolerances."""
+        return f"{self.method} rtol {self.rtol:g} atol {self.atol:g} h_init {self.h_init:g}"
 
 
 class SteppedArmLoop(LeafSystem):
@@ -160,13 +172,14 @@ class SteppedArmLoop(LeafSystem):
         super().__init__()
         if not params:
             raise ValueError("SteppedArmLoop needs at least one parameter set")
-        settings = StepperSettings() if settings is None else settings
+        if settings is None:
+            settings = StepperSettings.for_controller(scenario.controller)
         self.settings = settings
         self.n = len(params)
         self.nz = controller_state_size(scenario.controller)
         self.width = 8 + self.nz
         self.stepper = stepper_function(
-            scenario.controller, ArmParams(), _controller_constants(scenario), gain
+            scenario.controller, ArmParams(), _controller_constants(scenario), gain, settings.method
         )
         lp = scenario.log_period
         self.samples_per_period = max(1, round(settings.period / lp))

@@ -109,7 +109,7 @@ class SweepConfig:
                 "use --engine drake for a scenario with a realism section"
             )
         if self.engine == "fused" and not self.stepper:
-            self.stepper = StepperSettings().describe()
+            self.stepper = StepperSettings.for_controller(self.controller).describe()
         elif self.engine != "fused":
             self.stepper = ""
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
