@@ -17,10 +17,11 @@ control per arm, on the error norm
 a step never crossing a disturbance edge (the pulse), and the 1 ms log
 samples by cubic Hermite interpolation of each accepted step (from the
 states and derivatives at its ends; bs3's own continuous extension), the
-torque evaluated at the interpolated state. Each arm is integrated on its own, with its own steps, so an arm's
-numbers do not depend on which arms share its batch (the batched sweeps rely
-on it). An arm whose state leaves `bound` (or is not finite) stops; its
-failure time is kept in its state and its later samples are NaN.
+torque evaluated at the interpolated state. Each arm is integrated on its
+own, with its own steps, so an arm's numbers do not depend on which arms
+share its batch (the batched sweeps rely on it). An arm whose state leaves
+`bound` (or is not finite) stops; its failure time is kept in its state and
+its later samples are NaN.
 
 Layouts (w = 8 + nz, the loop's state: x and the controller's own state z):
 

@@ -100,10 +100,12 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     count = int(np.floor(reached / lp + 1e-9)) + 1
     grid = np.arange(count) * lp
     samples = loop.recorded[:, :count]
+    samples[:, loop.filled :] = np.nan  # none recorded there (a run stopped early)
     loop_context = loop.GetMyContextFromRoot(context)
     t_arm, x_end, tau_end = loop.final_sample(loop_context)
     done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp
-    samples[done, -1, :8], samples[done, -1, 8:] = x_end[done], tau_end[done]
+    if count > loop.filled:  # the last sample: each arm's state where its integration ended
+        samples[done, -1, :8], samples[done, -1, 8:] = x_end[done], tau_end[done]
     failures = []
     for t_fail, x in zip(loop.failure_times(loop_context), x_end, strict=True):
         if np.isnan(t_fail):

@@ -154,7 +154,7 @@ class SteppedArmLoop(LeafSystem):
     also the output port "log". A periodic discrete update (`period`) advances
     every arm until its integration covers the next update time; a periodic
     publish at the same times (and a forced one, for a last partial period)
-    copies the samples into `recorded` (n x samples x 10, NaN where none: a
+    copies the samples into `recorded` (n x samples x 10, the first `filled`; a
     logger like `VectorLogSink`, without its per-record copy of the whole
     width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
     parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
@@ -212,7 +212,10 @@ class SteppedArmLoop(LeafSystem):
         self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
-        self.recorded = np.full((self.n, count, LOG_WIDTH), np.nan)
+        # filled period by period (`filled` samples so far): np.empty, not np.full, spares
+        # a first write of ~10 MB per 32 arms
+        self.recorded = np.empty((self.n, count, LOG_WIDTH))
+        self.filled = 0
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
         self.DeclareForcedPublishEvent(self._record)
         self.log_port = self.DeclareStateOutputPort("log", DiscreteStateIndex(1))
@@ -233,10 +236,12 @@ class SteppedArmLoop(LeafSystem):
             return  # nothing advanced yet
         m = self.samples_per_period
         first = round(np.floor(t / self.period - 1e-9)) * m
-        take = min(m, self.recorded.shape[1] - first)
+        # a block holds samples before t_end only; the last one is `final_sample`'s
+        take = min(m, self.recorded.shape[1] - 1 - first)
         if take > 0:
             block = context.get_discrete_state(1).get_value().reshape(self.n, m, LOG_WIDTH)
             self.recorded[:, first : first + take] = block[:, :take]
+            self.filled = max(self.filled, first + take)
 
     def integrator_states(self, context) -> np.ndarray:
         """(n, state_size): the arms' integrators in `context` (a copy)."""
