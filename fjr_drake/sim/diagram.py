@@ -64,10 +64,11 @@ class DiagramParts:
     controller: object
     reference: TrajectorySource
     disturbance: TrajectorySource
-    state_log: VectorLogSink
-    reference_log: VectorLogSink
-    tau_log: VectorLogSink
-    disturbance_log: VectorLogSink
+    # None without loggers (`build_diagram(..., loggers=False)`: the "steps" log of `sim.simulate`)
+    state_log: VectorLogSink | None = None
+    reference_log: VectorLogSink | None = None
+    tau_log: VectorLogSink | None = None
+    disturbance_log: VectorLogSink | None = None
 
 
 @functools.cache
@@ -191,15 +192,19 @@ def AddLoggers(builder: DiagramBuilder, period: float, **ports) -> dict[str, Vec
 
 
 def build_diagram(
-    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+    scenario: Scenario,
+    gain: HinfGain | None = None,
+    params: ArmParams | None = None,
+    loggers: bool = True,
 ) -> DiagramParts:
     """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
 
-    `params` overrides the true plant's parameters (Monte Carlo samples).
-    `scenario.realism` inserts the sensor models between the plant's state and
-    the controller, and the sample-and-hold and the saturation between the
-    controller's torque and the plant; the "tau" log then records the torque
-    the plant receives."""
+        `params` overrides the true plant's parameters (Monte Carlo samples).
+        `scenario.realism` inserts the sensor models between the plant's state and
+        the controller, and the sample-and-hold and the saturation between the
+        controller's torque and the plant; the "tau" log then records the torque
+    XX
+        dense-output log)."""
     builder = DiagramBuilder()
     # The true plant: the scenario's perturbed arm, unless a sample overrides it.
     plant = AddPlant(builder, scenario, scenario.plant.params() if params is None else params)
@@ -218,14 +223,16 @@ def build_diagram(
     builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
     # disturbance.
-    logs = AddLoggers(
-        builder,
-        scenario.log_period,
-        state=plant.GetOutputPort("state"),
-        reference=reference.get_output_port(),
-        tau=applied,
-        disturbance=disturbance.get_output_port(),
-    )
+    logs = {}
+    if loggers:
+        logs = AddLoggers(
+            builder,
+            scenario.log_period,
+            state=plant.GetOutputPort("state"),
+            reference=reference.get_output_port(),
+            tau=applied,
+            disturbance=disturbance.get_output_port(),
+        )
     diagram = builder.Build()
     diagram.set_name(f"fjr_{scenario.label}")
     return DiagramParts(diagram, plant, controller, reference, disturbance, **logs)

@@ -48,11 +48,17 @@ class DivergenceMonitor:
     system: object  # the system named in Drake's termination status
     reasons: list[str] = field(default_factory=list)
     started: float = 0.0
+    # when a list: (time, the root's continuous state) after every step is appended
+    record: list | None = None
 
     def start(self) -> None:
         self.started = time.perf_counter()
 
     def __call__(self, root_context):
+        if self.record is not None:
+            self.record.append(
+                (root_context.get_time(), root_context.get_continuous_state_vector().CopyToVector())
+            )
         x = self.state(root_context)
         if not np.abs(x).max() <= self.bound:  # also catches NaN
             self.reasons.append(f"diverged at t = {root_context.get_time():.4f} s")

@@ -3,7 +3,21 @@
 `make_simulator` builds the modular diagram (`sim.diagram.build_diagram`) and a
 configured Drake `Simulator` with the divergence monitor; `advance` runs it to
 the scenario's end, recording a failure instead of raising; `collect` reads
-the logs into a `SimResult`. The sweeps use these three with Drake's
+the logs into a `SimResult`.
+
+How the modular diagram is logged (`LOG_MODES`): "periodic" (the default, and
+the golden record's), one `VectorLogSink` per signal at the scenario's
+`log_period`, which stops the integrator at every sample (4,000 stops in 4 s);
+or "steps", no logger: the divergence monitor, which runs after every step
+anyway, records the diagram's continuous state there; the run is advanced
+edge to edge of the disturbance, and afterwards the states are a cubic
+Hermite interpolation of the step ends on the same grid (the derivatives,
+and then the torque on the grid, from the compiled closed loop,
+`codegen.functions.loop_function`). "steps" takes fewer steps and so gives
+other numbers (within the integration tolerance); it needs the compiled
+equations and models no realism. (Drake's own dense output was measured
+slower: it took as many steps as "periodic" and twice its evaluations,
+docs/performance.md.) The sweeps use these three with Drake's
 `RandomSimulation`; `simulate` chains them, or hands `engine: fused` to the
 batched engine (`sim.batched`).
 """
@@ -16,14 +30,20 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+from fjr_drake.codegen.functions import loop_function
 from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import make_disturbance, make_trajectory
 from fjr_drake.sim.batched import simulate_batch
-from fjr_drake.sim.diagram import DiagramParts, build_diagram
+from fjr_drake.sim.diagram import DiagramParts, build_diagram, use_compiled
 from fjr_drake.sim.results import DivergenceMonitor, SimResult, failure_text
 
-__all__ = ["PreparedRun", "advance", "collect", "make_simulator", "simulate"]
+__all__ = ["LOG_MODES", "PreparedRun", "advance", "collect", "make_simulator", "simulate"]
+
+#: How the modular diagram is logged (module docstring).
+LOG_MODES = ("periodic", "steps")
 
 
 @dataclass
@@ -35,6 +55,7 @@ class PreparedRun:
     simulator: Simulator
     parts: DiagramParts
     monitor: DivergenceMonitor
+    log: str = "periodic"
 
     @property
     def stop_reasons(self) -> list[str]:
@@ -46,7 +67,10 @@ class PreparedRun:
 
 
 def make_simulator(
-    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+    scenario: Scenario,
+    gain: HinfGain | None = None,
+    params: ArmParams | None = None,
+    log: str = "periodic",
 ) -> PreparedRun:
     """A configured Simulator of `scenario`; `params` overrides the true plant (sweeps).
 
@@ -54,12 +78,17 @@ def make_simulator(
     static equilibrium of q0), so Drake's `SetRandomContext`, which
     `RandomSimulation` calls after the factory, leaves the run unchanged.
     """
-    parts = build_diagram(scenario, gain=gain, params=params)
+    if log not in LOG_MODES:
+        raise ValueError(f"log must be one of {LOG_MODES}, got {log!r}")
+    if log == "steps" and (scenario.realism.enabled or not use_compiled(scenario)):
+        raise ValueError("log 'steps' needs the compiled equations and models no realism")
+    parts = build_diagram(scenario, gain=gain, params=params, loggers=log == "periodic")
     # with its own context: Simulator(diagram) alone costs ~9 ms more (measured)
     simulator = Simulator(parts.diagram, parts.diagram.CreateDefaultContext())
     ApplySimulatorConfig(scenario.simulator, simulator)
     plant = parts.plant
-    # Stop a diverging run early instead of letting the integrator crawl.
+    # Stop a diverging run early instead of letting the integrator crawl; with log
+    # "steps", it also records the diagram's continuous state after every step.
     monitor = DivergenceMonitor(
         lambda root: plant.GetMyContextFromRoot(root).get_continuous_state_vector().CopyToVector(),
         scenario.divergence_bound,
@@ -67,7 +96,7 @@ def make_simulator(
         plant,
     )
     simulator.set_monitor(monitor)
-    return PreparedRun(scenario, plant.params, simulator, parts, monitor)
+    return PreparedRun(scenario, plant.params, simulator, parts, monitor, log)
 
 
 def advance(run: PreparedRun) -> None:
@@ -75,7 +104,18 @@ def advance(run: PreparedRun) -> None:
     run.start()
     try:
         run.simulator.Initialize()
-        run.simulator.AdvanceTo(run.scenario.t_end)
+        if run.log == "periodic":
+            run.simulator.AdvanceTo(run.scenario.t_end)
+            return
+        start = run.simulator.get_context()
+        run.monitor.record = [
+            (start.get_time(), start.get_continuous_state_vector().CopyToVector())
+        ]
+        sc = run.scenario
+        for stop in [*sc.disturbance.edges(sc.t_end), sc.t_end]:  # no step across an edge
+            status = run.simulator.AdvanceTo(stop)
+            if run.stop_reasons or status.reason() != status.ReturnReason.kReachedBoundaryTime:
+                break
     except RuntimeError as exc:
         run.stop_reasons.append(failure_text(exc))
 
@@ -85,6 +125,8 @@ def collect(run: PreparedRun, context=None) -> SimResult:
     context = run.simulator.get_context() if context is None else context
     wall = time.perf_counter() - run.monitor.started
     parts = run.parts
+    if run.log == "steps":
+        return _collect_steps(run, context, wall)
 
     def data(sink):
         return sink.GetLog(sink.GetMyContextFromRoot(context))
@@ -103,18 +145,84 @@ def collect(run: PreparedRun, context=None) -> SimResult:
     )
 
 
+def _collect_steps(run: PreparedRun, context, wall: float) -> SimResult:
+    """The step ends recorded by the monitor, interpolated onto the log grid (cubic
+    Hermite); the reference, disturbance and torque evaluated there."""
+    sc = run.scenario
+    times = np.array([t for t, _ in run.monitor.record])
+    states = np.array([x for _, x in run.monitor.record])
+    times, first = np.unique(times, return_index=True)  # an edge may be recorded twice
+    states = states[first]
+    reached = context.get_time()
+    grid = np.arange(int(np.floor(reached / sc.log_period + 1e-9)) + 1) * sc.log_period
+    trajectory = make_trajectory(sc.trajectory, sc.t_end)
+    disturbance = make_disturbance(sc.disturbance, sc.t_end)
+    constants = sc.baseline if sc.controller == "baseline" else sc.backstepping
+    gain = None if sc.controller == "baseline" else run.parts.controller.gain
+    loop = loop_function(sc.controller, ArmParams(), constants, gain)
+    params = np.asarray(run.params.to_vector(), float)
+    width = states.shape[1]  # the plant's 8, then the controller's own state (if any)
+
+    def evaluate_loop(t, x, dist_times):
+        rows = np.column_stack(
+            [
+                x,
+                _reference(trajectory, t).T,
+                disturbance.vector_values(dist_times).T,
+                np.tile(params, (t.size, 1)),
+            ]
+        )
+        return loop.batch(rows)
+
+    if times.size > 1:
+        mid = 0.5 * (times[:-1] + times[1:])  # each step on its own disturbance piece
+        f0 = evaluate_loop(times[:-1], states[:-1], mid)[:, :width]
+        f1 = evaluate_loop(times[1:], states[1:], mid)[:, :width]
+        k = np.clip(np.searchsorted(times, grid, side="right") - 1, 0, times.size - 2)
+        h = (times[k + 1] - times[k])[:, None]
+        th = (grid - times[k])[:, None] / h
+        x = (
+            (2 * th**3 - 3 * th**2 + 1) * states[k]
+            + (th**3 - 2 * th**2 + th) * h * f0[k]
+            + (-2 * th**3 + 3 * th**2) * states[k + 1]
+            + (th**3 - th**2) * h * f1[k]
+        )
+    else:
+        x = np.tile(states[-1], (grid.size, 1))
+    ref = _reference(trajectory, grid)
+    dist = disturbance.vector_values(grid)
+    tau = evaluate_loop(grid, x, grid)[:, width:].T
+    ok, error = (False, run.stop_reasons[-1]) if run.stop_reasons else (True, "")
+    if ok and not np.all(np.isfinite(x)):
+        ok, error = False, "non-finite state"
+    return SimResult(
+        sc, run.params, grid, x[:, :8].T.copy(), ref, tau, dist, wall_s=wall, ok=ok, error=error
+    )
+
+
+def _reference(trajectory, t) -> np.ndarray:
+    return np.vstack(
+        [trajectory.vector_values(t)]
+        + [trajectory.derivative(k).vector_values(t) for k in range(1, REFERENCE_DERIVATIVES + 1)]
+    )
+
+
 def simulate(
-    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+    scenario: Scenario,
+    gain: HinfGain | None = None,
+    params: ArmParams | None = None,
+    log: str = "periodic",
 ) -> SimResult:
     """Run `scenario` and return its logs.
 
     A run that fails (diverges) returns ok=False with the logs up to the
     failure, so sweeps can record it. `params` overrides the scenario's true
-    plant; `gain` the H-infinity gain of its design.
+    plant; `gain` the H-infinity gain of its design; `log` how the modular diagram
+    is logged (`LOG_MODES`; the fused engine logs its own way).
     """
     if scenario.engine == "fused":
         true_params = scenario.plant.params() if params is None else params
         return simulate_batch(scenario, [true_params], gain=gain).result(0)
-    run = make_simulator(scenario, gain=gain, params=params)
+    run = make_simulator(scenario, gain=gain, params=params, log=log)
     advance(run)
     return collect(run)

@@ -68,3 +68,33 @@ def test_fused_engine_refuses_realism():
     sc.realism.torque_limit = [50.0, 50.0]
     with pytest.raises(ValueError, match="realism"):
         simulate_batch(sc, [NOMINAL])
+
+
+@pytest.mark.parametrize("controller", ["proposed", "baseline"])
+def test_step_logging_agrees_with_the_periodic_logs(gain, controller):
+    """Issue 13: the modular diagram logged at its steps (no 1 ms stops), resampled."""
+    sc = Scenario(controller=controller, t_end=2.5, engine="compiled")
+    periodic = simulate(sc, gain=gain)
+    steps = simulate(sc, gain=gain, log="steps")
+    assert steps.ok and steps.t.shape == periodic.t.shape
+    np.testing.assert_allclose(steps.t, periodic.t, atol=1e-12)
+    assert np.max(np.abs(steps.q - periodic.q)) < 1e-5
+    np.testing.assert_allclose(steps.reference, periodic.reference, atol=1e-9)
+    np.testing.assert_array_equal(steps.disturbance, periodic.disturbance)
+    assert np.max(np.abs(steps.tau - periodic.tau)) < 0.5  # N m: a high-gain law's torque
+
+
+def test_step_logging_refuses_what_it_does_not_model():
+    sc = Scenario(t_end=0.2)
+    sc.realism.torque_limit = [50.0, 50.0]
+    with pytest.raises(ValueError, match="steps"):
+        simulate(sc, log="steps")
+    with pytest.raises(ValueError, match="steps"):
+        simulate(Scenario(t_end=0.2, engine="python"), log="steps")
+
+
+def test_step_logging_tracks_the_tight_reference(tight_reference, gain):
+    run = simulate(Scenario(), gain=gain, log="steps")
+    ref = tight_reference
+    deviation = np.max(np.abs((run.q - run.q_desired) - (ref.q - ref.q_desired)))
+    assert run.ok and deviation < 1e-5, deviation
