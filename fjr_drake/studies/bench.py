@@ -3,7 +3,8 @@
 1. One reference run (the paper's nominal scenario, proposed law, 4 s) by each
    path, timed interleaved (one run of each path per round, medians over the
    rounds): the default Drake path (modular diagram, compiled equations), the
-   fused engine (`engine: fused`, the stepped loop), the fused loop as one
+   fused engine (`engine: fused`, the stepped loop), the modular diagram
+   logged at its steps (`simulate(..., log="steps")`, opt-in), the fused loop as one
    continuous system under Drake's RK3 (the fused engine before issue 13), and
    the peer a performance-minded control engineer would pick: the same loop
    in CasADi, integrated by CVODES (BDF, exact AD Jacobian), interpreted and
@@ -142,6 +143,8 @@ def _single_runs(scenario: Scenario, gain, repeats: int, include_python: bool, e
     """Every path on the reference run, interleaved rounds, medians and errors."""
     paths: dict = {}
     paths["drake_run_s"] = _drake_default(scenario, gain)
+    if compiler() is not None:  # the opt-in log at the integrator's steps
+        paths["drake_steps_run_s"] = lambda: simulate(scenario, gain=gain, log="steps")
     fused = Scenario(engine="fused")
     paths["fused_run_s"] = lambda: simulate(fused, gain=gain)
     paths["fused_continuous_run_s"] = lambda: simulate_batch(
@@ -421,6 +424,7 @@ _LABELS = {
     "fused_run_s": "`engine: fused` (stepped: compiled BS3 in a discrete update)",
     "fused_continuous_run_s": "fused loop as one continuous system, Drake RK3 (before)",
     "drake_run_s": "default path (modular diagram, compiled equations)",
+    "drake_steps_run_s": "modular diagram logged at its steps (opt-in `log='steps'`)",
     "python_run_s": "all-Python modular engine",
 }
 
