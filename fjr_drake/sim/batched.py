@@ -120,9 +120,12 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")
+    # arm-major, each signal contiguous in time: `evaluate` on strided views was 20 %
+    # slower (measured), more than the copy costs
+    x = np.ascontiguousarray(samples[:, :, :8].transpose(0, 2, 1))
+    tau = np.ascontiguousarray(samples[:, :, 8:].transpose(0, 2, 1))
     return BatchResult(
-        scenario, params, grid, samples[:, :, :8].transpose(0, 2, 1),
-        samples[:, :, 8:].transpose(0, 2, 1), ref, np.ascontiguousarray(dist),
+        scenario, params, grid, x, tau, ref, np.ascontiguousarray(dist),
         wall_s=wall, ok=not reason, error=reason, failures=failures, stopped=halted,
     )  # fmt: skip
 
