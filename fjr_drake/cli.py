@@ -445,6 +445,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="workers of both sweeps (2)")
     p.add_argument("--python", action="store_true", help="also time the all-Python engine")
     p.add_argument("--no-scipy", action="store_true", help="skip scipy's solve_ivp")
+    p.add_argument(
+        "--before", action="store_true", help="also sweep with --engine batched (the old path)"
+    )
     p.set_defaults(func=_cmd_bench)
 
 
@@ -462,6 +465,7 @@ def _cmd_bench(args) -> int:
         sweep_samples=args.samples,
         scipy=not args.no_scipy,
         workers=args.workers,
+        before=args.before,
     )
     print(bench_table(results))
     if args.json:

@@ -260,7 +260,9 @@ def _scipy(scenario, repeats, q_d, e_ref) -> dict:
     return {"methods": runs, "best": best}
 
 
-def sweep_comparison(n_samples: int, workers: int = 2, level: float = 0.2) -> dict:
+def sweep_comparison(
+    n_samples: int, workers: int = 2, level: float = 0.2, before: bool = False
+) -> dict:
     """`fjr sweep` without --engine against a CasADi sweep of the same samples.
 
     Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
@@ -268,7 +270,8 @@ def sweep_comparison(n_samples: int, workers: int = 2, level: float = 0.2) -> di
     local Dask cluster started for it, SQLite, metrics; the rate includes the
     cluster's start. The peer: `casadi_peer.casadi_sweep` (compiled CVODES at
     LOOSE, interpreted without a compiler) in W forked processes, its rate
-    including the pool's start. Also how far their metrics differ."""
+    including the pool's start. Also how far their metrics differ. `before`: also
+    `--engine batched` (the fast sweep before issue 13), the same samples."""
     out: dict = {"samples": n_samples, "workers": workers, "level": level}
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "bench.db"
@@ -304,6 +307,12 @@ def sweep_comparison(n_samples: int, workers: int = 2, level: float = 0.2) -> di
         "cvodes_steps_median": statistics.median(r["cvodes_steps"] for r in peer["rows"]),
         "load_before": load,
     }
+    if before:
+        with tempfile.TemporaryDirectory() as tmp:
+            old = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(level), "batched")
+            load = _load()
+            done = run_sweep(Path(tmp) / "b.db", n_samples, old, workers=workers, progress=False)
+        out["batched"] = {"samples_per_s": done.rate, "wall_s": done.wall_s, "load_before": load}
     same = all(ours[k]["params"] == theirs[k]["params"] for k in ours)
     diffs = {}
     for name in STORED_METRICS:
@@ -340,6 +349,7 @@ def run_bench(
     sweep_samples: int = 1000,
     scipy: bool = True,
     workers: int = 2,
+    before: bool = False,
 ) -> dict:
     scenario = Scenario()
     gain = load_gain(scenario)
@@ -390,7 +400,7 @@ def run_bench(
         results["speedup_fused_vs_scipy"] = results["scipy_run_s"] / results["fused_run_s"]
 
     if sweep_samples:
-        sweep = sweep_comparison(sweep_samples, workers=workers)
+        sweep = sweep_comparison(sweep_samples, workers=workers, before=before)
         results["sweep"] = sweep
         results["sweep_samples_per_s"] = sweep["fjr_sweep"]["samples_per_s"]
         results["casadi_sweep_samples_per_s"] = sweep["casadi"]["samples_per_s"]
@@ -468,6 +478,11 @@ def bench_table(results: dict) -> str:
             f"| the same, without the pool's start "
             f"| {sw['casadi']['samples_per_s_without_startup']:.1f} |",
         ]
+        if "batched" in sw:
+            lines.append(
+                f"| `fjr sweep --engine batched` (before), same samples "
+                f"| {sw['batched']['samples_per_s']:.1f} |"
+            )
     lines += ["", "| target | measured | met |", "|---|---|---|"]
     for key, t in results["targets"].items():
         if key == "sweep_samples_per_s":
