@@ -312,6 +312,7 @@ def _cmd_sweep(args) -> int:
     from fjr_drake.studies.sweep import report as sweep_report
     from fjr_drake.studies.sweep.config import SweepConfig, resume_options
     from fjr_drake.studies.sweep.driver import run_sweep
+    from fjr_drake.studies.sweep.local import forked_local_workers
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
@@ -329,15 +330,16 @@ def _cmd_sweep(args) -> int:
         block=block,
     )
     try:
-        done = run_sweep(
-            args.db,
-            args.samples,
-            config,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            chunk_size=args.chunk_size,
-            progress=not args.no_progress,
-        )
+        with forked_local_workers():
+            done = run_sweep(
+                args.db,
+                args.samples,
+                config,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                chunk_size=args.chunk_size,
+                progress=not args.no_progress,
+            )
     except KeyboardInterrupt:
         print(f"interrupted: finished samples are in {args.db}; re-run to resume", file=sys.stderr)
         return 130
@@ -370,20 +372,22 @@ def _cmd_sweep_report(args) -> int:
 def _cmd_sweep_curve(args) -> int:
     from fjr_drake.studies.sweep import report as sweep_report
     from fjr_drake.studies.sweep.curve import CURVE_CONTROLLERS, parse_levels, run_curve
+    from fjr_drake.studies.sweep.local import forked_local_workers
 
     levels = parse_levels(args.levels)
     try:
-        summaries = run_curve(
-            args.out,
-            levels,
-            curve_samples(args),
-            seed=args.seed,
-            scenario=_cmd_sweep_scenario(args),
-            workers=args.workers,
-            scheduler=args.scheduler,
-            progress=not args.no_progress,
-            engine=getattr(args, "engine", None),  # `fjr sweep --engine E curve ...`
-        )
+        with forked_local_workers():
+            summaries = run_curve(
+                args.out,
+                levels,
+                curve_samples(args),
+                seed=args.seed,
+                scenario=_cmd_sweep_scenario(args),
+                workers=args.workers,
+                scheduler=args.scheduler,
+                progress=not args.no_progress,
+                engine=getattr(args, "engine", None),  # `fjr sweep --engine E curve ...`
+            )
     except KeyboardInterrupt:
         print(f"interrupted: finished samples are in {args.out}/*.db; re-run to resume")
         return 130

@@ -49,6 +49,7 @@ from fjr_drake.sim.simulate import advance, collect, make_simulator, simulate
 from fjr_drake.studies import casadi_peer
 from fjr_drake.studies.sweep.config import STORED_METRICS, SweepConfig, resume_options
 from fjr_drake.studies.sweep.driver import run_sweep
+from fjr_drake.studies.sweep.local import forked_local_workers
 from fjr_drake.studies.sweep.store import SweepStore
 from fjr_drake.studies.sweep.worker import run_fused
 
@@ -266,11 +267,12 @@ def sweep_comparison(
     """`fjr sweep` without --engine against a CasADi sweep of the same samples.
 
     Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
-    engine and block of a new DB, `resume_options`), through `run_sweep`: a
-    local Dask cluster started for it, SQLite, metrics; the rate includes the
-    cluster's start. The peer: `casadi_peer.casadi_sweep` (compiled CVODES at
-    LOOSE, interpreted without a compiler) in W forked processes, its rate
-    including the pool's start. Also how far their metrics differ. `before`: also
+    engine and block of a new DB, `resume_options`; workers forked,
+    `local.forked_local_workers`), through `run_sweep`: a local Dask cluster
+    started for it, SQLite, metrics; the rate includes the cluster's start. The
+    peer: `casadi_peer.casadi_sweep` (compiled CVODES at LOOSE, interpreted
+    without a compiler) in W forked processes, its rate including the pool's
+    start. Also how far their metrics differ. `before`: also
     `--engine batched` (the fast sweep before issue 13), the same samples."""
     out: dict = {"samples": n_samples, "workers": workers, "level": level}
     with tempfile.TemporaryDirectory() as tmp:
@@ -280,7 +282,8 @@ def sweep_comparison(
             0, "proposed", Scenario(), Uncertainty.uniform(level), engine=engine, block=block
         )
         load = _load()
-        summary = run_sweep(db, n_samples, config, workers=workers, progress=False)
+        with forked_local_workers():  # as `fjr sweep` starts its local workers
+            summary = run_sweep(db, n_samples, config, workers=workers, progress=False)
         with SweepStore(db, create=False) as store:
             ours = {r["sample_id"]: r for r in store.rows()}
     out["fjr_sweep"] = {
@@ -311,7 +314,10 @@ def sweep_comparison(
         with tempfile.TemporaryDirectory() as tmp:
             old = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(level), "batched")
             load = _load()
-            done = run_sweep(Path(tmp) / "b.db", n_samples, old, workers=workers, progress=False)
+            with forked_local_workers():
+                done = run_sweep(
+                    Path(tmp) / "b.db", n_samples, old, workers=workers, progress=False
+                )
         out["batched"] = {"samples_per_s": done.rate, "wall_s": done.wall_s, "load_before": load}
     same = all(ours[k]["params"] == theirs[k]["params"] for k in ours)
     diffs = {}

@@ -131,3 +131,19 @@ def test_the_stepper_tolerances_are_part_of_a_fused_sweeps_identity(tmp_path):
     # the identity of the older engines has no such key (their DBs resume unchanged)
     assert "stepper" not in _config("drake").identity()
     assert "stepper" not in replace(_config("batched")).identity()
+
+
+def test_local_workers_are_forked_for_the_command_only():
+    import sys
+
+    import dask
+    import distributed  # noqa: F401 (its defaults, as in a sweep)
+
+    from fjr_drake.studies.sweep.local import forked_local_workers
+
+    key = "distributed.worker.multiprocessing-method"
+    before = dask.config.get(key, None)
+    with forked_local_workers():
+        assert dask.config.get(key) == ("fork" if sys.platform == "linux" else before)
+    assert dask.config.get(key, None) == before
+    assert dask.config.get("distributed.scheduler.allowed-failures") >= 0  # defaults kept
