@@ -324,7 +324,10 @@ def _bind(function, args: list, results: list):
     return call
 
 
-STAT_KEYS = ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "n_call_jacF")
+#: CVODES's counters of one run (`CVodeGetIntegratorStats`; nlinsetups: the Newton
+#: matrices, i.e. the Jacobians). CasADi's own n_call_* counters are not kept: through
+#: `Function.buffer()` they add up over the calls.
+STAT_KEYS = ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters")
 
 
 @dataclass

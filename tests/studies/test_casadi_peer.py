@@ -124,7 +124,7 @@ def test_short_run_agrees_with_drake_rk5(gain, controller):
         np.testing.assert_allclose(run.t, ref.t, atol=1e-12)
         e = run.q - loop.reference()[0:2]
         assert np.max(np.abs(e - e_ref)) <= 1e-6, mode
-        assert run.stats["nsteps"] > 0 and run.stats["n_call_jacF"] > 0
+        assert run.stats["nsteps"] > 0 and run.stats["nlinsetups"] > 0
         np.testing.assert_allclose(run.tau, ref.tau, rtol=1e-4, atol=1e-3)
 
 
