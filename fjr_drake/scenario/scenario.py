@@ -80,7 +80,7 @@ def default_simulator_config() -> SimulatorConfig:
     return SimulatorConfig(
         integration_scheme="runge_kutta3",
         # the modular diagram's 1 ms loggers stop the integrator at every sample
-        # anyway; the fused engine logs by dense output and may step further.
+        # anyway; the fused engine (its own compiled integrator) takes only this bound.
         max_step_size=1e-2,
         accuracy=1e-4,
         use_error_control=True,
@@ -112,7 +112,9 @@ class Scenario:
     # How the equations are evaluated: "auto" (compiled C when a C compiler is
     # available, else Python), "compiled" or "python": the same equations in
     # the same modular diagram. "fused": plant and controller in one compiled
-    # system (fjr_drake.systems.fused), the fast path for sweeps and benchmarks.
+    # system advanced by compiled code in a periodic discrete update
+    # (fjr_drake.systems.fused.SteppedArmLoop), the fast path for sweeps and benchmarks;
+    # its tolerances are its own (StepperSettings), of `simulator` it reads max_step_size.
     # tests/sim/test_engines.py checks that all of them agree.
     engine: str = "auto"
     # A run stops as failed when any state exceeds this (rad, rad/s) ...

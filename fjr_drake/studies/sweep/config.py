@@ -71,7 +71,8 @@ DEFAULT_ENGINE = "fused"
 DEFAULT_BLOCK = 64
 #: At most this many samples per simulation of the "fused" engine (a task's samples
 #: are split into such batches); it changes no number, only the speed and the
-#: memory (10 log entries per sample and ms). Measured with `fjr bench`.
+#: memory (10 log entries per sample and ms). Measured (`fjr bench`, one process,
+#: simulation and `evaluate`): 8: 156 samples/s, 32: 179, 128: 174.
 FUSED_BLOCK = 32
 
 
