@@ -316,15 +316,16 @@ def _cmd_sweep(args) -> int:
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
-    engine, block = resume_options(args.db, args.engine, args.block)
     if args.uncertainty:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
+    scenario = _cmd_sweep_scenario(args)
+    engine, block = resume_options(args.db, args.engine, args.block, scenario)
     config = SweepConfig(
         args.seed,
         args.controller,
-        _cmd_sweep_scenario(args),
+        scenario,
         uncertainty,
         engine=engine,
         block=block,

@@ -147,3 +147,12 @@ def test_local_workers_are_forked_for_the_command_only():
         assert dask.config.get(key) == ("fork" if sys.platform == "linux" else before)
     assert dask.config.get(key, None) == before
     assert dask.config.get("distributed.scheduler.allowed-failures") >= 0  # defaults kept
+
+
+def test_a_realism_sweep_without_engine_flag_runs_through_drake(tmp_path):
+    from fjr_drake.scenario.realism import RealismSpec
+
+    realism = replace(SHORT, realism=RealismSpec(control_period=1e-3))
+    assert sweep_config.resume_options(tmp_path / "new.db", scenario=realism)[0] == "drake"
+    assert sweep_config.resume_options(tmp_path / "new.db", scenario=SHORT)[0] == "fused"
+    assert sweep_config.resume_options(tmp_path / "new.db", "batched") == ("batched", 64)

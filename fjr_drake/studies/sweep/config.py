@@ -214,10 +214,13 @@ def default_block(engine: str) -> int:
     return FUSED_BLOCK if engine == "fused" else DEFAULT_BLOCK
 
 
-def resume_options(db, engine: str | None = None, block: int | None = None) -> tuple[str, int]:
+def resume_options(
+    db, engine: str | None = None, block: int | None = None, scenario: Scenario | None = None
+) -> tuple[str, int]:
     """The (engine, block) of a sweep command on `db`: as given; else, for an existing
     sweep DB, the ones it was made with (so the command that made it resumes it, from
-    before or after the default engine changed); else the defaults (`DEFAULT_ENGINE`)."""
+    before or after the default engine changed); else the defaults: `DEFAULT_ENGINE`,
+    or "drake" for a base `scenario` with a realism section (which only it models)."""
     from pathlib import Path
 
     stored = None
@@ -229,8 +232,11 @@ def resume_options(db, engine: str | None = None, block: int | None = None) -> t
                 stored = store.config()
         except ValueError:
             stored = None  # not a sweep DB (yet): `run_sweep` says so, or creates it
-    if engine is None:
-        engine = stored.engine if stored is not None else DEFAULT_ENGINE
+    if engine is None and stored is not None:
+        engine = stored.engine
+    elif engine is None:
+        realism = scenario is not None and scenario.realism.enabled
+        engine = "drake" if realism else DEFAULT_ENGINE
     if block is None:
         block = stored.block if stored is not None and stored.engine == engine else None
         block = default_block(engine) if block is None else block

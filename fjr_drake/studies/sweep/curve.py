@@ -56,7 +56,7 @@ def run_curve(
     for ctrl in controllers:
         for level in levels:
             db = curve_db(out, ctrl, level)
-            kind, block = resume_options(db, engine)
+            kind, block = resume_options(db, engine, scenario=scenario)
             config = SweepConfig(
                 seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
             )
