@@ -394,12 +394,18 @@ def _add_sweep(sub) -> None:
     )
     p.add_argument(
         "--engine",
-        choices=["drake", "batched"],
-        default="drake",
-        help="drake: each sample through RandomSimulation (default); batched: blocks of "
-        "--block samples in one fused simulation (fast; same parameters)",
+        choices=["fused", "drake", "batched"],
+        help="fused: a task's samples advance together in the compiled stepped engine, each "
+        "with its own steps (the default of a new sweep; an existing DB resumes with its own "
+        "engine); drake: each sample through RandomSimulation; batched: fixed blocks of "
+        "--block samples as one continuous system (same parameters in all three)",
     )
-    p.add_argument("--block", type=int, default=64, help="samples per batched block (64)")
+    p.add_argument(
+        "--block",
+        type=int,
+        help="batched: samples per block (64, part of the sweep); fused: at most this many "
+        "samples per simulation (32; changes no number)",
+    )
     p.add_argument(
         "--retry-failed",
         action="store_true",
@@ -448,6 +454,8 @@ def _cmd_sweep(args) -> int:
     from fjr_drake.studies.sweep import report as sweep_report
     from fjr_drake.studies.sweep.config import SweepConfig
     from fjr_drake.studies.sweep.driver import run_sweep
+    from fjr_drake.studies.sweep.local import forked_local_workers
+    from fjr_drake.studies.sweep.store import resume_options
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
@@ -455,26 +463,29 @@ def _cmd_sweep(args) -> int:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
+    scenario = _cmd_sweep_scenario(args)
+    engine, block = resume_options(args.db, args.engine, args.block, scenario)
     config = SweepConfig(
         args.seed,
         args.controller,
-        _cmd_sweep_scenario(args),
+        scenario,
         uncertainty,
-        engine=args.engine,
-        block=args.block,
+        engine=engine,
+        block=block,
     )
     args.interrupted = f"finished samples are in {args.db}; re-run to resume"
-    done = run_sweep(
-        args.db,
-        args.samples,
-        config,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        chunk_size=args.chunk_size,
-        progress=not args.no_progress,
-        retry_failed=args.retry_failed,
-        worker_timeout=args.worker_timeout,
-    )
+    with forked_local_workers():
+        done = run_sweep(
+            args.db,
+            args.samples,
+            config,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            chunk_size=args.chunk_size,
+            progress=not args.no_progress,
+            retry_failed=args.retry_failed,
+            worker_timeout=args.worker_timeout,
+        )
     where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
     others = f", {done.by_others} by other drivers" if done.by_others else ""
     if done.ran or done.lost or done.by_others:
@@ -512,22 +523,25 @@ def _cmd_sweep_report(args) -> int:
 def _cmd_sweep_curve(args) -> int:
     from fjr_drake.studies.sweep import report as sweep_report
     from fjr_drake.studies.sweep.curve import CURVE_CONTROLLERS, parse_levels, run_curve
+    from fjr_drake.studies.sweep.local import forked_local_workers
 
     levels = parse_levels(args.levels)
     scenario = _cmd_sweep_scenario(args)
     _out_dir(args.out)
     args.interrupted = f"finished samples are in {args.out}/*.db; re-run to resume"
-    summaries = run_curve(
-        args.out,
-        levels,
-        curve_samples(args),
-        seed=args.seed,
-        scenario=scenario,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-        worker_timeout=args.worker_timeout,
-    )
+    with forked_local_workers():
+        summaries = run_curve(
+            args.out,
+            levels,
+            curve_samples(args),
+            seed=args.seed,
+            scenario=scenario,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+            worker_timeout=args.worker_timeout,
+            engine=getattr(args, "engine", None),  # `fjr sweep --engine E curve ...`
+        )
     ran = sum(s.ran for s in summaries)
     wall = sum(s.wall_s for s in summaries)
     points = sweep_report.write_curve(args.out, levels, CURVE_CONTROLLERS)
@@ -580,11 +594,21 @@ def _cmd_sweep_replay(args) -> int:
 
 
 def _add_bench(sub) -> None:
-    p = sub.add_parser("bench", help="time the closed loop side by side (Drake paths vs scipy)")
+    p = sub.add_parser(
+        "bench",
+        help="time the closed loop side by side: the Drake paths, CasADi/CVODES, scipy",
+    )
     p.add_argument("--json", help="write the results as JSON to this path")
-    p.add_argument("--repeats", type=int, default=3, help="timed repeats per path (median)")
-    p.add_argument("--samples", type=int, default=256, help="samples for the sweep throughput")
+    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds per path (median)")
+    p.add_argument(
+        "--samples", type=int, default=1000, help="sweep samples (0: no sweep comparison)"
+    )
+    p.add_argument("--workers", type=int, default=2, help="workers of both sweeps (2)")
     p.add_argument("--python", action="store_true", help="also time the all-Python engine")
+    p.add_argument("--no-scipy", action="store_true", help="skip scipy's solve_ivp")
+    p.add_argument(
+        "--before", action="store_true", help="also sweep with --engine batched (the old path)"
+    )
     p.set_defaults(func=_cmd_bench)
 
 
@@ -593,10 +617,15 @@ def _cmd_bench(args) -> int:
 
     from fjr_drake.studies.bench import bench_table, run_bench
 
-    if args.repeats < 1 or args.samples < 2:
-        raise ValueError("--repeats must be >= 1 and --samples >= 2")
+    if args.repeats < 1 or args.samples < 0 or args.workers < 1:
+        raise ValueError("--repeats and --workers must be >= 1 and --samples >= 0")
     results = run_bench(
-        repeats=args.repeats, include_python=args.python, sweep_samples=args.samples
+        repeats=args.repeats,
+        include_python=args.python,
+        sweep_samples=args.samples,
+        scipy=not args.no_scipy,
+        workers=args.workers,
+        before=args.before,
     )
     print(bench_table(results))
     if args.json:

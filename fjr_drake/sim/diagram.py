@@ -64,10 +64,11 @@ class DiagramParts:
     controller: object
     reference: TrajectorySource
     disturbance: TrajectorySource
-    state_log: VectorLogSink
-    reference_log: VectorLogSink
-    tau_log: VectorLogSink
-    disturbance_log: VectorLogSink
+    # None without loggers (`build_diagram(..., loggers=False)`: the "steps" log of `sim.simulate`)
+    state_log: VectorLogSink | None = None
+    reference_log: VectorLogSink | None = None
+    tau_log: VectorLogSink | None = None
+    disturbance_log: VectorLogSink | None = None
 
 
 @functools.cache
@@ -203,15 +204,19 @@ def AddLoggers(
 
 
 def build_diagram(
-    scenario: Scenario, gain: HinfGain | None = None, params: ArmParams | None = None
+    scenario: Scenario,
+    gain: HinfGain | None = None,
+    params: ArmParams | None = None,
+    loggers: bool = True,
 ) -> DiagramParts:
     """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
 
-    `params` overrides the true plant's parameters (Monte Carlo samples).
-    `scenario.realism` inserts the sensor models between the plant's state and
-    the controller, and the sample-and-hold and the saturation between the
-    controller's torque and the plant; the "tau" log then records the torque
-    the plant receives."""
+        `params` overrides the true plant's parameters (Monte Carlo samples).
+        `scenario.realism` inserts the sensor models between the plant's state and
+        the controller, and the sample-and-hold and the saturation between the
+        controller's torque and the plant; the "tau" log then records the torque
+    XX
+        dense-output log)."""
     builder = DiagramBuilder()
     # The true plant: the scenario's perturbed arm, unless a sample overrides it.
     plant = AddPlant(builder, scenario, scenario.plant.params() if params is None else params)
@@ -231,16 +236,19 @@ def build_diagram(
     builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
     # disturbance. A sampled controller's torque is logged once per control period, as
-    # the value latched for it (`sim.simulate.collect` holds it on the log's grid).
-    logs = AddLoggers(
-        builder,
-        scenario.effective_log_period,
-        {"tau": realism.control_period} if realism.sampled else None,
-        state=plant.GetOutputPort("state"),
-        reference=reference.get_output_port(),
-        tau=latched,
-        disturbance=disturbance.get_output_port(),
-    )
+    # the value latched for it (`sim.simulate.collect` holds it on the log's grid). No
+    # loggers for the "steps" log of `sim.simulate`, which reads the integrator's steps.
+    logs = {}
+    if loggers:
+        logs = AddLoggers(
+            builder,
+            scenario.effective_log_period,
+            {"tau": realism.control_period} if realism.sampled else None,
+            state=plant.GetOutputPort("state"),
+            reference=reference.get_output_port(),
+            tau=latched,
+            disturbance=disturbance.get_output_port(),
+        )
     diagram = builder.Build()
     diagram.set_name(f"fjr_{scenario.label}")
     return DiagramParts(diagram, plant, controller, reference, disturbance, **logs)

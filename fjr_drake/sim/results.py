@@ -48,11 +48,17 @@ class DivergenceMonitor:
     system: object  # the system named in Drake's termination status
     reasons: list[str] = field(default_factory=list)
     started: float = 0.0
+    # when a list: (time, the root's continuous state) after every step is appended
+    record: list | None = None
 
     def start(self) -> None:
         self.started = time.perf_counter()
 
     def __call__(self, root_context):
+        if self.record is not None:
+            self.record.append(
+                (root_context.get_time(), root_context.get_continuous_state_vector().CopyToVector())
+            )
         x = self.state(root_context)
         if not np.abs(x).max() <= self.bound:  # also catches NaN
             self.reasons.append(f"diverged at t = {root_context.get_time():.4f} s")
@@ -124,11 +130,18 @@ class BatchResult:
     wall_s: float
     ok: bool
     error: str
+    # Per arm: why arm k failed ("" if it did not), when the arms are integrated each on
+    # its own (the stepped engine); None: the batch fails or succeeds as one (`ok`, `error`).
+    failures: list[str] | None = None
+    stopped: str = ""  # what stopped the whole batch (e.g. the wall-clock budget)
 
     def result(self, k: int) -> SimResult:
         """Arm k as a `SimResult`, so that metrics, plots and files work unchanged."""
         x = self.x[k]
         ok, error = self.ok, self.error
+        if self.failures is not None:
+            reason = self.failures[k] or self.stopped
+            ok, error = not reason, reason
         if ok and not np.all(np.isfinite(x)):
             ok, error = False, "non-finite state"
         return SimResult(

@@ -8,6 +8,7 @@ from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
 from fjr_drake.studies.sweep.config import SweepConfig
 from fjr_drake.studies.sweep.driver import WORKER_TIMEOUT_S, SweepSummary, dask_client, run_sweep
+from fjr_drake.studies.sweep.store import resume_options
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
@@ -44,20 +45,24 @@ def run_curve(
     scheduler: str | None = None,
     progress: bool = True,
     worker_timeout: float = WORKER_TIMEOUT_S,
+    engine: str | None = None,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
-    Each point is an ordinary, resumable sweep DB under `out` (`curve_db`).
+    Each point is an ordinary, resumable sweep DB under `out` (`curve_db`); `engine`
+    None: a point's DB resumes with its own engine, a new one uses the default
+    (`store.resume_options`).
     """
     scenario = Scenario() if scenario is None else scenario
-    configs = [
-        (
-            curve_db(out, ctrl, level),
-            SweepConfig(seed, ctrl, scenario, Uncertainty.uniform(level)),
-        )
-        for ctrl in controllers
-        for level in levels
-    ]
+    configs = []
+    for ctrl in controllers:
+        for level in levels:
+            db = curve_db(out, ctrl, level)
+            kind, block = resume_options(db, engine, scenario=scenario)
+            config = SweepConfig(
+                seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
+            )
+            configs.append((db, config))
     summaries = []
     if workers == 0 and not scheduler:
         for db, config in configs:

@@ -44,7 +44,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from fjr_drake.errors import SweepDBError, SweepStoreError, one_line
+from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.studies.sweep.config import (
+    DEFAULT_ENGINE,
     FORMAT,
     STATUS_FAILED,
     STATUS_LOST,
@@ -52,6 +54,7 @@ from fjr_drake.studies.sweep.config import (
     SweepConfig,
     config_differences,
     config_value,
+    default_block,
 )
 
 __all__ = [
@@ -61,6 +64,7 @@ __all__ = [
     "Heartbeat",
     "SweepStore",
     "check_writable",
+    "resume_options",
 ]
 
 #: `PRAGMA application_id` of a sweep DB: "FJRS".
@@ -636,3 +640,28 @@ def _chunks(ids: list[int], size: int = 500):
 
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def resume_options(
+    db, engine: str | None = None, block: int | None = None, scenario: Scenario | None = None
+) -> tuple[str, int]:
+    """The (engine, block) of a sweep command on `db`: as given; else, for an existing
+    sweep DB, the ones it was made with (so the command that made it resumes it, from
+    before or after the default engine changed); else the defaults: `DEFAULT_ENGINE`,
+    or "drake" for a base `scenario` with a realism section (which only it models)."""
+    stored = None
+    if (engine is None or block is None) and Path(db).is_file():
+        try:
+            with SweepStore(db, create=False) as store:
+                stored = store.config()
+        except ValueError:
+            stored = None  # not a sweep DB (yet): `run_sweep` says so, or creates it
+    if engine is None and stored is not None:
+        engine = stored.engine
+    elif engine is None:
+        realism = scenario is not None and scenario.realism.enabled
+        engine = "drake" if realism else DEFAULT_ENGINE
+    if block is None:
+        block = stored.block if stored is not None and stored.engine == engine else None
+        block = default_block(engine) if block is None else block
+    return engine, block
