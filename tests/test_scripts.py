@@ -77,3 +77,9 @@ def test_tradeoff_script_smoke(tmp_path):
     gains = [r["gain_norm"] for r in sorted(rows, key=lambda r: r["gamma"])]
     assert all(a >= b for a, b in itertools.pairwise(gains))
     assert (tmp_path / "lmi_tradeoff.csv").is_file()
+
+
+def test_tuning_script_quick(tmp_path, run_python):
+    proc = run_python("scripts/tuning.py", "--quick", "--out", tmp_path)
+    assert "by the rules: d 1000, alpha 150, omega 52.5" in proc.stdout
+    assert (tmp_path / "tuning.json").exists()

@@ -45,18 +45,18 @@ __all__ = [
 # Defaults of the design, with the reasons. Change them here only.
 # --------------------------------------------------------------------------
 
-#: d of D = [[0], [d I]]. The stiffnesses are ~1e3 N m/rad, so d = 1000 makes
-#: K (D^T D)^-1 K = diag(k1^2, k2^2) / d^2 = diag(2.25, 1.44), of order one like
-#: the other blocks of (19). The smallest feasible gamma is then about
-#: d / k_min = 0.83 (at dq = 0 (9) needs 1/gamma^2 < lambda_min(K (D^T D)^-1 K)).
+#: d of D = [[0], [d I]]: the power of ten nearest sqrt(k1 k2) = 1342 N m/rad
+#: (docs/tuning.md), so that K (D^T D)^-1 K = diag(2.25, 1.44) is of order one like
+#: the other blocks of (19). The smallest feasible gamma is then about d / k_min =
+#: 0.83 (at dq = 0 (19) needs 1/gamma^2 < lambda_min(K (D^T D)^-1 K)).
 DEFAULT_INPUT_WEIGHT = 1000.0
-#: h of H = [[h I], [0]]. With the max-lambda_min rule the gain scales like
-#: h / d; h = 10 gives nominal-pose gain entries of 0.015 to 0.07 rad of motor
-#: angle per rad/s of s, the range the controller wants (0.01 to 0.1).
+#: h of H = [[h I], [0]]: the largest value of the 1-2-5 series whose gain entries at
+#: the nominal pose stay within 0.1 rad of motor angle per rad/s of s (docs/tuning.md;
+#: 0.066 at h = 10, 0.128 at h = 20).
 DEFAULT_STATE_WEIGHT = 10.0
-#: gamma = 2.0 is 2.4 times the smallest feasible gamma (0.83): in the 1.5x to
-#: 3x band; the gain falls by only ~10 % from 1.5x to 3x (see the trade-off
-#: study in scripts/lmi_tradeoff.py), so a round value in the middle is taken.
+#: gamma: the smallest value of the 1-2-5 series whose gain is within 10 % of its limit
+#: for gamma -> infinity (docs/tuning.md): 2.0, 2.4 times the smallest feasible gamma
+#: (0.83), with the gain 8.4 % above the limit (gamma = 1: 61 %).
 DEFAULT_GAMMA = 2.0
 #: The whole circle: cos q2 in [-1, 1] and |sin q2| <= 1. The scenario only
 #: uses q2 in [0, pi/2], but the certificate should not depend on the path;

@@ -74,14 +74,13 @@ class BacksteppingConstants:
     # Lambda = diag(lam), 1/s: the corner frequency of s = de + Lambda e, so e
     # decays like exp(-lam t) once s is small. The steady error under model
     # mismatch scales like 1/(alpha1 lam) (the certainty-equivalence terms see
-    # a phantom acceleration M^-1 (G - G_hat)); 40 is the smallest round value
-    # with which all five paper cases meet their targets together with the
-    # alphas below (measured: docs/tuning.md).
+    # a phantom acceleration M^-1 (G - G_hat)); 40 is the smallest multiple of 10
+    # with which all five paper cases meet every target with a 25 % margin
+    # (docs/tuning.md; scripts/tuning.py reproduces it).
     lam: list[float] = field(default_factory=lambda: [40.0, 40.0])
-    # alpha1, alpha2 of (3)-(4), 1/s: the e1 and e2 loop rates. The (e1, e2)
-    # error system has eigenvalues -alpha +- 1j, so 150 makes it ~4x faster
-    # than lam (the time-scale separation backstepping relies on) while the
-    # peak torque stays below 100 N m in every paper case.
+    # alpha1, alpha2 of (3)-(4), 1/s: the e1 and e2 loop rates. The (e1, e2) error
+    # system has eigenvalues -alpha +- 1j; 150 is the smallest multiple of 50 at or
+    # above the fastest motor mode sqrt(k/J) = 122.5 rad/s (docs/tuning.md).
     alpha1: float = 150.0
     alpha2: float = 150.0
     # rho1 = c11 ||e1|| + d1 ||s|| + d2 and boundary layer eps1 (rad^3) of (12):
