@@ -57,3 +57,17 @@ def run_python():
         return proc
 
     return run
+
+
+@pytest.fixture(scope="session")
+def diverging():
+    """Constants of III.C as written that diverge (the defaults before the study of
+    docs/paper_robust.md: c22 = 150, k3 = 10, eps1 = 1e-6, eps2 = 0.1): for tests of how a
+    failing run is reported."""
+    from dataclasses import replace
+
+    from fjr_drake.laws.backstepping import BacksteppingConstants
+
+    return replace(
+        BacksteppingConstants.paper_robust_defaults(), c22=150.0, k3=10.0, eps1=1e-6, eps2=0.1
+    )

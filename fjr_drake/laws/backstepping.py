@@ -53,6 +53,8 @@ __all__ = [
     "backstepping_torque",
     "fictitious_control",
     "performance_output",
+    "robust_tau",
+    "robust_uf2",
 ]
 
 #: The backstepping laws, by the controller name that selects them.
@@ -116,26 +118,31 @@ class BacksteppingConstants:
     def paper_robust_defaults(cls, base: "BacksteppingConstants | None" = None):
         """Constants for III.C as written (law "paper_robust"), by its bounding rule.
 
-        There u_f2 and tau are the robust terms alone, so rho1 and rho2 must
-        bound the whole of Delta1 and Delta2 of (20). The bounds are measured
-        along the nominal run of the combined controller (1.25x margins):
-        ||d/dt u_f1|| <= 4.2 rad/s in the motion, growing by ~1.5 per rad/s of
-        ||s|| after the disturbance (d2 = 5, d1 = 2); J^-1 K (theta - q) is
-        bounded by k_max / J_min ||theta - q|| (k1 = 1.0 * 1500 / 0.1), and
-        ||d/dt u_f2|| <= 8.1 rad/s^2 in the motion (k3 = 10, c22 = alpha2).
-        `base` keeps its other constants (lam, alphas, smoothing).
+        There u_f2 and tau are the robust terms alone, so rho1 and rho2 must bound
+        the whole of Delta1 and Delta2 of (20), along the literal law's own closed
+        loop (docs/paper_robust.md; scripts/paper_robust_bounds.py measures it).
+        Derived: c11 = alpha1; d1 = 2 >= max ||2 c_E B2^T P|| = 0.20 over q2 and the
+        five paper plants; k1 = max k / J = 1.2 * 1500 / 0.1 (stiffness +20 %).
+        Measured along the law's own runs: d2 = 5 >= ||d/dt u_f1|| <= 4.25 rad/s in
+        the motion. k3, c22, eps1 and eps2 come from scripts/paper_robust_study.py
+        (0.1 ms log): among the points that settle on all five plants with 0
+        oscillations, keep rho1 >= 1.25 ||Delta1|| and rho2 >= 1.25 ||Delta2||
+        outside the pulse window [2.3, 2.4) s, and whose grid neighbours all
+        settle, the one with the smallest worst-case peak torque (717 N m: the
+        300 N m target is missed). `base` keeps its other constants (lam, alphas,
+        smoothing).
         """
         return replace(
             cls() if base is None else base,
             c11=150.0,
             d1=2.0,
             d2=5.0,
-            eps1=1e-6,
-            c22=150.0,
-            k1=15000.0,
+            eps1=4e-6,
+            c22=300.0,
+            k1=18000.0,
             k2=1.0,
-            k3=10.0,
-            eps2=0.1,
+            k3=3000.0,
+            eps2=0.3,
         )
 
     def __post_init__(self) -> None:
@@ -242,8 +249,8 @@ def fictitious_control(q, dq, ref, p: ArmParams, gain: HinfGain, lam, c_e=1.0):
     return FictitiousControl(u_t + u_r, u_r, s, e, dyn.ew(2.0 * c_e * k, y))
 
 
-def _robust_uf2(e1, s, c: BacksteppingConstants):
-    """-e1 ||e1||^2 / (||e1||^3 + eps1) rho1 of (12), with rho1 of III.C."""
+def robust_uf2(e1, s, c: BacksteppingConstants):
+    """The robust term of u_f2: -e1 ||e1||^2 / (||e1||^3 + eps1) rho1 of (12), rho1 of III.C."""
     nu = c.norm_smoothing
     n2 = dyn.dot(e1, e1)
     n3 = (n2 + nu * nu) ** 1.5 - nu**3  # smooth ||e1||^3
@@ -251,8 +258,8 @@ def _robust_uf2(e1, s, c: BacksteppingConstants):
     return dyn.smul(-(n2 / (n3 + c.eps1) * rho1), e1)
 
 
-def _robust_tau(q, theta, dq, e2, p, c: BacksteppingConstants):
-    """-J_max e2 / (||e2|| + eps2) rho2 of III.C (docs/paper.md R4 for rho2's terms)."""
+def robust_tau(q, theta, dq, e2, p, c: BacksteppingConstants):
+    """The robust term of tau: -J_max e2 / (||e2|| + eps2) rho2 of III.C (docs/paper.md R4)."""
     rho2 = c.c22 * _norm(e2) + c.k1 * _norm(theta - q) + c.k2 * dyn.dot(dq, dq) + c.k3
     j_max = c.j_max_factor * dyn.motor_inertia(p)
     return dyn.smul(-rho2 / (_norm(e2) + c.eps2), dyn.ew(j_max, e2))
@@ -325,7 +332,7 @@ def backstepping_torque(
         u_f2 = du_f1 - value(f.coupling) - c.alpha1 * e1
         du_f2 = ddu_f1 - deriv1(f.coupling) - c.alpha1 * de1
     if use_robust:
-        rob = _robust_uf2(jet_array(e1, de1), jet_array(s, ds), c)
+        rob = robust_uf2(jet_array(e1, de1), jet_array(s, ds), c)
         u_f2 = u_f2 + value(rob)
         du_f2 = du_f2 + deriv1(rob)
 
@@ -339,5 +346,5 @@ def backstepping_torque(
             + dyn.ew(dyn.stiffness(p), theta - q)
         )
     if use_robust:
-        tau = tau + _robust_tau(q, theta, dq, e2, p, c)
+        tau = tau + robust_tau(q, theta, dq, e2, p, c)
     return tau, BacksteppingDiagnostics(s, e1, e2, u_f1, u_f2, du_f1, du_f2, value(f.u_r))

@@ -11,7 +11,6 @@ from pydrake.systems.primitives import TrajectorySource
 from fjr_drake.codegen.functions import loop_function
 from fjr_drake.codegen.stepper import stepper_function
 from fjr_drake.codegen.tape import compiler
-from fjr_drake.laws.backstepping import BacksteppingConstants
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import PlantSpec, Scenario
@@ -98,11 +97,11 @@ def test_numbers_depend_neither_on_the_period_nor_on_the_batch(gain):
     np.testing.assert_array_equal(reordered.x[::-1], base.x)
 
 
-def test_a_diverging_arm_fails_alone(gain):
+def test_a_diverging_arm_fails_alone(gain, diverging):
     robust = replace(
         SHORT,
         controller="paper_robust",
-        backstepping=BacksteppingConstants.paper_robust_defaults(),
+        backstepping=diverging,
     )
     good = simulate_batch(SHORT, [NOMINAL], gain).result(0)
     mixed = simulate_batch(robust, [NOMINAL, NOMINAL], gain)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fjr_drake.laws.backstepping import BacksteppingConstants
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import PlantSpec, Scenario
 from fjr_drake.sim.batched import simulate_batch
@@ -53,12 +52,8 @@ def test_batch_equals_individual_runs(gain, controller):
         assert batch.result(k).params == spec.params()
 
 
-def test_a_diverging_batch_is_reported():
-    sc = Scenario(
-        t_end=0.5,
-        controller="paper_robust",
-        backstepping=BacksteppingConstants.paper_robust_defaults(),
-    )
+def test_a_diverging_batch_is_reported(diverging):
+    sc = Scenario(t_end=0.5, controller="paper_robust", backstepping=diverging)
     out = simulate_batch(sc, [NOMINAL])
     assert not out.ok and "diverged" in out.error
 

@@ -48,13 +48,9 @@ def test_linearize_matches_central_differences(controller, gain):
     assert np.abs(model.B[:4]).max() == 0.0
 
 
-def test_a_loop_that_does_not_settle_is_refused():
-    """III.C as written diverges at rest at q2 = 0 (with today's constants): no equilibrium
-    to linearise about, said so."""
-    from fjr_drake.laws.backstepping import BacksteppingConstants
-
-    sc = Scenario(
-        controller="paper_robust", backstepping=BacksteppingConstants.paper_robust_defaults()
-    )
+def test_a_loop_that_does_not_settle_is_refused(diverging):
+    """III.C as written, with the constants before its study, diverges at rest at q2 = 0:
+    no equilibrium to linearise about, said so."""
+    sc = Scenario(controller="paper_robust", backstepping=diverging)
     with pytest.raises(ValueError, match="does not settle"):
         linearize_at_rest(sc, (0.0, 0.0))

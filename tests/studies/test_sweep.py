@@ -19,7 +19,6 @@ from pydrake.common import RandomGenerator
 from pydrake.common.schema import Gaussian
 
 from fjr_drake.cli import build_parser, curve_samples, main
-from fjr_drake.laws.backstepping import BacksteppingConstants
 from fjr_drake.scenario.scenario import load_scenario
 from fjr_drake.scenario.uncertainty import (
     FACTORS,
@@ -318,7 +317,9 @@ def test_a_command_that_does_not_match_the_db_is_refused(tmp_path, short_yaml, l
     assert "--samples and --db are required" in capsys.readouterr().err
 
 
-def test_failed_samples_are_recorded_and_the_sweep_goes_on(tmp_path, config, monkeypatch):
+def test_failed_samples_are_recorded_and_the_sweep_goes_on(
+    tmp_path, config, monkeypatch, diverging
+):
     real = worker.make_simulator
 
     def crash_on_sample_1(scenario, **kwargs):
@@ -338,13 +339,12 @@ def test_failed_samples_are_recorded_and_the_sweep_goes_on(tmp_path, config, mon
     assert sweep_report.judge(rows[1]) == ["run failed: RuntimeError: in the simulator factory"]
     monkeypatch.undo()
 
-    # III.C as written diverges (README): Drake's monitor stops the run, the row says why.
+    # III.C as written with the constants before its study diverges: Drake's monitor
+    # stops the run, the row says why.
     diverging = replace(
         config,
         controller="paper_robust",
-        scenario=replace(
-            config.scenario, backstepping=BacksteppingConstants.paper_robust_defaults()
-        ),
+        scenario=replace(config.scenario, backstepping=diverging),
     )
     db = tmp_path / "diverge.db"
     driver.run_sweep(db, 2, diverging, workers=0, progress=False)
