@@ -17,6 +17,7 @@ COLUMNS = (
     ("torque_variation", "tau var. [N m/s]"),
     ("l2_gain", "L2 gain"),
     ("gamma", "gamma"),
+    ("in_certified_box", "in box"),
 )
 
 
@@ -31,6 +32,34 @@ def fmt(value) -> str:
     if value == 0.0:
         return "0"
     return f"{value:.3g}" if abs(value) >= 1e-3 else f"{value:.2e}"
+
+
+def _paper_robust_paragraph(robust: list[dict]) -> list[str]:
+    """What the literal III.C law did in these rows, and why it misses what it misses."""
+    if not robust:
+        return []
+    ran = [r for r in robust if r.get("ok", True)]
+    missed = sorted({f.split(" ")[0] for r in ran for f in r.get("target_failures", [])})
+    lines = [
+        "",
+        f"`paper_robust` (III.C exactly as written) ran to the end in {len(ran)} of "
+        f"{len(robust)} cases.",
+    ]
+    if len(ran) < len(robust):
+        lines.append(
+            "Its constants are outside the region where the study of docs/paper_robust.md "
+            "found it stable."
+        )
+    if missed:
+        lines += [
+            f"It misses these targets: {', '.join(missed)}. Its torque is the bounding term",
+            "-J_max e2/(||e2|| + eps2) rho2 alone, and rho2 must dominate d/dt u_f2 along its own",
+            "run (docs/paper_robust.md), so k1 and k3 are large: the torque saturates the layer",
+            "as soon as ||e2|| > eps2, which sets the peak torque. Inside the layers the law is a",
+            "soft proportional loop (the e1 layer is eps1^(1/3) thick), which leaves the nominal",
+            "final error and the error in motion above the nominal targets.",
+        ]
+    return lines
 
 
 def metrics_markdown(rows: list[dict]) -> str:
@@ -58,19 +87,16 @@ def metrics_markdown(rows: list[dict]) -> str:
             verdict = f"run failed: {row.get('error', '')}"
         cells = " | ".join(fmt(row.get(key)) for key, _ in COLUMNS)
         lines.append(f"| {row['case']} | {name} | {cells} | {verdict} |")
-    failed_robust = [r for r in rows if r["controller"] == "paper_robust" and not r.get("ok")]
-    if failed_robust:
-        lines += [
-            "",
-            f"`paper_robust` (III.C exactly as written) diverged in {len(failed_robust)} of "
-            f"{sum(r['controller'] == 'paper_robust' for r in rows)} cases. Its torque is the",
-            "bounding term -J_max e2/(||e2|| + eps2) rho2 alone, and rho2 has no term that",
-            "bounds d/dt u_f2; u_f2 is itself a bounding term that turns with the sign of e1",
-            "inside a thin boundary layer, so its derivative is not bounded by any rho2 of the",
-            "paper's form and e2 escapes. The bounds used (paper_robust_defaults) were measured",
-            "along the nominal run of the combined law; doubling them or thickening the layers",
-            "10x did not help.",
-        ]
+    lines += _paper_robust_paragraph([r for r in rows if r["controller"] == "paper_robust"])
+    lines += [
+        "",
+        "What gamma certifies: the L2 gain from w to z of the link-error subsystem (16) under",
+        "the fictitious control u_r, with e1 = 0, for states inside the LMI box (docs/paper.md).",
+        "It is not the closed loop's gain: there B2 e1 also drives s, and d/dt u_f1 is computed",
+        "without the disturbance. The L2 gain column is the ratio along this one run, a lower",
+        "bound on the closed loop's gain and nothing more; `fjr l2gain` searches for the worst",
+        "disturbance. `in box` says whether the run's states stayed inside the certified box.",
+    ]
     lines += [
         "",
         "Targets (proposed): nominal: oscillations 0, recovery <= 0.3 s, final error <= 1e-4 rad,",
