@@ -6,7 +6,9 @@
 - "stepped" (the default): `systems.fused.SteppedArmLoop`, the loop advanced by
   compiled code in a periodic discrete update, each arm with its own
   error-controlled steps, logged by a `VectorLogSink` once per period. An arm's
-  numbers do not depend on the batch, and an arm that diverges fails alone.
+  numbers do not depend on the batch, and an arm that diverges fails alone. It
+  holds the disturbance constant between its edges, so a sinusoid runs
+  "continuous" instead.
 - "continuous": `systems.fused.FusedArmLoop`, one continuous system integrated
   by Drake's integrator (the scenario's `simulator:` config), wired to the same
   trajectory and disturbance sources as the modular diagram; the arms share the
@@ -64,6 +66,10 @@ def simulate_batch(
         )
     if scenario.controller != "baseline" and gain is None:
         gain = load_gain(scenario)
+    # the compiled stepper holds the disturbance piecewise constant between its edges: a
+    # sinusoid runs in the continuous loop, which reads it from Drake's spline source
+    if method == "stepped" and not scenario.disturbance.piecewise_constant:
+        method = "continuous"
     if method == "stepped":
         return _simulate_stepped(scenario, list(params), gain, settings)
     return _simulate_continuous(scenario, list(params), gain)
@@ -144,16 +150,15 @@ def _reference_on(trajectory, grid) -> np.ndarray:
 def _simulate_continuous(scenario, params, gain) -> BatchResult:
     """The arms as one continuous `FusedArmLoop` under Drake's integrator.
 
-       For a few arms
-    the log is Drake's dense output of the integrator
-       (`StartDenseIntegration`), resampled on the scenario's uniform `log_period`
-       grid: a `VectorLogSink` with a publish period stops the integrator at every
-       sample (4,000 stops in 4 s), which caps the step at 1 ms although the error
-       control allows ~1.6 ms (the scenario's `max_step_size` still applies). For
-       larger batches a `VectorLogSink` is cheaper (`DENSE_LOG_MAX_STATES`). The
-       run is advanced to each disturbance edge in turn so that no step straddles
-       a discontinuity. The torque, reference and disturbance are evaluated on the
-       grid from the same functions afterwards.
+    For a few arms the log is Drake's dense output of the integrator
+    (`StartDenseIntegration`), resampled on the scenario's uniform `log_period`
+    grid: a `VectorLogSink` with a publish period stops the integrator at every
+    sample (4,000 stops in 4 s), which caps the step at 1 ms although the error
+    control allows ~1.6 ms (the scenario's `max_step_size` still applies). For
+    larger batches a `VectorLogSink` is cheaper (`DENSE_LOG_MAX_STATES`). The
+    run is advanced to each disturbance edge in turn so that no step straddles
+    a discontinuity. The torque, reference and disturbance are evaluated on the
+    grid from the same functions afterwards.
     """
     builder = DiagramBuilder()
     loop = builder.AddNamedSystem("arms", FusedArmLoop(scenario, list(params), gain))

@@ -187,6 +187,12 @@ class SteppedArmLoop(LeafSystem):
         self.t_end = scenario.t_end
         spec = scenario.trajectory
         self.traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration], float)
+        if not scenario.disturbance.piecewise_constant:
+            raise ValueError(
+                f"the stepped loop holds the disturbance constant between its edges; a "
+                f"{scenario.disturbance.shape!r} disturbance needs the continuous loop "
+                "(simulate_batch(..., method='continuous'))"
+            )
         self.breaks = np.array([0.0, *scenario.disturbance.edges(scenario.t_end)])
         self.ext = np.ascontiguousarray([scenario.disturbance.value_at(b) for b in self.breaks])
         self.options = np.zeros(N_OPTIONS)
@@ -215,6 +221,9 @@ class SteppedArmLoop(LeafSystem):
         # filled period by period (`filled` samples so far): np.empty, not np.full, spares
         # a first write of ~10 MB per 32 arms
         self.recorded = np.empty((self.n, count, LOG_WIDTH))
+        # the grid's last sample is `final_sample`'s when it falls on t_end; otherwise
+        # (t_end between two samples) the last block holds it like any other
+        self._final_on_grid = abs(scenario.t_end - (count - 1) * lp) <= 1e-9 * lp
         self.filled = 0
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
         self.DeclareForcedPublishEvent(self._record)
@@ -236,8 +245,8 @@ class SteppedArmLoop(LeafSystem):
             return  # nothing advanced yet
         m = self.samples_per_period
         first = round(np.floor(t / self.period - 1e-9)) * m
-        # a block holds samples before t_end only; the last one is `final_sample`'s
-        take = min(m, self.recorded.shape[1] - 1 - first)
+        # a block holds samples before t_end only
+        take = min(m, self.recorded.shape[1] - int(self._final_on_grid) - first)
         if take > 0:
             block = context.get_discrete_state(1).get_value().reshape(self.n, m, LOG_WIDTH)
             self.recorded[:, first : first + take] = block[:, :take]

@@ -93,3 +93,38 @@ def test_step_logging_tracks_the_tight_reference(tight_reference, gain):
     ref = tight_reference
     deviation = np.max(np.abs((run.q - run.q_desired) - (ref.q - ref.q_desired)))
     assert run.ok and deviation < 1e-5, deviation
+
+
+def _at_rest(**disturbance):
+    from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
+
+    return Scenario(
+        trajectory=TrajectorySpec(q0=[0.0, 0.0], qf=[0.0, 0.0], duration=1.0),
+        disturbance=DisturbanceSpec(start=0.1, joints=[1], **disturbance),
+    )
+
+
+def test_fused_engine_applies_a_sinusoid_as_the_modular_diagram_does(gain):
+    """The stepped loop holds the disturbance constant between edges: a sinusoid must
+    reach the plant anyway (it runs in the continuous fused loop)."""
+    sc = _at_rest(shape="sine", amplitude=10.0, frequency=10.0, duration=0.5)
+    sc.t_end, sc.log_period = 0.8, 1.0 / 320.0
+    fused = simulate(sc.__class__(**{**sc.__dict__, "engine": "fused"}), gain=gain)
+    modular = simulate(sc.__class__(**{**sc.__dict__, "engine": "compiled"}), gain=gain)
+    assert fused.ok and modular.ok
+    # the sinusoid moves the links by a few mrad: both engines see it
+    assert np.max(np.abs(modular.q)) > 1e-3
+    # integration error only (accuracy 1e-4, different steps)
+    np.testing.assert_allclose(fused.q, modular.q, rtol=0, atol=1e-3 * np.max(np.abs(modular.q)))
+
+
+def test_fused_engine_ends_between_two_log_samples(gain):
+    """t_end off the log grid: the last sample comes from the last block, finite and as
+    the modular engine logs it."""
+    sc = _at_rest(shape="pulse", amplitude=10.0, duration=0.01)
+    sc.t_end = 0.4345
+    fused = simulate(sc.__class__(**{**sc.__dict__, "engine": "fused"}), gain=gain)
+    modular = simulate(sc.__class__(**{**sc.__dict__, "engine": "compiled"}), gain=gain)
+    assert fused.ok, fused.error
+    assert fused.t[-1] == pytest.approx(0.434) and np.all(np.isfinite(fused.x))
+    np.testing.assert_allclose(fused.q, modular.q, rtol=0, atol=1e-6)
