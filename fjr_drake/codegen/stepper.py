@@ -14,7 +14,8 @@ control per arm, on the error norm
 
     sqrt(mean_i (err_i / (atol + rtol max(|x_i|, |x_new_i|)))^2) <= 1,
 
-a step never crossing a disturbance edge (the pulse), and the 1 ms log
+a step never crossing a disturbance edge (a pulse's or a sinusoid's ends; a
+sinusoid is evaluated in closed form inside its piece), and the 1 ms log
 samples by cubic Hermite interpolation of each accepted step (from the
 states and derivatives at its ends; bs3's own continuous extension), the
 torque evaluated at the interpolated state. Each arm is integrated on its
@@ -28,7 +29,9 @@ Layouts (w = 8 + nz, the loop's state: x and the controller's own state z):
   options  [rtol, atol, h_max, bound, log_period, h_init, t_end]
   traj     [q0 (2), qf (2), t0, duration]           (`TrajectorySpec`)
   breaks   (nb,) starts of the disturbance's pieces (breaks[0] = 0);
-  ext      (nb, 2) the disturbance on [breaks[i], breaks[i + 1])
+  ext      (nb, 6) the disturbance on [breaks[i], breaks[i + 1]):
+           [a1, a2, omega, phi1, phi2, t_ref], the torque a_j when omega = 0, else
+           a_j sin(omega (t - t_ref) + phi_j) (`disturbance_pieces`)
   params   (n, 15) in PARAM_FIELDS order
   state    (n, 8 + 4 w): per arm the time reached, x and xdot there, the same at the
            start of the last step (for the log samples it covers), the step size to
@@ -56,9 +59,12 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.signals import P9
 
 __all__ = [
+    "EXT_WIDTH",
     "LOG_WIDTH",
     "N_OPTIONS",
     "Stepper",
+    "disturbance_on",
+    "disturbance_pieces",
     "reference_source",
     "state_size",
     "stepper_function",
@@ -67,6 +73,34 @@ __all__ = [
 #: Entries of one log sample: x[:8] and tau (2).
 LOG_WIDTH = 10
 N_OPTIONS = 7
+#: Entries of one disturbance piece (`ext`): [a1, a2, omega, phi1, phi2, t_ref].
+EXT_WIDTH = 6
+
+
+def disturbance_pieces(spec, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+    """(breaks (nb,), ext (nb, EXT_WIDTH)): the `DisturbanceSpec` as the stepper's pieces,
+    one per interval between its edges; the same torque as `spec.value_at`."""
+    breaks = np.array([0.0, *spec.edges(t_end)])
+    ext = np.zeros((breaks.size, EXT_WIDTH))
+    for i, b in enumerate(breaks):
+        on = spec.value_at(b) if spec.shape != "sine" else None
+        if on is not None:
+            ext[i, :2] = on
+        elif spec.start <= b < spec.start + spec.duration:
+            ext[i, :2] = spec.vector()
+            ext[i, 2] = 2.0 * np.pi * spec.frequency
+            ext[i, 3:5] = spec._phases()
+            ext[i, 5] = spec.start
+    return breaks, np.ascontiguousarray(ext)
+
+
+def disturbance_on(breaks: np.ndarray, ext: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(2, T): the pieces' torque at `times` (what the compiled loop applies)."""
+    e = ext[np.searchsorted(breaks, times, side="right") - 1]
+    wave = np.where(
+        e[:, 2:3] == 0.0, 1.0, np.sin(e[:, 2:3] * (times - e[:, 5])[:, None] + e[:, 3:5])
+    )
+    return (e[:, :2] * wave).T
 
 
 def reference_source() -> str:
@@ -102,6 +136,7 @@ _DRIVER = r"""
 #define NREF {n_ref}
 #define NPAR {n_par}
 #define LOGW {log_w}
+#define EXTW {ext_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
 #define S_T 0                 /* time reached */
 #define S_X 1                 /* x at S_T (W) */
@@ -127,8 +162,13 @@ static void fjr_eval(fjr_ctx* c, double t, const double* x, long piece, double* 
                      double* tau) {{
     for (int i = 0; i < W; ++i) c->in[i] = x[i];
     fjr_reference(c->traj, t, c->in + W);
-    c->in[W + NREF] = c->ext[2 * piece];
-    c->in[W + NREF + 1] = c->ext[2 * piece + 1];
+    const double* e = c->ext + EXTW * piece;
+    if (e[2] == 0.0) {{ c->in[W + NREF] = e[0]; c->in[W + NREF + 1] = e[1]; }}
+    else {{
+        const double wt = e[2] * (t - e[5]);
+        c->in[W + NREF] = e[0] * sin(wt + e[3]);
+        c->in[W + NREF + 1] = e[1] * sin(wt + e[4]);
+    }}
     for (int i = 0; i < NPAR; ++i) c->in[W + NREF + 2 + i] = c->par[i];
     fjr_loop_eval(c->in, c->out);
     for (int i = 0; i < W; ++i) xdot[i] = c->out[i];
@@ -408,8 +448,8 @@ class Stepper:
             raise ValueError(f"options must hold {N_OPTIONS} entries")
         if state.shape != (n, self.state_size) or log.ndim != 3 or log.shape[0] != n:
             raise ValueError("state must be (n, state_size) and log (n, m, 10)")
-        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (2,):
-            raise ValueError("breaks (nb,) and ext (nb, 2): one torque per piece")
+        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (EXT_WIDTH,):
+            raise ValueError(f"breaks (nb,) and ext (nb, {EXT_WIDTH}): one row per piece")
         p = [a.ctypes.data_as(self._dp) for a in arrays]
         nb, m, fn = ext.shape[0], log.shape[1], self._advance
 
@@ -472,6 +512,7 @@ def stepper_function(
             n_ref=REFERENCE_SIZE,
             n_par=tape.n_inputs - width - REFERENCE_SIZE - 2,
             log_w=LOG_WIDTH,
+            ext_w=EXT_WIDTH,
             name=name,
             **_stages_source(method),
         )

@@ -177,11 +177,6 @@ class DisturbanceSpec:
     def _phases(self) -> np.ndarray:
         return np.asarray(self.phases, float) if self.phases else np.zeros(2)
 
-    @property
-    def piecewise_constant(self) -> bool:
-        """Whether the torque is constant between its edges (all shapes but the sine)."""
-        return self.shape != "sine"
-
     def edges(self, t_end: float) -> list[float]:
         """The times in (0, t_end) where the torque jumps (a simulation should stop there)."""
         if self.shape == "none":

@@ -6,9 +6,7 @@
 - "stepped" (the default): `systems.fused.SteppedArmLoop`, the loop advanced by
   compiled code in a periodic discrete update, each arm with its own
   error-controlled steps, logged by a `VectorLogSink` once per period. An arm's
-  numbers do not depend on the batch, and an arm that diverges fails alone. It
-  holds the disturbance constant between its edges, so a sinusoid runs
-  "continuous" instead.
+  numbers do not depend on the batch, and an arm that diverges fails alone.
 - "continuous": `systems.fused.FusedArmLoop`, one continuous system integrated
   by Drake's integrator (the scenario's `simulator:` config), wired to the same
   trajectory and disturbance sources as the modular diagram; the arms share the
@@ -25,6 +23,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
+from fjr_drake.codegen.stepper import disturbance_on
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
@@ -66,10 +65,6 @@ def simulate_batch(
         )
     if scenario.controller != "baseline" and gain is None:
         gain = load_gain(scenario)
-    # the compiled stepper holds the disturbance piecewise constant between its edges: a
-    # sinusoid runs in the continuous loop, which reads it from Drake's spline source
-    if method == "stepped" and not scenario.disturbance.piecewise_constant:
-        method = "continuous"
     if method == "stepped":
         return _simulate_stepped(scenario, list(params), gain, settings)
     return _simulate_continuous(scenario, list(params), gain)
@@ -122,7 +117,7 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
             failures.append(f"diverged at t = {t_fail:.4f} s")
     # the reference and the disturbance the compiled loop saw, on the grid
     ref = loop.stepper.reference(loop.traj, grid)
-    dist = loop.ext[np.searchsorted(loop.breaks, grid, side="right") - 1].T
+    dist = disturbance_on(loop.breaks, loop.ext, grid)
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")

@@ -30,7 +30,12 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, DiscreteStateIndex, LeafSystem
 
 from fjr_drake.codegen.functions import N_PARAMS, controller_state_size, loop_function
-from fjr_drake.codegen.stepper import LOG_WIDTH, N_OPTIONS, stepper_function
+from fjr_drake.codegen.stepper import (
+    LOG_WIDTH,
+    N_OPTIONS,
+    disturbance_pieces,
+    stepper_function,
+)
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
@@ -187,14 +192,7 @@ class SteppedArmLoop(LeafSystem):
         self.t_end = scenario.t_end
         spec = scenario.trajectory
         self.traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration], float)
-        if not scenario.disturbance.piecewise_constant:
-            raise ValueError(
-                f"the stepped loop holds the disturbance constant between its edges; a "
-                f"{scenario.disturbance.shape!r} disturbance needs the continuous loop "
-                "(simulate_batch(..., method='continuous'))"
-            )
-        self.breaks = np.array([0.0, *scenario.disturbance.edges(scenario.t_end)])
-        self.ext = np.ascontiguousarray([scenario.disturbance.value_at(b) for b in self.breaks])
+        self.breaks, self.ext = disturbance_pieces(scenario.disturbance, scenario.t_end)
         self.options = np.zeros(N_OPTIONS)
         self.options[:] = [
             settings.rtol,

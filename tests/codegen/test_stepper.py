@@ -68,13 +68,13 @@ def test_a_step_evaluates_the_traced_loop(gain, controller):
     spec = sc.trajectory
     traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
     params = np.array([PlantSpec(mass=1.1).params().to_vector()])
-    breaks, ext = np.array([0.0]), np.array([[3.0, -2.0]])
+    breaks, ext = np.array([0.0]), np.array([[3.0, -2.0, 0.0, 0.0, 0.0, 0.0]])
     h = 1e-9
     options = np.array([1.0, 1.0, h, 1e3, 1e-3, h, 1.0])
     state = stepper.initial_state(x0[None, :], h)
     log = np.zeros((1, 1, 10))
     stepper.bind(options, traj, breaks, ext, params, state, log)(0.0, h)
-    row = np.concatenate([x0, reference_at(spec, 0.0).ravel(), ext[0], params[0]])
+    row = np.concatenate([x0, reference_at(spec, 0.0).ravel(), ext[0, :2], params[0]])
     out = loop(row)
     np.testing.assert_allclose((state[0, 1 : 1 + w] - x0) / h, out[:w], rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(log[0, 0, :8], x0[:8])  # the t = 0 sample, and its torque
@@ -130,3 +130,26 @@ def test_the_torque_log_is_the_loops_torque_at_the_logged_state(gain):
     # the disturbance log holds the pulse, on [start, start + duration)
     on = (run.t >= 0.3013) & (run.t < 0.3013 + 0.0107)
     assert np.all(run.disturbance[:, on] == 40.0) and np.all(run.disturbance[:, ~on] == 0.0)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        dict(shape="pulse", amplitude=100.0, start=0.3, duration=0.01),
+        dict(shape="step", amplitude=-5.0, start=0.2, joints=[1]),
+        dict(shape="sine", amplitude=10.0, start=0.1, duration=0.4, frequency=7.0,
+             weights=[1.0, -0.5], phases=[0.3, 1.2]),
+        dict(shape="none"),
+    ],
+)  # fmt: skip
+def test_disturbance_pieces_are_the_specs_torque(spec):
+    """The pieces the compiled loop applies give `DisturbanceSpec.value_at` at every time,
+    the sinusoid's inside its piece included."""
+    from fjr_drake.codegen.stepper import disturbance_on, disturbance_pieces
+    from fjr_drake.scenario.signals import DisturbanceSpec
+
+    d = DisturbanceSpec(**spec)
+    breaks, ext = disturbance_pieces(d, 1.0)
+    times = np.linspace(0.0, 1.0, 2001)
+    want = np.array([d.value_at(t) for t in times]).T
+    np.testing.assert_allclose(disturbance_on(breaks, ext, times), want, rtol=0, atol=1e-12)
