@@ -214,6 +214,12 @@ class SteppedArmLoop(LeafSystem):
         self._param_index = self.DeclareNumericParameter(BasicVector(self._params.ravel()))
         self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
         self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
+        # the grid index of the block's first sample, set by the update that wrote it: a
+        # publish cannot infer it from its own time (a forced publish at t_end = 1.1 with
+        # a 1/2240 s log period sits 4e-15 past the update time 22 x 0.05 and read as the
+        # block before, recording the empty block over the full one)
+        self._first_index = self.DeclareDiscreteState(np.zeros(1))
+        self._lp = lp
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
         # filled period by period (`filled` samples so far): np.empty, not np.full, spares
@@ -235,14 +241,16 @@ class SteppedArmLoop(LeafSystem):
         self.evaluations += self._advance(t0, min(t0 + self.period, self.t_end))
         discrete_state.get_mutable_vector(0).SetFromVector(self._state.ravel())
         discrete_state.get_mutable_vector(1).SetFromVector(self._log.ravel())
+        # the compiled loop's first sample of [t0, t1): ceil(t0 / lp - 1e-9)
+        first = np.ceil(t0 / self._lp - 1e-9)
+        discrete_state.get_mutable_vector(2).SetAtIndex(0, first)
 
     def _record(self, context):
         """The samples of the period before now (written by the update at its start)."""
-        t = context.get_time()
-        if t <= 0.0:
+        if context.get_time() <= 0.0:
             return  # nothing advanced yet
         m = self.samples_per_period
-        first = round(np.floor(t / self.period - 1e-9)) * m
+        first = int(context.get_discrete_state(2).get_value()[0])
         # a block holds samples before t_end only
         take = min(m, self.recorded.shape[1] - int(self._final_on_grid) - first)
         if take > 0:

@@ -128,3 +128,16 @@ def test_fused_engine_ends_between_two_log_samples(gain):
     assert fused.ok, fused.error
     assert fused.t[-1] == pytest.approx(0.434) and np.all(np.isfinite(fused.x))
     np.testing.assert_allclose(fused.q, modular.q, rtol=0, atol=1e-6)
+
+
+def test_fused_engine_records_the_last_block_when_t_end_rounds_past_an_update(gain):
+    """t_end = 1.1 s with a 1/2240 s log (as the L2-gain study's 70 Hz runs): 22 periods
+    of 112 samples end 4e-15 s past the last update, and the final forced publish must
+    not take the empty block of that update for the full block before it."""
+    sc = _at_rest(shape="sine", amplitude=10.0, frequency=70.0, duration=0.5)
+    sc.t_end, sc.log_period = 1.1, 1.0 / 2240.0
+    fused = simulate(sc.__class__(**{**sc.__dict__, "engine": "fused"}), gain=gain)
+    modular = simulate(sc.__class__(**{**sc.__dict__, "engine": "compiled"}), gain=gain)
+    assert fused.ok, fused.error
+    assert len(fused.t) == 2465 and np.all(np.isfinite(fused.x))
+    np.testing.assert_allclose(fused.q, modular.q, rtol=0, atol=1e-6)
