@@ -584,8 +584,13 @@ def _cmd_sweep_replay(args) -> int:
         print(f"sample {args.sample} is {what} {db}: nothing to compare")
         return 0
     row = json.loads((out / "metrics.json").read_text())[0]
+    from fjr_drake.studies.sweep.config import REPLAY_TOLERANCE
+
     diffs = replay_differences(stored, row, engine)
-    how = "exactly" if engine == "drake" else f"within the {engine} engine's tolerance"
+    # the engines whose rows replay bit for bit have no tolerance (drake and fused)
+    how = (
+        "exactly" if REPLAY_TOLERANCE[engine] is None else f"within the {engine} engine's tolerance"
+    )
     if diffs:
         print(f"replay differs from the stored sample ({how}): {'; '.join(diffs)}", file=sys.stderr)
         return 1

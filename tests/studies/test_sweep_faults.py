@@ -589,7 +589,10 @@ def _run_drivers(tmp_path, short_yaml, drivers, n_drivers: int, n: int, *extra) 
 
 def test_two_drivers_on_one_db_share_the_work(tmp_path, short_yaml, drivers, reference):
     n = 12
-    db, results = _run_drivers(tmp_path, short_yaml, drivers, 2, n, "--workers", "0")
+    # the reference rows are the drake engine's (`config`); a new DB's default is fused
+    db, results = _run_drivers(
+        tmp_path, short_yaml, drivers, 2, n, "--workers", "0", "--engine", "drake"
+    )
     ran = [_ran(out) for _, out, _ in results]
     assert sum(ran) == n, f"samples run twice (or not at all): {ran}"
     _assert_complete_and_identical(db, n, reference)

@@ -53,7 +53,10 @@ def _rows(db) -> dict[int, dict]:
 
 
 def _identity(row: dict) -> str:
-    return json.dumps({k: v for k, v in row.items() if k != "wall_s"}, sort_keys=True)
+    # `driver` says which driver stored the row (0: none, as `store.put` without one)
+    return json.dumps(
+        {k: v for k, v in row.items() if k not in ("wall_s", "driver")}, sort_keys=True
+    )
 
 
 @pytest.fixture(scope="module")
