@@ -1,7 +1,10 @@
 """Equations (13)-(14) of the paper as pure functions.
 
     M(q) ddq + C(q, dq) dq + G(q) = K (theta - q) + tau_ext      (13)
-    J ddtheta + B dtheta + K (theta - q) = tau                    (14)
+    J ddtheta + B dtheta + K (theta - q) = tau + tau_m            (14)
+
+tau_ext is the external torque on the link side, tau_m the one on the motor side
+(both optional, zero when not given; the paper has the link side only).
 
 State order (docs/paper.md): x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2].
 
@@ -22,7 +25,7 @@ import numpy as np
 __all__ = [
     "N_JOINTS", "N_STATE", "coriolis_matrix", "cos", "damping", "dot", "energy",
     "equilibrium_torque", "ew", "gravity", "inertia_terms", "inv2", "link_acceleration",
-    "mass_matrix", "matmul", "matvec", "motor_acceleration", "motor_inertia",
+    "mass_matrix", "mat2", "matmul", "matvec", "matvec_t", "motor_acceleration", "motor_inertia",
     "potential_energy", "sin", "smul", "split_state", "sqrt", "state_derivative",
     "static_equilibrium", "stiffness", "stiffness_matrix",
 ]  # fmt: skip
@@ -46,6 +49,11 @@ def _mat(a, b, c, d):
         return np.array([[a, b], [c, d]])
 
 
+def mat2(a, b, c, d):
+    """The 2x2 matrix [[a, b], [c, d]] of any scalar type, batch-safe."""
+    return _mat(a, b, c, d)
+
+
 def cos(x):
     """cos for every supported scalar (Jets carry their own rule)."""
     return x.cos() if hasattr(x, "cos") else np.cos(x)
@@ -62,6 +70,11 @@ def sqrt(x):
 def matvec(m, v):
     """m v for a 2x2 matrix and a 2-vector of any scalar type or batch."""
     return _vec(m[0, 0] * v[0] + m[0, 1] * v[1], m[1, 0] * v[0] + m[1, 1] * v[1])
+
+
+def matvec_t(m, v):
+    """m^T v for a 2x2 matrix and a 2-vector of any scalar type or batch."""
+    return _vec(m[0, 0] * v[0] + m[1, 0] * v[1], m[0, 1] * v[0] + m[1, 1] * v[1])
 
 
 def matmul(a, b):
@@ -159,19 +172,26 @@ def link_acceleration(q, dq, theta, p, tau_ext=None):
     return matvec(inv2(mass_matrix(q, p)), rhs)
 
 
-def motor_acceleration(q, theta, dtheta, tau, p):
-    """ddtheta from (14): J^-1 (tau - B dtheta - K (theta - q))."""
+def motor_acceleration(q, theta, dtheta, tau, p, tau_motor=None):
+    """ddtheta from (14): J^-1 (tau + tau_m - B dtheta - K (theta - q)).
+
+    `tau_motor` is the external torque on the motor side, tau_m (None: zero)."""
+    if tau_motor is not None:
+        tau = _vec(tau[0] + tau_motor[0], tau[1] + tau_motor[1])
     return _vec(
         (tau[0] - p.b1 * dtheta[0] - p.k1 * (theta[0] - q[0])) / p.J1,
         (tau[1] - p.b2 * dtheta[1] - p.k2 * (theta[1] - q[1])) / p.J2,
     )
 
 
-def state_derivative(x, tau, p, tau_ext=None):
-    """dx/dt of the flexible-joint arm, equations (13)-(14)."""
+def state_derivative(x, tau, p, tau_ext=None, tau_motor=None):
+    """dx/dt of the flexible-joint arm, equations (13)-(14).
+
+    `tau_ext` is the link-side external torque of (13), `tau_motor` the motor-side one
+    of (14) (each None: zero)."""
     q, theta, dq, dtheta = split_state(x)
     ddq = link_acceleration(q, dq, theta, p, tau_ext)
-    ddtheta = motor_acceleration(q, theta, dtheta, tau, p)
+    ddtheta = motor_acceleration(q, theta, dtheta, tau, p, tau_motor)
     return np.concatenate([dq, dtheta, ddq, ddtheta])
 
 

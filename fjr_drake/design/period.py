@@ -1,0 +1,297 @@
+"""The period rule: from a sampling period to every number of the improved law (issue 12).
+
+`fjr lmi --period T` and a scenario's `realism.control_period` (or `improved.period`)
+go through the same rule, `improved_gains(constants, T)`:
+
+    T_d       = max(T, MIN_DESIGN_PERIOD)            (T = 0, continuous: 1 ms)
+    omega_max = PERIOD_MARGIN / T_d                  (beta = 0.75)
+    alpha1 = alpha2 = alpha_ratio omega_max,  k_f = filter_ratio alpha,
+    k_rel = release_ratio alpha                      (motor loops, observers)
+    1/c       = s_loop_ratio omega_max               (cap of the compressed s-loop)
+    Lambda    = min(lam_max, 1 / (2 rho c))          (e-loop)
+    k_on      = onset_ratio Lambda                   (estimate onset)
+    h         = the smallest h >= 10 whose design (the paper's D, gamma and speed box,
+                H = [h I; 0]) has its slow s-loop mode, compressed, >= rho Lambda at
+                q2 = operating_q2 (`weight_for_slow_mode`)
+
+(the ratios are `laws.improved.ImprovedConstants`, with their reasons). The margin: a
+first-order mode -w under a zero-order hold of period T becomes z = 1 - w T, stable
+for w T < 2; beta = 0.75 keeps every designed rate 2.7x inside that, and the
+whole linearised loop's fastest mode is alpha = 0.3 / T_d (`scripts/period_margin.py`
+measures the sampled loop's spectral radius; docs/improved.md).
+
+The alternative `lmi_rule: rate_bound` (`period_spec`, `design_for_period`): no
+compression, the LMI design whose fastest s-loop mode is <= omega_max, by bisection on
+h; kept for the comparison (it misses targets, docs/improved.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from fjr_drake.design.polytope import state_matrices
+from fjr_drake.design.result import LmiDesign, default_design
+from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.spec import DEFAULT_STATE_WEIGHT, DesignSpec, diagonal_weights
+from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.improved import ImprovedConstants, ImprovedGains
+
+__all__ = [
+    "MIN_DESIGN_PERIOD",
+    "PERIOD_H_RANGE",
+    "PERIOD_MARGIN",
+    "SLOW_MODE_H_RANGE",
+    "design_for_period",
+    "design_for_weight",
+    "design_period",
+    "improved_design",
+    "improved_gain",
+    "improved_gains",
+    "period_design_spec",
+    "period_spec",
+    "period_summary",
+    "s_loop_modes",
+    "s_loop_rates",
+    "weight_for_slow_mode",
+]
+
+#: beta of the rule: every rate of the improved law is at most beta / T_d. A first-order
+#: mode -w under a zero-order hold of period T becomes z = 1 - w T, stable for w T < 2;
+#: beta = 0.75 keeps the fastest designed loop 2.7x inside that (module docstring).
+PERIOD_MARGIN = 0.75
+#: s. The rule never designs for a rate faster than 1 kHz: a faster loop would only raise
+#: the gains (and the torque the pulse asks for), and T = 0 (a continuous scenario) is
+#: designed for this period too, so that a continuous run tests the law a 1 kHz
+#: controller deploys.
+MIN_DESIGN_PERIOD = 1e-3
+#: Bisection range of h of the rate-bound rule: the paper's h = 10 down to 0.2, below
+#: which the rate no longer falls (held up by gamma and the Coriolis vertices).
+PERIOD_H_RANGE = (0.2, DEFAULT_STATE_WEIGHT)
+_PERIOD_BISECTIONS = 14
+#: Bisection range of h of `weight_for_slow_mode`: the paper's h = 10 up to 60, above
+#: which Clarabel ends some of the designs "AlmostSolved"; 14 steps fix h to ~3e-3.
+SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, 60.0)
+_SLOW_MODE_BISECTIONS = 14
+
+
+def design_period(period: float) -> float:
+    """The period the rule designs for: max(period, MIN_DESIGN_PERIOD); 0 is continuous."""
+    period = float(period)
+    if not (math.isfinite(period) and period >= 0.0):
+        raise ValueError(f"the design period must be a finite number >= 0 s, got {period!r}")
+    return max(period, MIN_DESIGN_PERIOD)
+
+
+def _input_weight(spec: DesignSpec) -> float:
+    """d of D = [0; d I] (the largest singular value of D)."""
+    return float(np.sqrt(np.max(np.linalg.eigvalsh(spec.D_matrix.T @ spec.D_matrix))))
+
+
+def _with_state_weight(spec: DesignSpec, h: float) -> DesignSpec:
+    H, D = diagonal_weights(h, _input_weight(spec))
+    return dataclasses.replace(spec, H=H, D=D)
+
+
+# --------------------------------------------------------------------------- #
+# The s-loop of a design
+# --------------------------------------------------------------------------- #
+
+
+def s_loop_rates(P, spec: DesignSpec, n: int = 721) -> np.ndarray:
+    """The fastest mode (1/s) of the s-loop ds/dt = -B2 (D^T D)^-1 B2^T P s of (16), at
+    rest on the nominal model, at n poses q2 across the spec's range."""
+    lo, hi = spec.q2_range
+    q2 = np.linspace(lo, hi, n)
+    M, _, K = state_matrices(q2, np.zeros((n, 2)), spec.params)
+    D = spec.D_matrix
+    B2 = np.linalg.solve(M, np.broadcast_to(K, M.shape))
+    X = B2 @ np.linalg.solve(D.T @ D, np.swapaxes(B2, -1, -2)) @ np.asarray(P, float)
+    return np.max(np.linalg.eigvals(X).real, axis=-1)
+
+
+def s_loop_modes(P, q2: float, spec: DesignSpec, compression: float = 0.0) -> np.ndarray:
+    """Both modes (1/s, ascending) of the s-loop at pose q2 (nominal, at rest), with the
+    improved law's compression lambda -> lambda / (1 + c lambda)."""
+    M, _, K = state_matrices(np.array([q2]), np.zeros((1, 2)), spec.params)
+    D = spec.D_matrix
+    B2 = np.linalg.solve(M[0], np.asarray(K).reshape(2, 2))
+    lam = np.sort(np.linalg.eigvals(B2 @ np.linalg.solve(D.T @ D, B2.T) @ P).real)
+    return lam / (1.0 + compression * lam)
+
+
+# --------------------------------------------------------------------------- #
+# The "compress" rule: the state weight that makes the slow s-loop mode fast enough
+# --------------------------------------------------------------------------- #
+
+
+@functools.cache
+def design_for_weight(h: float) -> LmiDesign:
+    """The paper's design (D, gamma, speed box) with the state weight H = [h I; 0],
+    verified; the stored default design for the paper's h."""
+    if h == DEFAULT_STATE_WEIGHT:
+        return default_design()
+    return solve_design(DesignSpec.from_weights(h=h))
+
+
+@functools.cache
+def _probe_P(h: float) -> np.ndarray:
+    """P of `design_for_weight(h)` for the bisection (its certificate without the
+    adversarial search, which does not change P; the chosen h is verified in full)."""
+    if h == DEFAULT_STATE_WEIGHT:
+        return default_design().P
+    return solve_design(DesignSpec.from_weights(h=h, adversarial_starts=0)).P
+
+
+@functools.cache
+def weight_for_slow_mode(target: float, compression: float, q2: float) -> float:
+    """The smallest h in SLOW_MODE_H_RANGE whose design (the paper's D, gamma and speed
+    box, H = [h I; 0]) has its slow s-loop mode at pose q2, compressed by c, >= target
+    (1/s), by bisection; the upper end of the range if none has."""
+    lo, hi = SLOW_MODE_H_RANGE
+    spec = DesignSpec()
+
+    def slow(h: float) -> float:
+        return float(s_loop_modes(_probe_P(h), q2, spec, compression)[0])
+
+    if slow(lo) >= target:
+        return lo
+    if slow(hi) < target:
+        return hi
+    for _ in range(_SLOW_MODE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if slow(mid) >= target else (mid, hi)
+    return float(hi)
+
+
+# --------------------------------------------------------------------------- #
+# The "rate_bound" rule: the design whose fastest s-loop mode is <= omega_max
+# --------------------------------------------------------------------------- #
+
+
+def period_spec(period: float, base: DesignSpec | None = None) -> tuple[DesignSpec, float]:
+    """(spec, target rate) of the rate-bound rule: the design of `base` (default: the
+    paper's, gamma 2) with the largest h in PERIOD_H_RANGE whose fastest s-loop mode is
+    <= PERIOD_MARGIN / design_period(period), by bisection on h (the rate grows with h);
+    the smallest h if even it is too fast (the rate floor)."""
+    base = DesignSpec() if base is None else base
+    target = PERIOD_MARGIN / design_period(period)
+
+    def rate(h: float) -> float:
+        spec = dataclasses.replace(_with_state_weight(base, h), adversarial_starts=0)
+        return float(np.max(s_loop_rates(solve_design(spec).P, base)))
+
+    lo, hi = PERIOD_H_RANGE
+    if rate(hi) <= target:
+        return _with_state_weight(base, hi), target
+    if rate(lo) > target:
+        return _with_state_weight(base, lo), target
+    for _ in range(_PERIOD_BISECTIONS):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if rate(mid) <= target else (lo, mid)
+    return _with_state_weight(base, lo), target
+
+
+@functools.cache
+def design_for_period(period: float) -> LmiDesign:
+    """The verified design of the rate-bound rule (`period_spec`) for `period` (s)."""
+    spec, _ = period_spec(design_period(period))
+    return solve_design(spec)
+
+
+# --------------------------------------------------------------------------- #
+# The rule
+# --------------------------------------------------------------------------- #
+
+
+def improved_gains(
+    constants: ImprovedConstants | None = None, control_period: float = 0.0
+) -> ImprovedGains:
+    """Every number of the improved law for a run whose control period is
+    `control_period` (s; 0: continuous), unless `constants.period` fixes the period."""
+    c = ImprovedConstants() if constants is None else constants
+    td = design_period(c.period if c.period > 0.0 else control_period)
+    omega = PERIOD_MARGIN / td
+    alpha = c.alpha_ratio * omega
+    if c.lmi_rule == "compress":
+        compression = 1.0 / (c.s_loop_ratio * omega)
+        lam = min(c.lam_max, 1.0 / (2.0 * c.rho * compression))
+        h = weight_for_slow_mode(c.rho * lam, compression, c.operating_q2)
+    else:
+        compression, lam, h = 0.0, min(c.lam_max, alpha / (2.0 * c.rho)), 0.0
+    return ImprovedGains(
+        design_period=td,
+        omega_max=omega,
+        lam=(lam, lam),
+        alpha1=alpha,
+        alpha2=alpha,
+        k_filter=c.filter_ratio * alpha,
+        k_release=c.release_ratio * alpha,
+        k_onset=c.onset_ratio * lam,
+        switch_width=c.switch_width,
+        storage_weight=c.storage_weight,
+        compression=compression,
+        lmi_rule=c.lmi_rule,
+        state_weight=h,
+    )
+
+
+def improved_design(gains: ImprovedGains) -> LmiDesign:
+    """The H-infinity design the improved law uses: the "compress" rule's state weight, or
+    the rate-bound rule's design."""
+    if gains.lmi_rule == "compress":
+        return design_for_weight(gains.state_weight)
+    return design_for_period(gains.design_period)
+
+
+def improved_gain(gains: ImprovedGains) -> HinfGain:
+    """What the improved law needs from its design (`improved_design`)."""
+    return HinfGain.from_design(improved_design(gains))
+
+
+def period_design_spec(
+    period: float, rule: str = "compress", base: DesignSpec | None = None
+) -> DesignSpec:
+    """The design spec `fjr lmi --period T` solves: `base` (default the paper's) with the
+    state weight of the rule for T."""
+    base = DesignSpec() if base is None else base
+    if rule == "rate_bound":
+        return period_spec(period, base)[0]
+    h = improved_gains(ImprovedConstants(period=design_period(period))).state_weight
+    return _with_state_weight(base, h)
+
+
+def period_summary(design: LmiDesign, period: float, rule: str = "compress") -> str:
+    """What the rule gives for `period`: the design's s-loop modes and the law's numbers."""
+    gains = improved_gains(ImprovedConstants(lmi_rule=rule, period=design_period(period)))
+    td = gains.design_period
+    rates = s_loop_rates(design.P, design.spec)
+    c = gains.compression
+    fitted = rates / (1.0 + c * rates)
+    slow = s_loop_modes(design.P, math.pi / 2, design.spec, c)
+    start = s_loop_modes(design.P, 0.0, design.spec, c)
+    if c > 0:
+        s_line = (
+            f"; compressed (1/c = {1 / c:.4g} 1/s): fastest {fitted.max():.4g} 1/s "
+            f"(x T_d = {fitted.max() * td:.3g}); at q2 = pi/2 {slow[0]:.4g} and "
+            f"{slow[1]:.4g} 1/s, at q2 = 0 {start[0]:.4g} and {start[1]:.4g} 1/s "
+            f"(h = {gains.state_weight:.4g})"
+        )
+    else:
+        s_line = (
+            f" (x T_d = {rates.max() * td:.3g}); at q2 = pi/2 {slow[0]:.4g} and "
+            f"{slow[1]:.4g} 1/s, at q2 = 0 {start[0]:.4g} and {start[1]:.4g} 1/s"
+        )
+    return "\n".join(
+        [
+            f"period rule ({rule}): T = {period:g} s -> design period T_d = {td:g} s, "
+            f"omega_max = beta / T_d = {gains.omega_max:.4g} 1/s (beta = {PERIOD_MARGIN:g})",
+            f"  s-loop of P: fastest mode {rates.max():.4g} 1/s over q2" + s_line,
+            f"  law: Lambda = {gains.lam[0]:.4g}, alpha1 = alpha2 = {gains.alpha1:.4g}, "
+            f"k_f = {gains.k_filter:.4g}, k_rel = {gains.k_release:.4g}, "
+            f"k_on = {gains.k_onset:.4g} (1/s)",
+        ]
+    )
