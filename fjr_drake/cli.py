@@ -69,6 +69,21 @@ def _add_lmi(sub) -> None:
         help="formulate the SDPs in Drake's MathematicalProgram (default) or in cvxpy",
     )
     p.add_argument(
+        "--period",
+        type=float,
+        help="design for this sampling period T in s: the improved law's period rule (the "
+        "rule a scenario's realism.control_period goes through; 0: continuous, designed for "
+        "1 kHz); prints the law's numbers for T",
+    )
+    p.add_argument(
+        "--rule",
+        choices=["compress", "rate_bound"],
+        default="compress",
+        help="with --period: compress (default: the state weight h that makes the slow "
+        "s-loop mode fast enough, the fast one capped in the law) or rate_bound (the "
+        "design whose fastest s-loop mode is <= beta / T)",
+    )
+    p.add_argument(
         "--no-compare",
         action="store_true",
         help="skip the side-by-side design on the sector polytopes (same solver; a few "
@@ -87,6 +102,10 @@ def _cmd_lmi(args) -> int:
 
     start = time.perf_counter()
     spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
+    if args.period is not None:
+        from fjr_drake.design.period import period_design_spec
+
+        spec = period_design_spec(args.period, args.rule, spec)
     changes: dict = {}
     if args.gamma is not None:
         changes.update(gamma=float(args.gamma), rule="max_lambda_min")
@@ -97,6 +116,10 @@ def _cmd_lmi(args) -> int:
     out = _out_file(args.out)
     design = solve_design(spec, args.backend)  # a DesignError is reported by `main`
     print(design.summary())
+    if args.period is not None:
+        from fjr_drake.design.period import period_summary
+
+        print(period_summary(design, args.period, args.rule))
     extra = {}
     if not args.no_compare:
         from fjr_drake.design.sdp import compare_polytopes
@@ -171,7 +194,11 @@ def _cmd_run(args) -> int:
 
 
 def _add_paper(sub) -> None:
-    p = sub.add_parser("paper", help="the paper's experiment: 2 controllers x 5 plants, figures")
+    p = sub.add_parser(
+        "paper",
+        help="the paper's experiment on 5 plants: the paper's law, III.C as written, the "
+        "baseline and the improved law; tables and figures",
+    )
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--scenario", help="optional base scenario YAML (default: the paper's)")
@@ -211,14 +238,15 @@ def _cmd_paper(args) -> int:
 
 
 def _add_rates(sub) -> None:
-    from fjr_drake.studies.rates import RATES_HZ
+    from fjr_drake.studies.rates import RATE_CONTROLLERS, RATES_HZ
 
     p = sub.add_parser(
         "rates",
         help="control-rate study: sampled-data controllers with realistic sensors, 5 plants",
-        description="Both controllers as sampled-data controllers with a realistic encoder and "
-        "sensor noise, on the nominal and +-20 %% plants, at several control rates. Writes "
-        "OUT/rates.json, rates.md, rates.png and runs/; prints the slowest stable rate.",
+        description="The controllers as sampled-data controllers with a realistic encoder and "
+        "sensor noise, on the nominal and +-20 %% plants, at several control rates (the "
+        "improved law designed by its period rule for each). Writes OUT/rates.json, "
+        "rates.md, rates.png and runs/; prints the slowest stable rate.",
     )
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument(
@@ -229,13 +257,18 @@ def _add_rates(sub) -> None:
     p.add_argument("--cases", help="comma-separated plants (default: all five paper cases)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--scenario", help="optional base scenario YAML (e.g. a torque limit)")
+    p.add_argument(
+        "--controllers",
+        default=",".join(RATE_CONTROLLERS),
+        help="comma-separated controllers (default %(default)s)",
+    )
     p.set_defaults(func=_cmd_rates)
 
 
 def _cmd_rates(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import PAPER_CASES, load_scenario
+    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, load_scenario
     from fjr_drake.studies.rates import run_rates
 
     if args.workers < 1:
@@ -248,10 +281,20 @@ def _cmd_rates(args) -> int:
     if not rates or len(set(rates)) != len(rates):
         raise ValueError(f"--rates must list distinct rates, got {args.rates!r}")
     cases = tuple(PAPER_CASES) if not args.cases else tuple(args.cases.split(","))
+    controllers = tuple(c for c in args.controllers.split(",") if c)
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if not controllers or unknown or len(set(controllers)) != len(controllers):
+        raise ValueError(
+            f"--controllers must list distinct controllers among {CONTROLLERS}, "
+            f"got {args.controllers!r}"
+        )
     start = time.perf_counter()
     base = load_scenario(args.scenario) if args.scenario else None
     _out_dir(args.out)
-    summary = run_rates(args.out, base=base, rates=rates, cases=cases, workers=args.workers)
+    summary = run_rates(
+        args.out, base=base, rates=rates, cases=cases, workers=args.workers,
+        controllers=controllers,
+    )  # fmt: skip
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/rates.json, rates.md, rates.png, runs/ in {elapsed:.0f} s")
     for controller, rate in summary["slowest_stable_hz"].items():
@@ -375,7 +418,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--db", help="SQLite file of the sweep (created, or resumed)")
     p.add_argument(
         "--controller",
-        choices=["proposed", "paper_robust", "ce", "baseline"],
+        choices=["proposed", "paper_robust", "ce", "baseline", "improved"],
         default="proposed",
         help="the controller of every sample (default proposed)",
     )
@@ -422,7 +465,9 @@ def _add_sweep(sub) -> None:
     r.set_defaults(func=_cmd_sweep_report)
 
     c = verbs.add_parser(
-        "curve", help="success rate against the uncertainty level, both controllers"
+        "curve",
+        help="success rate against the uncertainty level: the paper's law, the baseline and "
+        "the improved law",
     )
     _add_sweep_source(c, curve=True)
     c.add_argument("--levels", default="0.1,0.2,0.3,0.4,0.5", help="comma-separated +-levels")

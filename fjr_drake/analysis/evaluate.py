@@ -69,4 +69,13 @@ def evaluate(result: SimResult) -> dict:
     elif sc.controller in LAWS:
         row["targets_met"] = False
         row["target_failures"] = [f"run failed: {result.error}"]
+    elif sc.controller == "improved":
+        # the paper's targets, by the plant (no certified gamma: its s-loop is compressed,
+        # docs/improved.md; the L2 gain column is left to the certified laws)
+        nominal = sc.plant == PlantSpec()
+        failures = (
+            target_failures(metrics, nominal) if result.ok else [f"run failed: {result.error}"]
+        )
+        row["targets_met"] = not failures
+        row["target_failures"] = failures
     return row

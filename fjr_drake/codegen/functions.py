@@ -6,12 +6,21 @@ controllers' nominal model, gains and constants are baked in as constants,
 and the compiled library is cached by the hash of its source.
 
 Input layouts:
-  plant:        [x (8), tau (2), tau_ext (2), params (15, PARAM_FIELDS order)] -> xdot (8)
+  plant:        [x (8), tau (2), tau_ext (2), tau_motor (2), params (15, PARAM_FIELDS order)]
+                -> xdot (8)
   backstepping: [x (8), reference (10)] -> tau (2)
   baseline:     [x (8), reference (10), integral (2)] -> [tau (2), d/dt integral (2)]
-  loop:         [x (8), z (nz), reference (10), tau_ext (2), params (15)]
+  improved:     [x (8), reference (10), z (8), applied tau (2), weight (1)]
+                -> [tau (2), dz/dt (8)]; weight 1: the motor observer integrates the
+                applied torque, 0: the law's own
+  loop:         [x (8), z (nz), reference (10), tau_ext (2), tau_motor (2), params (15)]
                 -> [xdot (8), zdot (nz), tau (2)]; z is the controller's state
-                (the baseline's integral, nz = 2) or empty
+                (`controller_state_size`: the baseline's integral, the improved law's
+                observers) or empty
+
+tau_ext is the external torque on the link side of (13), tau_motor the one on the
+motor side of (14) (`N_DISTURBANCE` entries in all: a scenario's `disturbance.side`
+decides which are fed).
 """
 
 from __future__ import annotations
@@ -25,29 +34,35 @@ import numpy as np
 from fjr_drake.codegen.tape import Compiled, Tape, compile_tape
 from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain, backstepping_torque
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.improved import IMPROVED_STATE_SIZE, ImprovedGains, improved_law
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import PARAM_FIELDS, ArmParams, ParamsView
 
 __all__ = [
+    "N_DISTURBANCE",
     "N_PARAMS",
     "backstepping_function",
     "baseline_function",
     "cache_key",
     "controller_state_size",
+    "improved_function",
     "loop_function",
     "loop_tape",
     "plant_function",
 ]
 
 N_PARAMS = len(PARAM_FIELDS)
+#: The external torques of the plant and loop layouts: link side (2), motor side (2).
+N_DISTURBANCE = 4
 
 
 @functools.cache
 def plant_function() -> Compiled:
     tape = Tape()
-    x, tau, ext, par = tape.inputs(8), tape.inputs(2), tape.inputs(2), tape.inputs(N_PARAMS)
-    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext)
+    x, tau, ext, ext_m = tape.inputs(8), tape.inputs(2), tape.inputs(2), tape.inputs(2)
+    par = tape.inputs(N_PARAMS)
+    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext, ext_m)
     return compile_tape(tape, xdot, "fjr_plant")
 
 
@@ -89,25 +104,49 @@ def baseline_function(nominal: ArmParams, constants: BaselineConstants) -> Compi
     return _CACHE[key]
 
 
+def improved_function(nominal: ArmParams, gain: HinfGain, gains: ImprovedGains) -> Compiled:
+    """The improved law (layout "improved" above)."""
+    key = "imp" + cache_key(nominal, gain, gains)
+    if key not in _CACHE:
+        tape = Tape()
+        x, ref = tape.inputs(8), tape.inputs(REFERENCE_SIZE)
+        z, applied = tape.inputs(IMPROVED_STATE_SIZE), tape.inputs(2)
+        weight = tape.inputs(1)[0]
+        tau, zdot, _ = improved_law(x, ref, z, nominal, gain, gains, applied, weight)
+        _CACHE[key] = compile_tape(tape, np.concatenate([tau, zdot]), "fjr_improved")
+    return _CACHE[key]
+
+
+#: Entries of each controller's own state (`controller_state_size`).
+_STATE_SIZES = {"baseline": 2, "improved": IMPROVED_STATE_SIZE}
+
+
 def controller_state_size(controller: str) -> int:
-    """Entries of the controller's own state: the baseline's integral (2), else none."""
-    return 2 if controller == "baseline" else 0
+    """Entries of the controller's own state: the baseline's integral (2), the improved
+    law's observers (8), else none."""
+    return _STATE_SIZES.get(controller, 0)
 
 
 def loop_tape(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
     """The traced closed loop (layout "loop" above): the tape and its outputs
-    [xdot (8), zdot (nz), tau (2)], for `loop_function` and the compiled stepper."""
-    baseline = controller == "baseline"
+    [xdot (8), zdot (nz), tau (2)], for `loop_function` and the compiled stepper.
+
+    `constants` are the controller's: `BaselineConstants`, `BacksteppingConstants`, or
+    the improved law's resolved `ImprovedGains`."""
     tape = Tape()
     x = tape.inputs(8)
-    z = tape.inputs(2) if baseline else np.zeros(0)
-    ref, ext, par = tape.inputs(REFERENCE_SIZE), tape.inputs(2), tape.inputs(N_PARAMS)
-    if baseline:
+    nz = controller_state_size(controller)
+    z = tape.inputs(nz) if nz else np.zeros(0)
+    ref, ext, ext_m = tape.inputs(REFERENCE_SIZE), tape.inputs(2), tape.inputs(2)
+    par = tape.inputs(N_PARAMS)
+    if controller == "baseline":
         tau, zdot = baseline_torque(x, ref, z, nominal, constants)
+    elif controller == "improved":
+        tau, zdot, _ = improved_law(x, ref, z, nominal, gain, constants)
     else:
         tau, _ = backstepping_torque(x, ref, nominal, gain, constants, controller)
         zdot = np.zeros(0)
-    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext)
+    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext, ext_m)
     return tape, list(xdot) + list(zdot) + list(tau)
 
 

@@ -28,7 +28,8 @@ Layouts (w = 8 + nz, the loop's state: x and the controller's own state z):
   options  [rtol, atol, h_max, bound, log_period, h_init, t_end]
   traj     [q0 (2), qf (2), t0, duration]           (`TrajectorySpec`)
   breaks   (nb,) starts of the disturbance's pieces (breaks[0] = 0);
-  ext      (nb, 2) the disturbance on [breaks[i], breaks[i + 1])
+  ext      (nb, 4) the external torques on [breaks[i], breaks[i + 1]): link side (2),
+           motor side (2) (the loop's tau_ext, tau_motor)
   params   (n, 15) in PARAM_FIELDS order
   state    (n, 8 + 4 w): per arm the time reached, x and xdot there, the same at the
            start of the last step (for the log samples it covers), the step size to
@@ -48,7 +49,7 @@ import ctypes
 
 import numpy as np
 
-from fjr_drake.codegen.functions import controller_state_size, loop_tape
+from fjr_drake.codegen.functions import N_DISTURBANCE, controller_state_size, loop_tape
 from fjr_drake.codegen.tape import _c, build_library
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
@@ -101,6 +102,7 @@ _DRIVER = r"""
 #define NOUT {n_out}
 #define NREF {n_ref}
 #define NPAR {n_par}
+#define NEXT {n_ext}
 #define LOGW {log_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
 #define S_T 0                 /* time reached */
@@ -127,9 +129,8 @@ static void fjr_eval(fjr_ctx* c, double t, const double* x, long piece, double* 
                      double* tau) {{
     for (int i = 0; i < W; ++i) c->in[i] = x[i];
     fjr_reference(c->traj, t, c->in + W);
-    c->in[W + NREF] = c->ext[2 * piece];
-    c->in[W + NREF + 1] = c->ext[2 * piece + 1];
-    for (int i = 0; i < NPAR; ++i) c->in[W + NREF + 2 + i] = c->par[i];
+    for (int i = 0; i < NEXT; ++i) c->in[W + NREF + i] = c->ext[NEXT * piece + i];
+    for (int i = 0; i < NPAR; ++i) c->in[W + NREF + NEXT + i] = c->par[i];
     fjr_loop_eval(c->in, c->out);
     for (int i = 0; i < W; ++i) xdot[i] = c->out[i];
     if (tau) {{ tau[0] = c->out[W]; tau[1] = c->out[W + 1]; }}
@@ -408,8 +409,11 @@ class Stepper:
             raise ValueError(f"options must hold {N_OPTIONS} entries")
         if state.shape != (n, self.state_size) or log.ndim != 3 or log.shape[0] != n:
             raise ValueError("state must be (n, state_size) and log (n, m, 10)")
-        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (2,):
-            raise ValueError("breaks (nb,) and ext (nb, 2): one torque per piece")
+        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (N_DISTURBANCE,):
+            raise ValueError(
+                f"breaks (nb,) and ext (nb, {N_DISTURBANCE}): the link- and motor-side "
+                "torques of each piece"
+            )
         p = [a.ctypes.data_as(self._dp) for a in arrays]
         nb, m, fn = ext.shape[0], log.shape[1], self._advance
 
@@ -470,7 +474,8 @@ def stepper_function(
             n_in=tape.n_inputs,
             n_out=len(outputs),
             n_ref=REFERENCE_SIZE,
-            n_par=tape.n_inputs - width - REFERENCE_SIZE - 2,
+            n_par=tape.n_inputs - width - REFERENCE_SIZE - N_DISTURBANCE,
+            n_ext=N_DISTURBANCE,
             log_w=LOG_WIDTH,
             name=name,
             **_stages_source(method),

@@ -3,7 +3,8 @@
 Fig. 1: angles, nominal; Fig. 2: angular velocities, nominal; Fig. 3:
 velocities with the mass +-20 %; Fig. 4: velocities with the stiffness +-20 %
 (the paper's figures are missing from its text). Also the tracking
-errors and the torques of every case.
+errors and the torques of every case. Each figure shows the paper's law, the
+baseline and the improved law (`controller: improved`) where their runs exist.
 """
 
 from __future__ import annotations
@@ -16,13 +17,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["CASES", "STYLES", "load_run", "paper_figures"]
+__all__ = ["CASES", "FIGURE_CONTROLLERS", "STYLES", "load_run", "paper_figures"]
 
 STYLES = {
     "proposed": dict(color="tab:blue", lw=1.4),
     "paper_robust": dict(color="tab:green", lw=1.0, ls=":"),
     "baseline": dict(color="tab:red", lw=1.0, ls="--"),
+    "improved": dict(color="tab:purple", lw=1.2, ls="-."),
 }
+#: The controllers of Figs. 1-4 (III.C as written diverges within 0.1 s: the error and
+#: torque grids show it).
+FIGURE_CONTROLLERS = ("proposed", "baseline", "improved")
 
 
 def load_run(path: str | Path) -> dict:
@@ -30,7 +35,7 @@ def load_run(path: str | Path) -> dict:
         return {k: data[k] for k in data.files}
 
 
-def _runs(runs_dir: Path, case: str, controllers=("proposed", "baseline")):
+def _runs(runs_dir: Path, case: str, controllers=FIGURE_CONTROLLERS):
     found = {}
     for ctrl in controllers:
         path = runs_dir / f"{ctrl}_{case}.npz"
@@ -98,7 +103,7 @@ CASES = ("nominal", "mass_p20", "mass_m20", "stiffness_p20", "stiffness_m20")
 def _grid_plot(runs_dir: Path, path: Path, what: str) -> Path:
     fig, axes = plt.subplots(len(CASES), 2, figsize=(10, 11), sharex=True)
     for i, case in enumerate(CASES):
-        runs = _runs(runs_dir, case, ("proposed", "paper_robust", "baseline"))
+        runs = _runs(runs_dir, case, ("proposed", "paper_robust", "baseline", "improved"))
         for j in range(2):
             ax = axes[i, j]
             for ctrl, run in runs.items():

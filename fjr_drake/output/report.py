@@ -40,8 +40,10 @@ def metrics_markdown(rows: list[dict]) -> str:
         "",
         "Metrics as defined in docs/paper.md, on a 1 ms log over [0, 4] s. `proposed` is the",
         "combined backstepping H-infinity law (Theorem 1 + the robust terms of III.C);",
-        "`paper_robust` is III.C as written; `baseline` is PID + flexible-joint feedforward.",
-        "The L2 gain is sqrt(int |z|^2 / int |w|^2) along the run, beside the certified gamma.",
+        "`paper_robust` is III.C as written; `baseline` is PID + flexible-joint feedforward;",
+        "`improved` is the same recursive design with disturbance observers, designed for a",
+        "1 kHz controller (docs/improved.md). The L2 gain is sqrt(int |z|^2 / int |w|^2) along",
+        "the run, beside the certified gamma (the improved law's compressed s-loop has none).",
         "",
         "| case | controller | " + " | ".join(title for _, title in COLUMNS) + " | targets |",
         "|---|---|" + "---|" * len(COLUMNS) + "---|",
@@ -73,9 +75,9 @@ def metrics_markdown(rows: list[dict]) -> str:
         ]
     lines += [
         "",
-        "Targets (proposed): nominal: oscillations 0, recovery <= 0.3 s, final error <= 1e-4 rad,",
-        "max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery <= 0.6 s,",
-        "final error <= 0.01 rad; all: peak torque <= 300 N m.",
+        "Targets (proposed, improved): nominal: oscillations 0, recovery <= 0.3 s, final error",
+        "<= 1e-4 rad, max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery",
+        "<= 0.6 s, final error <= 0.01 rad; all: peak torque <= 300 N m.",
         "",
     ]
     return "\n".join(lines)

@@ -6,7 +6,9 @@ experiment is `paper_cases()`: the controllers on five plants.
 
 The controller has one name, from the YAML to the file names (`CONTROLLERS`):
 "proposed" (the paper's law as we run it), "paper_robust" (section III.C as
-written), "ce" (Theorem 1 alone) and "baseline" (PID + feedforward). The old
+written), "ce" (Theorem 1 alone), "baseline" (PID + feedforward) and "improved"
+(the paper's design with disturbance observers, designed for a sampling period:
+`laws.improved`, the one to deploy, docs/improved.md). The old
 spelling `controller: proposed` with `backstepping: {variant: ...}` still
 loads: the variant is folded into `controller` ("combined" is "proposed").
 """
@@ -21,6 +23,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.laws.backstepping import LAWS, VARIANT_ALIASES, BacksteppingConstants
 from fjr_drake.laws.baseline import BaselineConstants
+from fjr_drake.laws.improved import ImprovedConstants
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
@@ -42,9 +45,10 @@ __all__ = [
 ]
 
 #: Every controller, by the one name a scenario, a command line and a file use.
-CONTROLLERS = (*LAWS, "baseline")
-#: The controllers of the paper's experiment (`fjr paper`), in the order of its tables.
-PAPER_CONTROLLERS = ("proposed", "paper_robust", "baseline")
+CONTROLLERS = (*LAWS, "baseline", "improved")
+#: The controllers of the paper's experiment (`fjr paper`), in the order of its tables: the
+#: paper's law, III.C as written, the baseline, and the improved law beside them.
+PAPER_CONTROLLERS = ("proposed", "paper_robust", "baseline", "improved")
 ENGINES = ("auto", "compiled", "python", "fused")
 
 
@@ -100,6 +104,9 @@ class Scenario:
     plant: PlantSpec = field(default_factory=PlantSpec)
     backstepping: BacksteppingConstants = field(default_factory=BacksteppingConstants)
     baseline: BaselineConstants = field(default_factory=BaselineConstants)
+    # The improved law: the inputs of its period rule (`design.period`). It designs its own
+    # H-infinity gain from them; `design:` below is the other backstepping laws'.
+    improved: ImprovedConstants = field(default_factory=ImprovedConstants)
     # Path of an LMI design JSON (`fjr lmi`); empty: the design stored in the package.
     design: str = ""
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)

@@ -12,10 +12,13 @@ hold), and fed to the diagram through a `TrajectorySource` that outputs q_d
 and its derivatives 1 to 4: the backstepping law differentiates q_d four
 times (Theorem 1, docs/paper.md R6).
 
-The disturbance is a rectangular torque pulse (or a step) on the chosen joints,
-a zero-order-hold `PiecewisePolynomial` fed through a `TrajectorySource` into
-the plant's "disturbance" port (link side, the tau_ext of (13)). A pulse lasts
-`duration` seconds from `start`; a step never ends.
+The disturbance is a rectangular torque pulse (or a step, or a sinusoid) on the
+chosen joints, a zero-order-hold `PiecewisePolynomial` fed through a
+`TrajectorySource` into the plant: its "disturbance" port (`side: link`, the
+paper's, the tau_ext of (13)), its "motor_disturbance" port (`side: motor`, the
+tau_m of (14): J ddtheta + B dtheta + K (theta - q) = tau + tau_m), or both (`side:
+both`, the same torque on each side). A pulse lasts `duration` seconds from
+`start`; a step never ends.
 """
 
 import math
@@ -118,12 +121,15 @@ SHAPES = ("pulse", "step", "sine", "none")
 #: Knots per period of the sine's cubic Hermite interpolant: its error is about
 #: (2 pi / 64)^4 / 384 = 2.4e-7 of the amplitude.
 SINE_KNOTS_PER_PERIOD = 64
-SIDES = ("link",)
+#: Where the torque acts: "link" (tau_ext of (13), the paper's), "motor" (tau_m of (14))
+#: or "both" (the same torque on both sides).
+SIDES = ("link", "motor", "both")
 
 
 @dataclass
 class DisturbanceSpec:
-    """A torque pulse, step or sinusoid on the link side of the chosen joints.
+    """A torque pulse, step or sinusoid on the chosen joints, on the link side, the motor
+    side or both (`side`).
 
     pulse: amplitude on [start, start + duration); step: amplitude from start on;
     sine: amplitude * weight_j * sin(2 pi frequency (t - start) + phase_j) on
@@ -134,7 +140,7 @@ class DisturbanceSpec:
     duration: float = 0.01  # s (pulse and sine)
     shape: str = "pulse"  # one of SHAPES
     joints: list[int] = field(default_factory=lambda: [0, 1])  # 0-based joint indices
-    side: str = "link"  # the external torque of (13); the motor side is not modelled
+    side: str = "link"  # one of SIDES: tau_ext of (13), tau_m of (14), or both
     frequency: float = 0.0  # Hz (sine only)
     # Per joint (2 values, or [] for 1 on each of `joints`): amplitude factors, and the
     # sine's phases in rad ([] for 0). Used to aim a sinusoid at a direction of inputs.
@@ -164,6 +170,22 @@ class DisturbanceSpec:
                     f"disturbance.{name} must be [] or 2 finite numbers (one per joint), "
                     f"got {values!r}"
                 )
+
+    @property
+    def on_link(self) -> bool:
+        """Whether the torque acts on the link side (tau_ext of (13))."""
+        return self.side in ("link", "both")
+
+    @property
+    def on_motor(self) -> bool:
+        """Whether the torque acts on the motor side (tau_m of (14))."""
+        return self.side in ("motor", "both")
+
+    def sides(self, torque) -> np.ndarray:
+        """[tau_ext, tau_m] (4, ...) of a torque (2, ...): the loop layouts' external
+        torques, each side the torque or zero."""
+        torque = np.asarray(torque, float)
+        return np.concatenate([float(self.on_link) * torque, float(self.on_motor) * torque])
 
     def vector(self) -> np.ndarray:
         """The torque vector while the disturbance is on (a sine's amplitudes)."""

@@ -23,6 +23,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
+from fjr_drake.codegen.functions import N_DISTURBANCE
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
@@ -116,7 +117,7 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
             failures.append(f"diverged at t = {t_fail:.4f} s")
     # the reference and the disturbance the compiled loop saw, on the grid
     ref = loop.stepper.reference(loop.traj, grid)
-    dist = loop.ext[np.searchsorted(loop.breaks, grid, side="right") - 1].T
+    dist = loop.torque[np.searchsorted(loop.breaks, grid, side="right") - 1].T
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")
@@ -222,8 +223,11 @@ def _simulate_continuous(scenario, params, gain) -> BatchResult:
     s = states.reshape(n, width, count)
     rows[:, :width] = s.transpose(2, 0, 1).reshape(-1, width)
     rows[:, width : width + 10] = np.repeat(ref.T, n, axis=0)
-    rows[:, width + 10 : width + 12] = np.repeat(dist.T, n, axis=0)
-    rows[:, width + 12 :] = np.tile(np.array([p.to_vector() for p in params]), (count, 1))
+    ext = scenario.disturbance.sides(dist).T  # (count, 4): the link and motor sides
+    rows[:, width + 10 : width + 10 + N_DISTURBANCE] = np.repeat(ext, n, axis=0)
+    rows[:, width + 10 + N_DISTURBANCE :] = np.tile(
+        np.array([p.to_vector() for p in params]), (count, 1)
+    )
     tau = loop.function.batch(rows)[:, width:].reshape(count, n, 2).transpose(1, 2, 0)
     wall = time.perf_counter() - start
     return BatchResult(

@@ -2,7 +2,7 @@
 
     TrajectorySource(q_d .. d4q_d) --reference--> controller --tau--> FlexibleJointArm
     FlexibleJointArm --state--> controller
-    TrajectorySource(disturbance) ----------------disturbance--> FlexibleJointArm
+    TrajectorySource(disturbance) ----disturbance (link) / motor_disturbance--> FlexibleJointArm
 
 `VectorLogSink`s at the scenario's fixed `log_period` record the state, the
 reference, the torque and the disturbance. Each part is added by a function
@@ -12,7 +12,8 @@ port downstream parts connect to), in the manner of Drake's
 `sim.simulate` the one `simulate`.
 
 Which H-infinity design a scenario uses is decided here, once
-(`scenario_design`): its `design:` file, or the design stored in the package.
+(`scenario_design`): its `design:` file, or the design stored in the package; the
+improved law designs its own from its period rule (`improved_setup`, `load_gain`).
 """
 
 from __future__ import annotations
@@ -26,15 +27,21 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
 
 from fjr_drake.codegen.tape import compiler
+from fjr_drake.design.period import improved_gain, improved_gains
 from fjr_drake.design.result import LmiDesign, default_design, load_design
 from fjr_drake.errors import CompilerNotFound
 from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.improved import ImprovedGains
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
-from fjr_drake.systems.controllers import BacksteppingController, BaselineController
+from fjr_drake.systems.controllers import (
+    BacksteppingController,
+    BaselineController,
+    ImprovedController,
+)
 from fjr_drake.systems.plant import FlexibleJointArm
 from fjr_drake.systems.realism import EncoderQuantizer, SampleAndHold, SensorNoise
 
@@ -48,6 +55,7 @@ __all__ = [
     "ApplySensorConfig",
     "DiagramParts",
     "build_diagram",
+    "improved_setup",
     "load_gain",
     "make_controller",
     "scenario_design",
@@ -85,8 +93,18 @@ def scenario_design(scenario: Scenario) -> LmiDesign:
     )
 
 
+def improved_setup(scenario: Scenario) -> tuple[HinfGain, ImprovedGains]:
+    """(gain, numbers) of the improved law: the period rule (`design.period`) applied to
+    the scenario's `improved` constants and its `realism.control_period` (0: continuous)."""
+    gains = improved_gains(scenario.improved, scenario.realism.control_period)
+    return improved_gain(gains), gains
+
+
 def load_gain(scenario: Scenario) -> HinfGain:
-    """What the scenario's backstepping law needs from its design (`scenario_design`)."""
+    """What the scenario's controller needs from its H-infinity design: the improved law's
+    own (`improved_setup`), else the backstepping laws' (`scenario_design`)."""
+    if scenario.controller == "improved":
+        return improved_setup(scenario)[0]
     return HinfGain.from_design(scenario_design(scenario))
 
 
@@ -107,6 +125,14 @@ def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=N
     """The scenario's controller, on the nominal model (controllers never see the true plant)."""
     nominal = ArmParams() if nominal is None else nominal
     compiled = use_compiled(scenario)
+    if scenario.controller == "improved":
+        rule_gain, gains = improved_setup(scenario)
+        # the paper's design only gives it the same performance output "z" as the others
+        paper = HinfGain.from_design(scenario_design(scenario))
+        return ImprovedController(
+            nominal, rule_gain if gain is None else gain, gains, compiled, paper,
+            scenario.backstepping.lam,
+        )  # fmt: skip
     gain = load_gain(scenario) if gain is None else gain
     if scenario.controller == "baseline":
         # the design's gain only gives the baseline the same performance output "z"
@@ -211,12 +237,12 @@ def build_diagram(
 ) -> DiagramParts:
     """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
 
-        `params` overrides the true plant's parameters (Monte Carlo samples).
-        `scenario.realism` inserts the sensor models between the plant's state and
-        the controller, and the sample-and-hold and the saturation between the
-        controller's torque and the plant; the "tau" log then records the torque
-    XX
-        dense-output log)."""
+    `params` overrides the true plant's parameters (Monte Carlo samples).
+    `scenario.realism` inserts the sensor models between the plant's state and the
+    controller, and the saturation and the sample-and-hold between the controller's
+    torque and the plant; the "tau" log then records the torque the plant receives
+    (the improved law's motor observer reads it too, on its "applied_tau" input).
+    `loggers=False` adds no logger (the "steps" log of `sim.simulate`)."""
     builder = DiagramBuilder()
     # The true plant: the scenario's perturbed arm, unless a sample overrides it.
     plant = AddPlant(builder, scenario, scenario.plant.params() if params is None else params)
@@ -233,7 +259,14 @@ def build_diagram(
     realism = scenario.realism
     applied, latched = ApplyActuatorConfig(realism, builder, controller.GetOutputPort("tau"))
     builder.Connect(applied, plant.GetInputPort("tau"))
-    builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
+    if scenario.controller == "improved" and realism.enabled:
+        # its motor observer integrates the torque the motor receives (held, saturated)
+        builder.Connect(applied, controller.GetInputPort("applied_tau"))
+    # The external torque, on the link side (13), the motor side (14) or both.
+    if scenario.disturbance.on_link:
+        builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
+    if scenario.disturbance.on_motor:
+        builder.Connect(disturbance.get_output_port(), plant.GetInputPort("motor_disturbance"))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
     # disturbance. A sampled controller's torque is logged once per control period, as
     # the value latched for it (`sim.simulate.collect` holds it on the log's grid). No

@@ -168,8 +168,13 @@ def _collect_steps(run: PreparedRun, context, wall: float) -> SimResult:
     grid = np.arange(int(np.floor(reached / sc.log_period + 1e-9)) + 1) * sc.log_period
     trajectory = make_trajectory(sc.trajectory, sc.t_end)
     disturbance = make_disturbance(sc.disturbance, sc.t_end)
-    constants = sc.baseline if sc.controller == "baseline" else sc.backstepping
-    gain = None if sc.controller == "baseline" else run.parts.controller.gain
+    controller = run.parts.controller
+    if sc.controller == "baseline":
+        constants, gain = sc.baseline, None
+    elif sc.controller == "improved":
+        constants, gain = controller.gains, controller.gain
+    else:
+        constants, gain = sc.backstepping, controller.gain
     loop = loop_function(sc.controller, ArmParams(), constants, gain)
     params = np.asarray(run.params.to_vector(), float)
     width = states.shape[1]  # the plant's 8, then the controller's own state (if any)
@@ -179,7 +184,7 @@ def _collect_steps(run: PreparedRun, context, wall: float) -> SimResult:
             [
                 x,
                 _reference(trajectory, t).T,
-                disturbance.vector_values(dist_times).T,
+                sc.disturbance.sides(disturbance.vector_values(dist_times)).T,
                 np.tile(params, (t.size, 1)),
             ]
         )

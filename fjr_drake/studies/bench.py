@@ -96,10 +96,10 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
     consts = scenario.backstepping
     spec, dist = scenario.trajectory, scenario.disturbance
 
-    def rhs(t, x, tau_ext):
+    def rhs(t, x, ext):
         ref = reference_at(spec, t).ravel()
         tau, _ = backstepping_torque(x, ref, nominal, gain, consts)
-        return dyn.state_derivative(x, tau, plant, tau_ext)
+        return dyn.state_derivative(x, tau, plant, ext[:2], ext[2:])
 
     n = round(scenario.t_end / scenario.log_period) + 1
     grid = np.linspace(0.0, scenario.t_end, n)
@@ -111,9 +111,9 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
     for a, b in itertools.pairwise(edges):
         inside = (grid >= a) & (grid <= b)
         t_eval = np.union1d(grid[inside], [b])
-        tau_ext = dist.value_at(0.5 * (a + b))
+        ext = dist.sides(dist.value_at(0.5 * (a + b)))  # the link and motor sides
         sol = solve_ivp(
-            rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval, args=(tau_ext,)
+            rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval, args=(ext,)
         )
         if not sol.success:
             raise RuntimeError(f"solve_ivp {method} failed: {sol.message}")

@@ -14,10 +14,10 @@ object arrays of CasADi SX scalars. SX scalars have their own arithmetic and
 
     t ──> reference_sx (P9 during the motion, q0 before, qf after; if_else)
     x ──> the scenario's law (nominal model) ──tau──> state_derivative ──> ode
-    p = [the true plant's parameters (15, PARAM_FIELDS order), tau_ext (2)]
+    p = [the true plant's parameters (15, PARAM_FIELDS order), tau_ext (2), tau_m (2)]
 
 The plant parameters are CasADi parameters, so one integrator serves every
-sample of a sweep. The pulse is the last two entries of p, constant on each
+sample of a sweep. The pulse is the last four entries of p, constant on each
 piece: the run is integrated piecewise between the pulse edges (`breakpoints`),
 each piece by its own CVODES integrator started afresh, so no step crosses a
 jump. Mode "compiled" generates C for the DAE and its Jacobian (`jac_<name>`,
@@ -69,8 +69,9 @@ __all__ = [
 ]
 
 N_PARAMS = len(PARAM_FIELDS)
-#: p = [plant parameters, tau_ext]
-N_P = N_PARAMS + 2
+#: p = [plant parameters, tau_ext, tau_m]: the link- and motor-side torques (the scenario's
+#: `disturbance.side` fills one or both)
+N_P = N_PARAMS + 4
 MODES = ("interpreted", "compiled")
 #: CVODES (rtol, atol) as the issue measured the peer: 2e-10 rad from the RK5 reference.
 TIGHT = (1e-10, 1e-12)
@@ -146,7 +147,7 @@ class LoopGraph:
     controller: str
     t: object
     x: object  # 8 states, or 10 for the baseline (its integral of theta_d - theta)
-    p: object  # [plant parameters (15), tau_ext (2)]
+    p: object  # [plant parameters (15), tau_ext (2), tau_m (2)]
     ode: object
     tau: object
     ref: object
@@ -215,7 +216,8 @@ def loop_graph(
             xs, ref, nominal, gain, scenario.backstepping, scenario.controller
         )
         zdot = []
-    xdot = dyn.state_derivative(xs[:8], tau, ParamsView(ps[:N_PARAMS]), ps[N_PARAMS:])
+    ext, ext_m = ps[N_PARAMS : N_PARAMS + 2], ps[N_PARAMS + 2 :]
+    xdot = dyn.state_derivative(xs[:8], tau, ParamsView(ps[:N_PARAMS]), ext, ext_m)
     return LoopGraph(
         scenario.controller, t, x, p, ca.vertcat(*xdot, *zdot), ca.vertcat(*tau),
         ca.vertcat(*ref),
@@ -299,7 +301,7 @@ class _Piece:
     integrator: object
     index: np.ndarray  # the grid samples this piece outputs
     keep: np.ndarray  # which of the piece's output times are grid samples
-    tau_ext: np.ndarray
+    tau_ext: np.ndarray  # the link- and motor-side torques of the piece (4)
     call: object = None  # the integrator bound to numpy buffers (`_bind`)
     x0: np.ndarray | None = None
     p: np.ndarray | None = None
@@ -373,7 +375,8 @@ class CasadiLoop:
             out_t = np.concatenate([self.grid[inside], [b]])
             keep = np.concatenate([np.ones(inside.sum(), bool), [bool(at_end.any())]])
             integrator = ca.integrator(f"fjr_cvodes_{i}", "cvodes", self.dae, a, out_t, opts)
-            tau_ext = self.scenario.disturbance.value_at(0.5 * (a + b))
+            spec = self.scenario.disturbance
+            tau_ext = spec.sides(spec.value_at(0.5 * (a + b)))
             piece = _Piece(integrator, np.flatnonzero(inside | at_end), keep, tau_ext)
             nx, nt = self.graph.nx, out_t.size
             piece.x0, piece.p, piece.xf = np.zeros(nx), np.zeros(N_P), np.zeros((nt, nx))

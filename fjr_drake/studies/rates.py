@@ -1,7 +1,10 @@
 """The control-rate study (`fjr rates`): how slow may the sampled-data controller run?
 
-Both controllers run as sampled-data controllers (`systems.realism.SampleAndHold`,
-zero-order hold, no computation delay) with the realistic sensors of
+The controllers (`RATE_CONTROLLERS`: the paper's law, the baseline and the improved
+law, which its period rule designs for each rate, `design.period`) run as
+sampled-data controllers (`systems.realism.SampleAndHold`, zero-order hold, no
+computation delay; the improved law's motor observer integrates the held torque)
+with the realistic sensors of
 `RealismSpec.realistic_sensors` (a 2^17-count encoder on the four angles,
 1e-5 rad and 1e-3 rad/s of Gaussian noise on the angles and speeds, seeded
 by the scenario's `seed`), on the paper's five plants
@@ -47,7 +50,7 @@ from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.plotting import STYLES
 from fjr_drake.output.report import fmt
 from fjr_drake.scenario.realism import RealismSpec
-from fjr_drake.scenario.scenario import PAPER_CASES, Scenario
+from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, Scenario
 from fjr_drake.studies.paper import run_cases
 
 __all__ = [
@@ -70,8 +73,8 @@ RATES_HZ = (10000, 5000, 2000, 1500, 1000, 500, 200, 100, 50)
 STABLE_WINDOW = 0.5
 #: rad, the largest link tracking error a stable run may show in that window.
 STABLE_ERROR_BOUND = 0.05
-#: The controllers of the study.
-RATE_CONTROLLERS = ("proposed", "baseline")
+#: The controllers of the study (`fjr rates --controllers` chooses among CONTROLLERS).
+RATE_CONTROLLERS = ("proposed", "baseline", "improved")
 
 
 def rate_scenarios(
@@ -162,15 +165,22 @@ def run_rates(
     cases=tuple(PAPER_CASES),
     workers: int = 2,
     progress: bool = True,
+    controllers=RATE_CONTROLLERS,
 ) -> dict:
     """The study; writes rates.json, rates.md, rates.png and runs/, returns the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = Scenario() if base is None else base
-    scenarios = rate_scenarios(base, rates, cases)
+    controllers = tuple(controllers)
+    if not controllers or len(set(controllers)) != len(controllers):
+        raise ValueError(f"the controllers must be distinct and at least one, got {controllers}")
+    for controller in controllers:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; the controllers: {CONTROLLERS}")
+    scenarios = rate_scenarios(base, rates, cases, controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
     by_label = {row["label"]: row for row in rows}
-    results: dict = {c: {} for c in RATE_CONTROLLERS}
+    results: dict = {c: {} for c in controllers}
     for sc in scenarios:
         case, rate = sc.name.rsplit("_", 1)
         run = judge_run(by_label[sc.label], out / "runs" / f"{sc.label}.npz")
@@ -192,10 +202,8 @@ def run_rates(
             "targets_met": "stable and the paper's perturbed-case targets hold",
             "slowest": "lowest rate at which, and at every faster rate, all cases pass",
         },
-        "slowest_stable_hz": {c: slowest_rate(results, c, "stable") for c in RATE_CONTROLLERS},
-        "slowest_targets_met_hz": {
-            c: slowest_rate(results, c, "targets_met") for c in RATE_CONTROLLERS
-        },
+        "slowest_stable_hz": {c: slowest_rate(results, c, "stable") for c in controllers},
+        "slowest_targets_met_hz": {c: slowest_rate(results, c, "targets_met") for c in controllers},
         "results": results,
     }
     (out / "rates.json").write_text(json.dumps(jsonable(summary), indent=2))
@@ -290,7 +298,7 @@ def plot_rates(summary: dict, path: str | Path) -> Path:
         (axes[1], "torque_variation", "torque variation [N m/s]"),
     ):
         for controller, by_rate in summary["results"].items():
-            colour = STYLES[controller]["color"]
+            colour = STYLES.get(controller, {}).get("color")
             for case in summary["cases"]:
                 rates = [float(r) for r in by_rate]
                 values = [

@@ -7,7 +7,14 @@ as a `TrajectorySource` with output_derivative_order=4 writes them), output
 controller knows the design's H and D. With `compiled=True` the same law runs
 as traced C (`codegen.functions`), bit for bit the Python function's arithmetic.
 
-Both are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
+`ImprovedController` (the improved law, `laws.improved`) has a continuous state, its
+observers z, set from the first measurement by an initialization event (the
+bumpless start), and an optional input "applied_tau": the torque the motor
+receives (after a hold and a saturation), which its motor observer integrates;
+unconnected, the law's own output. tau does not depend on "applied_tau" (only
+dz/dt does), so feeding the held torque back is no algebraic loop.
+
+All are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
 differentiates the closed loop (the Python law then runs on AutoDiffXd; the
 compiled C serves the float system only). Not over Expression: Drake would then
 evaluate the laws symbolically to find their direct feedthrough when a diagram
@@ -22,7 +29,11 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from fjr_drake.codegen.functions import backstepping_function, baseline_function
+from fjr_drake.codegen.functions import (
+    backstepping_function,
+    baseline_function,
+    improved_function,
+)
 from fjr_drake.laws.backstepping import (
     LAWS,
     BacksteppingConstants,
@@ -31,6 +42,12 @@ from fjr_drake.laws.backstepping import (
     performance_output,
 )
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.improved import (
+    IMPROVED_STATE_SIZE,
+    ImprovedGains,
+    improved_law,
+    initial_observer_state,
+)
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model.params import ArmParams
 
@@ -42,6 +59,8 @@ __all__ = [
     "BacksteppingController_",
     "BaselineController",
     "BaselineController_",
+    "ImprovedController",
+    "ImprovedController_",
 ]
 
 
@@ -183,3 +202,96 @@ def BaselineController_(T):
 
 
 BaselineController = BaselineController_[None]
+
+
+@TemplateSystem.define("ImprovedController_", T_list=_SCALARS)
+def ImprovedController_(T):
+    class Impl(LeafSystem_[T]):
+        """The improved law as a Drake system (a thin wrapper of `improved_law`); its
+        continuous state is z = [zeta, d_hat, zeta_m, d_hat_m].
+
+        Ports: "state" (8), "reference" (10), optional "applied_tau" (2); "tau" (2), and
+        "z" when `performance_gain` and `lam` are given: the paper's performance output
+        (the same signal as the other controllers' "z", for comparison; the improved
+        law's own design is `gain`).
+        """
+
+        def _construct(
+            self,
+            nominal: ArmParams,
+            gain: HinfGain,
+            gains: ImprovedGains,
+            compiled: bool = False,
+            performance_gain: HinfGain | None = None,
+            lam=None,
+            converter=None,
+        ):
+            LeafSystem_[T].__init__(self, converter)
+            self.nominal = nominal
+            self.gain = gain
+            self.gains = gains
+            self.performance_gain, self.lam = performance_gain, lam
+            self._compiled = None
+            if compiled and T is float:  # the same law, traced to C (codegen.functions)
+                self._compiled = improved_function(nominal, gain, gains)
+                self._buffer = np.zeros((1, self._compiled.n_in))
+                self._out = np.zeros((1, self._compiled.n_out))
+                self._call = self._compiled.bind(self._buffer, self._out)
+            self.state_port = self.DeclareVectorInputPort("state", 8)
+            self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
+            self.applied_port = self.DeclareVectorInputPort("applied_tau", 2)
+            nz = IMPROVED_STATE_SIZE
+            self.DeclareContinuousState(BasicVector_[T](np.zeros(nz)), 0, 0, nz)
+            # z(0) from the first measurement (`initial_observer_state`): an event of the
+            # system, so it also holds after Drake's SetRandomContext (the sweeps)
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+            self.tau_port = self.DeclareVectorOutputPort(
+                "tau",
+                2,
+                self._calc_tau,
+                prerequisites_of_calc={
+                    self.xc_ticket(),
+                    self.state_port.ticket(),
+                    self.reference_port.ticket(),
+                },
+            )
+            self.z_port = _declare_performance_port(self, performance_gain, lam)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(
+                self, other.nominal, other.gain, other.gains, False, other.performance_gain,
+                other.lam, converter,
+            )  # fmt: skip
+
+        def _law(self, context, with_applied: bool):
+            x = self.state_port.Eval(context)
+            ref = self.reference_port.Eval(context)
+            z = context.get_continuous_state_vector().CopyToVector()
+            applied = None
+            if with_applied and self.applied_port.HasValue(context):
+                applied = self.applied_port.Eval(context)
+            if self._compiled is not None:
+                buf = self._buffer[0]
+                buf[0:8], buf[8:18], buf[18:26] = x, ref, z
+                buf[26:28] = 0.0 if applied is None else applied
+                buf[28] = 0.0 if applied is None else 1.0
+                self._call()
+                out = self._out[0].copy()  # the buffer is reused by the next call
+                return out[0:2], out[2:]
+            tau, zdot, _ = improved_law(x, ref, z, self.nominal, self.gain, self.gains, applied)
+            return tau, zdot
+
+        def _initialize(self, context, state):
+            z0 = initial_observer_state(self.state_port.Eval(context), self.nominal, self.gains)
+            state.get_mutable_continuous_state().SetFromVector(z0)
+
+        def _calc_tau(self, context, output):
+            output.SetFromVector(self._law(context, with_applied=False)[0])
+
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            derivatives.get_mutable_vector().SetFromVector(self._law(context, True)[1])
+
+    return Impl
+
+
+ImprovedController = ImprovedController_[None]

@@ -29,9 +29,16 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, DiscreteStateIndex, LeafSystem
 
-from fjr_drake.codegen.functions import N_PARAMS, controller_state_size, loop_function
+from fjr_drake.codegen.functions import (
+    N_DISTURBANCE,
+    N_PARAMS,
+    controller_state_size,
+    loop_function,
+)
 from fjr_drake.codegen.stepper import LOG_WIDTH, N_OPTIONS, stepper_function
+from fjr_drake.design.period import improved_gains
 from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.improved import initial_observer_state
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
@@ -41,20 +48,37 @@ __all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
 
 
 def _controller_constants(scenario: Scenario):
-    return scenario.baseline if scenario.controller == "baseline" else scenario.backstepping
+    """What the loop's controller is traced with: its constants, or the improved law's
+    numbers from its period rule (`design.period.improved_gains`)."""
+    if scenario.controller == "baseline":
+        return scenario.baseline
+    if scenario.controller == "improved":
+        return improved_gains(scenario.improved, scenario.realism.control_period)
+    return scenario.backstepping
 
 
 def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -> np.ndarray:
-    """(n, 8 + nz): each arm at rest at the static equilibrium of q0, z = 0."""
+    """(n, 8 + nz): each arm at rest at the static equilibrium of q0; z = 0, or the
+    improved law's observers set from that first measurement (its bumpless start, as
+    its LeafSystem's initialization event does)."""
     q0 = np.asarray(scenario.trajectory.q0, float)
-    return np.array([np.concatenate([dyn.static_equilibrium(q0, p), np.zeros(nz)]) for p in params])
+    rows = []
+    for p in params:
+        x0 = dyn.static_equilibrium(q0, p)
+        z0 = np.zeros(nz)
+        if scenario.controller == "improved":
+            gains = _controller_constants(scenario)
+            z0 = np.asarray(initial_observer_state(x0, ArmParams(), gains), float)
+        rows.append(np.concatenate([x0, z0]))
+    return np.array(rows)
 
 
 class FusedArmLoop(LeafSystem):
     """N flexible-joint arms under the scenario's controller, as one system.
 
-    Ports: input "reference" (10), input "disturbance" (2), output "state"
-    (8 N, arm-major: arm k is entries 8k .. 8k+7), output "tau" (2 N).
+    Ports: input "reference" (10), input "disturbance" (2: the torque, on the side or
+    sides of the scenario's `disturbance.side`), output "state" (8 N, arm-major: arm k
+    is entries 8k .. 8k+7), output "tau" (2 N).
     The N parameter sets are a numeric parameter (15 N), like the plant's.
     """
 
@@ -66,6 +90,8 @@ class FusedArmLoop(LeafSystem):
         self.nz = controller_state_size(scenario.controller)
         constants = _controller_constants(scenario)
         self.function = loop_function(scenario.controller, ArmParams(), constants, gain)
+        spec = scenario.disturbance
+        self._sides = np.repeat([float(spec.on_link), float(spec.on_motor)], 2)
         x0 = _initial_loop_states(scenario, params, self.nz).ravel()
         self._param_index = self.DeclareNumericParameter(
             BasicVector(np.concatenate([p.to_vector() for p in params]))
@@ -95,8 +121,10 @@ class FusedArmLoop(LeafSystem):
         w = self.width
         buf[:, :w] = context.get_continuous_state_vector().CopyToVector().reshape(self.n, w)
         buf[:, w : w + 10] = self.reference_port.Eval(context)
-        buf[:, w + 10 : w + 12] = self.disturbance_port.Eval(context)
-        buf[:, w + 12 :] = (
+        buf[:, w + 10 : w + 10 + N_DISTURBANCE] = self._sides * np.tile(
+            self.disturbance_port.Eval(context), 2
+        )
+        buf[:, w + 10 + N_DISTURBANCE :] = (
             context.get_numeric_parameter(self._param_index).get_value().reshape(self.n, N_PARAMS)
         )
         self._call()
@@ -159,7 +187,7 @@ class SteppedArmLoop(LeafSystem):
     width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
     parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
     are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
-    `DisturbanceSpec` edges and values).
+    `DisturbanceSpec` edges, values and sides).
     """
 
     def __init__(
@@ -188,7 +216,9 @@ class SteppedArmLoop(LeafSystem):
         spec = scenario.trajectory
         self.traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration], float)
         self.breaks = np.array([0.0, *scenario.disturbance.edges(scenario.t_end)])
-        self.ext = np.ascontiguousarray([scenario.disturbance.value_at(b) for b in self.breaks])
+        # the torque of each piece, and the loop's link- and motor-side torques from it
+        self.torque = np.array([scenario.disturbance.value_at(b) for b in self.breaks])
+        self.ext = np.ascontiguousarray([scenario.disturbance.sides(v) for v in self.torque])
         self.options = np.zeros(N_OPTIONS)
         self.options[:] = [
             settings.rtol,

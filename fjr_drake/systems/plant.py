@@ -2,7 +2,10 @@
 
 Ports:
   input  "tau"          motor torques (2), N m
-  input  "disturbance"  link-side external torques (2), N m; optional, zero if unconnected
+  input  "disturbance"  link-side external torques tau_ext of (13) (2), N m; optional,
+                        zero if unconnected
+  input  "motor_disturbance"  motor-side external torques tau_m of (14) (2), N m;
+                        optional, zero if unconnected
   output "state"        x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dtheta2]
 
 The default state is at rest at the static equilibrium of the link pose `q0`
@@ -61,6 +64,7 @@ def FlexibleJointArm_(T):
             )
             self.tau_port = self.DeclareVectorInputPort("tau", 2)
             self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
+            self.motor_disturbance_port = self.DeclareVectorInputPort("motor_disturbance", 2)
             # computed by Drake (C++), not by a Python callback
             self.state_port = self.DeclareStateOutputPort("state", self._state_index)
 
@@ -83,19 +87,21 @@ def FlexibleJointArm_(T):
         def DoCalcTimeDerivatives(self, context, derivatives):
             x = context.get_continuous_state_vector().CopyToVector()
             tau = self.tau_port.Eval(context)
+            tau_ext = tau_motor = None
             if self.disturbance_port.HasValue(context):
                 tau_ext = self.disturbance_port.Eval(context)
-            else:
-                tau_ext = None
+            if self.motor_disturbance_port.HasValue(context):
+                tau_motor = self.motor_disturbance_port.Eval(context)
             if self._compiled is not None:
                 buf = self._buffer[0]
                 buf[0:8], buf[8:10] = x, tau
                 buf[10:12] = 0.0 if tau_ext is None else tau_ext
-                buf[12:] = context.get_numeric_parameter(self._param_index).get_value()
+                buf[12:14] = 0.0 if tau_motor is None else tau_motor
+                buf[14:] = context.get_numeric_parameter(self._param_index).get_value()
                 self._call()
                 derivatives.get_mutable_vector().SetFromVector(self._xdot[0])
                 return
-            xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext)
+            xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext, tau_motor)
             derivatives.get_mutable_vector().SetFromVector(xdot)
 
     return Impl

@@ -11,6 +11,7 @@ from pydrake.systems.primitives import TrajectorySource
 from fjr_drake.codegen.functions import loop_function
 from fjr_drake.codegen.stepper import stepper_function
 from fjr_drake.codegen.tape import compiler
+from fjr_drake.design.period import improved_gain, improved_gains
 from fjr_drake.laws.backstepping import BacksteppingConstants
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
@@ -54,22 +55,28 @@ def test_compiled_reference_is_the_trajectory(gain):
         np.testing.assert_allclose(got[:, k], out, rtol=1e-9, atol=1e-7)
 
 
-@pytest.mark.parametrize("controller", ["proposed", "baseline"])
+@pytest.mark.parametrize("controller", ["proposed", "baseline", "improved"])
 def test_a_step_evaluates_the_traced_loop(gain, controller):
-    """The stepper's derivative is `loop_function`'s: a tiny first step moves x by h xdot."""
+    """The stepper's derivative is `loop_function`'s: a tiny first step moves x by h xdot
+    (the link- and motor-side torques of the piece reach the loop's inputs)."""
     sc = replace(SHORT, controller=controller)
     constants = sc.baseline if controller == "baseline" else sc.backstepping
+    if controller == "improved":
+        constants = improved_gains()
+        gain = improved_gain(constants)
     loop = loop_function(controller, NOMINAL, constants, gain if controller != "baseline" else None)
     stepper = stepper_function(
         controller, NOMINAL, constants, gain if controller != "baseline" else None
     )
     w = stepper.width
     rng = np.random.default_rng(1)
-    x0 = np.concatenate([rng.normal(size=8) * 0.1, np.zeros(w - 8)])
+    # the controller's own state away from zero, where the improved law's estimate
+    # switches between its two rates within a fraction of a nanosecond
+    x0 = np.concatenate([rng.normal(size=8) * 0.1, rng.normal(size=w - 8) * 10.0])
     spec = sc.trajectory
     traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
     params = np.array([PlantSpec(mass=1.1).params().to_vector()])
-    breaks, ext = np.array([0.0]), np.array([[3.0, -2.0]])
+    breaks, ext = np.array([0.0]), np.array([[3.0, -2.0, 5.0, 7.0]])
     h = 1e-9
     options = np.array([1.0, 1.0, h, 1e3, 1e-3, h, 1.0])
     state = stepper.initial_state(x0[None, :], h)
@@ -124,6 +131,7 @@ def test_the_torque_log_is_the_loops_torque_at_the_logged_state(gain):
             run.x.T,
             run.reference.T,
             run.disturbance.T,
+            np.zeros((run.t.size, 2)),  # the motor side (the scenario's side is the link)
             np.tile(NOMINAL.to_vector(), (run.t.size, 1)),
         ]
     )

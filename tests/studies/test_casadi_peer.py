@@ -28,7 +28,7 @@ needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
 
 def _samples(n, nx, seed=0):
-    """Random (t, x, p, plant, tau_ext) across t < 0, the motion and the hold."""
+    """Random (t, x, p, plant, [tau_ext, tau_m]) across t < 0, the motion and the hold."""
     rng = np.random.default_rng(seed)
     for i in range(n):
         t = [-0.5, 0.3, 1.0, 1.7, 2.0, 3.2][i % 6] + rng.uniform(0, 0.05)
@@ -36,7 +36,7 @@ def _samples(n, nx, seed=0):
         x = dyn.static_equilibrium(rng.uniform(-2, 2, 2), plant) + rng.normal(size=8) * 0.1
         if nx == 10:
             x = np.concatenate([x, rng.normal(size=2) * 0.01])
-        ext = rng.normal(size=2) * 50.0
+        ext = rng.normal(size=4) * 50.0  # the link and the motor side
         yield t, x, np.concatenate([plant.to_vector(), ext]), plant, ext
 
 
@@ -49,7 +49,8 @@ def _expected(scenario, t, x, plant, ext, gain):
             x, ref, NOMINAL, gain, scenario.backstepping, scenario.controller
         )
         zdot = np.zeros(0)
-    return np.concatenate([dyn.state_derivative(x[:8], tau, plant, ext), zdot]), tau, ref
+    xdot = dyn.state_derivative(x[:8], tau, plant, ext[:2], ext[2:])
+    return np.concatenate([xdot, zdot]), tau, ref
 
 
 def test_sx_arrays_go_through_the_pure_functions():

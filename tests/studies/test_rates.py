@@ -71,13 +71,19 @@ def test_fjr_rates_cli(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((out / "rates.json").read_text())
     results = summary["results"]
-    assert set(results) == {"proposed", "baseline"}
+    assert set(results) == {"proposed", "baseline", "improved"}
     assert set(results["proposed"]) == {"2000", "1000"}
-    # the stiff continuous-time design does not survive 1 kHz; the baseline does
+    # the stiff continuous-time design does not survive 1 kHz; the baseline does, and the
+    # improved law, designed for the period, too
     assert results["proposed"]["2000"]["nominal"]["stable"]
     assert not results["proposed"]["1000"]["nominal"]["stable"]
     assert results["baseline"]["1000"]["nominal"]["stable"]
-    assert summary["slowest_stable_hz"] == {"proposed": 2000.0, "baseline": 1000.0}
+    assert results["improved"]["1000"]["nominal"]["stable"]
+    assert summary["slowest_stable_hz"] == {
+        "proposed": 2000.0,
+        "baseline": 1000.0,
+        "improved": 1000.0,
+    }
     assert "| proposed | 2000 | 1/1 |" in (out / "rates.md").read_text()
     assert (out / "rates.png").stat().st_size > 10_000
     assert "proposed  slowest stable rate: 2000 Hz" in proc.stdout
@@ -88,3 +94,10 @@ def test_fjr_rates_cli(tmp_path):
         text=True,
     )
     assert bad.returncode == 2 and "--rates" in bad.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "fjr_drake.cli", "rates", "--out", out, "--controllers", "pid"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "--controllers" in bad.stderr

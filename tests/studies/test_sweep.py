@@ -426,9 +426,11 @@ def test_report_and_curve_write_their_files(tmp_path, short_yaml, local_db, caps
         ("proposed", 0.4),
         ("baseline", 0.1),
         ("baseline", 0.4),
+        ("improved", 0.1),
+        ("improved", 0.4),
     ]
     assert all(p["samples"] == 2 for p in points)
-    assert len(list(curve.glob("*.db"))) == 4 and (curve / "curve.md").exists()
+    assert len(list(curve.glob("*.db"))) == 6 and (curve / "curve.md").exists()
 
 
 def test_cli_parses_the_sweep_and_its_subcommands():

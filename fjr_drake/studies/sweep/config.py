@@ -189,11 +189,16 @@ class SweepConfig:
 
     def identity(self) -> dict:
         """Plain nested values compared between a command and a DB."""
+        scenario = yaml.safe_load(dump_scenario(self.scenario))
+        if self.controller != "improved":
+            # the improved law's constants (issue 12) change no other controller's
+            # samples: left out, a DB made before they existed resumes
+            scenario.pop("improved", None)
         identity = {
             "format": FORMAT,
             "seed": self.seed,
             "controller": self.controller,
-            "scenario": yaml.safe_load(dump_scenario(self.scenario)),
+            "scenario": scenario,
             "uncertainty": self.uncertainty.to_plain(),
             "engine": self.engine,
             # the block fixes which samples share a batched simulation (and so

@@ -12,8 +12,8 @@ from fjr_drake.studies.sweep.store import resume_options
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
-#: The controllers of the curve.
-CURVE_CONTROLLERS = ("proposed", "baseline")
+#: The controllers of the curve: the paper's law, the baseline and the improved law.
+CURVE_CONTROLLERS = ("proposed", "baseline", "improved")
 
 
 def curve_db(out: str | Path, controller: str, level: float) -> Path:
