@@ -10,7 +10,10 @@
    in CasADi, integrated by CVODES (BDF, exact AD Jacobian), interpreted and
    compiled (`studies.casadi_peer`), at the tolerances the issue measured it
    with (TIGHT, 2e-10 rad) and at the loosest decade within 1e-6 rad (LOOSE).
-   Every ratio is to CasADi interpreted at TIGHT, measured in the same rounds.
+   Every ratio is to CasADi interpreted at TIGHT, measured in the same rounds. The
+   improved law (issue 12) is timed in the same rounds on the default path and the
+   fused engine (`improved_*`, and `improved_cost`: its time over the paper's law's,
+   path by path), its error against its own RK5 reference.
 2. The same loop through `scipy.integrate.solve_ivp` (RK45 and LSODA, the
    loosest tolerance of a ladder that meets the accuracy target) on a plain
    numpy right-hand side: the package's pure functions.
@@ -32,6 +35,7 @@ import os
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -140,10 +144,20 @@ def _drake_default(scenario, gain):
     return run
 
 
-def _single_runs(scenario: Scenario, gain, repeats: int, include_python: bool, e_ref) -> dict:
-    """Every path on the reference run, interleaved rounds, medians and errors."""
+def _single_runs(
+    scenario: Scenario, gain, repeats: int, include_python: bool, e_ref, improved=None
+) -> dict:
+    """Every path on the reference run, interleaved rounds, medians and errors.
+
+    `improved`: (gain, e_ref) of the improved law, whose default path and fused engine
+    are timed in the same rounds (keys `improved_*`, errors against its own reference)."""
     paths: dict = {}
     paths["drake_run_s"] = _drake_default(scenario, gain)
+    if improved is not None:
+        imp = replace(scenario, controller="improved")
+        paths["improved_drake_run_s"] = _drake_default(imp, improved[0])
+        imp_fused = replace(imp, engine="fused")
+        paths["improved_fused_run_s"] = lambda: simulate(imp_fused, gain=improved[0])
     if compiler() is not None:  # the opt-in log at the integrator's steps
         paths["drake_steps_run_s"] = lambda: simulate(scenario, gain=gain, log="steps")
     fused = Scenario(engine="fused")
@@ -180,11 +194,13 @@ def _single_runs(scenario: Scenario, gain, repeats: int, include_python: bool, e
             extra["rtol"], extra["atol"] = loops[key].rtol, loops[key].atol
         else:
             e = run.q - run.q_desired
-            extra = {"counters": getattr(run, "counters", None)} if key == "drake_run_s" else {}
+            counted = key in ("drake_run_s", "improved_drake_run_s")
+            extra = {"counters": getattr(run, "counters", None)} if counted else {}
+        reference = improved[1] if key.startswith("improved_") else e_ref
         out[key] = {
             "median_s": statistics.median(times[key]),
             "times_s": times[key],
-            "error_vs_reference_rad": float(np.max(np.abs(e - e_ref))),
+            "error_vs_reference_rad": float(np.max(np.abs(e - reference))),
             **extra,
         }
     if include_python:
@@ -371,8 +387,13 @@ def run_bench(
     tight.simulator.accuracy = 1e-10
     reference = simulate(tight, gain=gain)
     e_ref = reference.q - reference.q_desired
+    # the improved law (issue 12): its own gain and its own tight reference run
+    improved_gain = load_gain(replace(scenario, controller="improved"))
+    tight_improved = replace(tight, controller="improved")
+    reference_improved = simulate(tight_improved, gain=improved_gain)
+    improved = (improved_gain, reference_improved.q - reference_improved.q_desired)
 
-    runs = _single_runs(scenario, gain, repeats, include_python, e_ref)
+    runs = _single_runs(scenario, gain, repeats, include_python, e_ref, improved)
     base = runs["casadi_run_s"]["median_s"]
     for key, run in runs.items():
         results[key] = run["median_s"]
@@ -392,7 +413,15 @@ def run_bench(
         }
         for key, target in TARGETS.items()
     }
+    # what the improved law costs against the paper's law, path by path (same rounds)
+    results["improved_cost"] = {
+        "drake_run_s": runs["improved_drake_run_s"]["median_s"] / runs["drake_run_s"]["median_s"],
+        "fused_run_s": runs["improved_fused_run_s"]["median_s"] / runs["fused_run_s"]["median_s"],
+    }
     results["fused_counters"] = _fused_counters(Scenario(engine="fused"), gain)
+    results["improved_fused_counters"] = _fused_counters(
+        Scenario(engine="fused", controller="improved"), improved_gain
+    )
     results["casadi_tolerance_ladder"] = _casadi_ladder(scenario, gain, e_ref)
     results["load_after_single_runs"] = _load()
 
@@ -442,6 +471,8 @@ _LABELS = {
     "drake_run_s": "default path (modular diagram, compiled equations)",
     "drake_steps_run_s": "modular diagram logged at its steps (opt-in `log='steps'`)",
     "python_run_s": "all-Python modular engine",
+    "improved_drake_run_s": "improved law: default path (modular diagram, compiled)",
+    "improved_fused_run_s": "improved law: `engine: fused`",
 }
 
 
@@ -489,6 +520,16 @@ def bench_table(results: dict) -> str:
                 f"| `fjr sweep --engine batched` (before), same samples "
                 f"| {sw['batched']['samples_per_s']:.1f} |"
             )
+    if "improved_cost" in results:
+        cost = results["improved_cost"]
+        fc, ic = results["fused_counters"], results["improved_fused_counters"]
+        lines += [
+            "",
+            f"improved law against the paper's law, same rounds: default path "
+            f"{cost['drake_run_s']:.2f}x, fused {cost['fused_run_s']:.2f}x; fused steps "
+            f"{ic['steps']} vs {fc['steps']}, evaluations {ic['evals']} vs {fc['evals']} "
+            "(the improved law's errors are against its own RK5 reference)",
+        ]
     lines += ["", "| target | measured | met |", "|---|---|---|"]
     for key, t in results["targets"].items():
         if key == "sweep_samples_per_s":

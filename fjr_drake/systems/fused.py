@@ -154,7 +154,9 @@ class StepperSettings:
     over the five plants (`docs/performance.md`): backstepping laws, bs3 1e-6:
     1.1e-7 rad (bs3 1e-5: 9.7e-7; dp5 is no cheaper, its steps are held by the
     ~3000 rad/s modes like bs3's); baseline, dp5 1e-6: 4.8e-7 rad with 7,400
-    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations). The period
+    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations); the improved
+    law, bs3 1e-6: 1.25e-7 rad (bs3 1e-5: 9.2e-7, dp5 1e-6: 5.1e-7; docs/improved.md).
+    The period
     changes no number (the steps never stop at it), only the cost: one Python
     callback and one log record per period."""
 

@@ -18,6 +18,12 @@ def test_bench_reports_every_path_and_ratio():
     assert set(results["targets"]) == {"drake_run_s", "fused_run_s"}
     assert results["accuracy_met"], results["errors_vs_reference_rad"]
     assert results["fused_counters"]["evals"] > 0
+    # the improved law, timed in the same rounds (issue 12)
+    table = bench.bench_table(results)
+    for key in ("improved_drake_run_s", "improved_fused_run_s"):
+        assert results[key] > 0.0 and bench._LABELS[key] in table
+    assert set(results["improved_cost"]) == {"drake_run_s", "fused_run_s"}
+    assert results["improved_fused_counters"]["evals"] > 0
     assert any(row["error_vs_reference_rad"] <= 1e-6 for row in results["casadi_tolerance_ladder"])
     assert "| target | measured | met |" in bench.bench_table(results)
 
