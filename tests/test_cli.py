@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from fjr_drake import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,3 +90,19 @@ def test_cli_lmi_with_scenario_and_gamma(tmp_path, capsys):
     assert err.startswith("fjr lmi: error: infeasible design [") and err.count("\n") == 1
     assert not (tmp_path / "x.json").exists()
     assert cli.main(["lmi", "--scenario", str(tmp_path / "missing.yaml"), "--out", str(out)]) == 2
+
+
+def test_cli_lmi_period_designs_by_the_improved_laws_rule(tmp_path, capsys):
+    """`fjr lmi --period T` goes through the rule a scenario's control period goes through."""
+    from fjr_drake.design.period import improved_gains
+
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--period", "2e-3", "--no-compare", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    g = improved_gains(control_period=2e-3)
+    assert "period rule (compress): T = 0.002 s -> design period T_d = 0.002 s" in text
+    assert f"Lambda = {g.lam[0]:.4g}, alpha1 = alpha2 = {g.alpha1:.4g}" in text
+    data = json.loads(out.read_text())
+    assert data["H"][0][0] == pytest.approx(g.state_weight)
+    assert cli.main(["lmi", "--period", "-1", "--no-compare", "--out", str(out)]) == 2
+    assert "design period" in capsys.readouterr().err

@@ -77,3 +77,23 @@ def test_tradeoff_script_smoke(tmp_path):
     gains = [r["gain_norm"] for r in sorted(rows, key=lambda r: r["gamma"])]
     assert all(a >= b for a, b in itertools.pairwise(gains))
     assert (tmp_path / "lmi_tradeoff.csv").is_file()
+
+
+#: The improved law's studies (issue 12): each runs with --quick and writes its JSON.
+IMPROVED_SCRIPTS = {
+    "improved_steps.py": "steps.json",
+    "improved_corners.py": "corners_0.2.json",
+    "improved_paper.py": "paper_cases.json",
+    "improved_ablation.py": "ablation.json",
+    "period_margin.py": "period_margin.json",
+    "compressed_certificate.py": "certificate.json",
+}
+
+
+@pytest.mark.parametrize("script", list(IMPROVED_SCRIPTS))
+def test_improved_law_scripts_run_quick(script, tmp_path, run_python):
+    proc = run_python(f"scripts/{script}", "--quick", "--out", tmp_path)
+    path = tmp_path / IMPROVED_SCRIPTS[script]
+    assert path.is_file() and f"wrote {path}" in proc.stdout
+    rows = json.loads(path.read_text())
+    assert rows and "|---" in proc.stdout

@@ -22,6 +22,11 @@ The functions implement the metric table of docs/paper.md:
 ``torque_variation``        ``sum |delta tau| / duration`` (chattering measure)
 ==========================  ==================================================
 
+Beyond the table, for the load-rejection targets of the improved law (issue 12):
+``settle_time`` (the time after ``t_dist`` from which ``max_j |e_j(t)| <= tol``
+for good: the *absolute* error, so a steady offset never settles) and
+``error_integral`` (``int e_j dt`` over ``[t_dist, t_end]`` per joint).
+
 with the paper's scenario values as defaults: the disturbance starts at
 ``t_dist = 2.3`` s and ``tol = 1e-3`` rad. Both are keyword arguments, since a
 scenario may move the disturbance. They are the numbers behind the paper's
@@ -65,6 +70,7 @@ __all__ = [
     "DEFAULT_T_DIST",
     "METRIC_NAMES",
     "compute_metrics",
+    "error_integral",
     "final_error",
     "max_error_motion",
     "oscillations",
@@ -72,6 +78,7 @@ __all__ = [
     "peak_torque",
     "recovery_time",
     "rms_error",
+    "settle_time",
     "torque_variation",
     "tracking_error",
 ]
@@ -304,6 +311,50 @@ def oscillations(
         signs = np.sign(d[np.abs(d) > tol])
         count += int(np.count_nonzero(signs[1:] != signs[:-1]))
     return count
+
+
+def settle_time(
+    t: ArrayLike,
+    e: ArrayLike,
+    t_dist: float = DEFAULT_T_DIST,
+    tol: float = DEFAULT_TOL,
+) -> float:
+    """Time from ``t_dist`` until ``max_j |e_j|`` stays ``<= tol`` for good, in s.
+
+    Unlike `recovery_time` it measures the error itself, not its deviation from the
+    final value: a run that keeps an offset larger than ``tol`` never settles. 0.0 if
+    the error is within ``tol`` from ``t_dist`` on; ``nan`` if it is outside at the
+    last sample (or non-finite in the window). Raises ``ValueError`` if
+    ``[t_dist, t_end]`` holds no sample.
+    """
+    t = _as_times(t)
+    e = _as_signal(e, "e", t.size)
+    t_dist = _check_t_dist(t_dist)
+    tol = _check_tol(tol)
+    k0 = _disturbance_start(t, t_dist)
+    window = e[:, k0:]
+    if not np.all(np.isfinite(window)):
+        return math.nan
+    outside = np.flatnonzero(np.max(np.abs(window), axis=0) > tol)
+    if outside.size == 0:
+        return 0.0
+    k = k0 + int(outside[-1]) + 1
+    if k >= t.size:
+        return math.nan
+    duration = float(t[k] - t_dist)
+    return 0.0 if duration <= TIME_TOL else duration
+
+
+def error_integral(t: ArrayLike, e: ArrayLike, t_dist: float = DEFAULT_T_DIST) -> np.ndarray:
+    """``int_{t_dist}^{t_end} e_j dt`` per joint (rad s), left Riemann sums on the log.
+
+    Zero after a pulse for any linear loop that removes a constant load with zero
+    steady error (docs/improved.md): the measure of a kick-back."""
+    t = _as_times(t)
+    e = _as_signal(e, "e", t.size)
+    k0 = _disturbance_start(t, _check_t_dist(t_dist))
+    window, dt = e[:, k0:], np.diff(t[k0:])
+    return np.sum(window[:, :-1] * dt, axis=1)
 
 
 def peak_torque(tau: ArrayLike) -> float:

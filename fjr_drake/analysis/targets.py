@@ -11,9 +11,13 @@ from __future__ import annotations
 import math
 
 __all__ = [
+    "CORNER_TARGETS",
     "NOMINAL_TARGETS",
     "PEAK_TORQUE_LIMIT",
     "PERTURBED_TARGETS",
+    "STEP_TARGETS",
+    "SWEEP_TARGETS",
+    "missed",
     "target_failures",
     "targets_for",
 ]
@@ -32,6 +36,29 @@ PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.0
 PEAK_TORQUE_LIMIT = 300.0
 
 
+#: Issue 12, the improved law under a constant load (100 N m step on both joints, on the
+#: link side, the motor side or both): |e| <= 1e-3 rad within 0.5 s of the step
+#: (`metrics.settle_time`), no oscillation, and the torque limit.
+STEP_TARGETS = {"settle_time": 0.5, "oscillations": 0, "peak_torque": PEAK_TORQUE_LIMIT}
+#: Issue 12, the improved law at the 16 corners of +-20 % on mass, stiffness, motor inertia
+#: and damping (the paper's pulse), and sampled at 1 kHz with the realistic sensors.
+CORNER_TARGETS = {"final_error": 1e-3, "oscillations": 2, "recovery_time": 0.3}
+#: Issue 12, the improved law's sweep success rates (1000 samples): level -> at least.
+SWEEP_TARGETS = {0.2: 0.995, 0.5: 0.90}
+
+
+def missed(metrics: dict, targets: dict[str, float]) -> list[str]:
+    """The `targets` (metric -> upper bound) that `metrics` misses, as readable strings."""
+    failures = []
+    for key, bound in targets.items():
+        value = metrics.get(key, float("nan"))
+        if not (isinstance(value, int | float) and math.isfinite(value)):
+            failures.append(f"{key} is not finite")
+        elif value > bound:
+            failures.append(f"{key} = {value:.4g} > {bound:g}")
+    return failures
+
+
 def targets_for(nominal: bool) -> dict[str, float]:
     """The targets of a run on the nominal plant (`nominal`), or on a perturbed one.
 
@@ -44,11 +71,4 @@ def targets_for(nominal: bool) -> dict[str, float]:
 
 def target_failures(metrics: dict, nominal: bool) -> list[str]:
     """The targets a run misses, as readable strings (empty: all met)."""
-    failures = []
-    for key, bound in targets_for(nominal).items():
-        value = metrics.get(key, float("nan"))
-        if not (isinstance(value, int | float) and math.isfinite(value)):
-            failures.append(f"{key} is not finite")
-        elif value > bound:
-            failures.append(f"{key} = {value:.4g} > {bound:g}")
-    return failures
+    return missed(metrics, targets_for(nominal))

@@ -23,6 +23,15 @@ measures the sampled loop's spectral radius; docs/improved.md).
 The alternative `lmi_rule: rate_bound` (`period_spec`, `design_for_period`): no
 compression, the LMI design whose fastest s-loop mode is <= omega_max, by bisection on
 h; kept for the comparison (it misses targets, docs/improved.md).
+
+What the compression keeps of the certificate (`compressed_hji_worst`,
+`sampled_gamma`): with the same storage s^T P s, the dissipation inequality of (16)
+for u_r = -G s, G = (D^T D)^-1 B2^T P (I + c X)^-1, reads at each state
+
+    P A + A^T P + gamma^-2 P B1 B1^T P + H^T H - sym(2 P B2 G) + G^T D^T D G <= 0
+
+(c = 0 is (9)); it is checked at sampled states, not at the vertices: an L2 bound
+by sampling, not a vertex certificate.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ import math
 
 import numpy as np
 
+from fjr_drake.design.certificate import sample_states
 from fjr_drake.design.polytope import state_matrices
 from fjr_drake.design.result import LmiDesign, default_design
 from fjr_drake.design.sdp import solve_design
@@ -45,6 +55,7 @@ __all__ = [
     "PERIOD_H_RANGE",
     "PERIOD_MARGIN",
     "SLOW_MODE_H_RANGE",
+    "compressed_hji_worst",
     "design_for_period",
     "design_for_weight",
     "design_period",
@@ -56,6 +67,7 @@ __all__ = [
     "period_summary",
     "s_loop_modes",
     "s_loop_rates",
+    "sampled_gamma",
     "weight_for_slow_mode",
 ]
 
@@ -295,3 +307,49 @@ def period_summary(design: LmiDesign, period: float, rule: str = "compress") -> 
             f"k_on = {gains.k_onset:.4g} (1/s)",
         ]
     )
+
+
+# --------------------------------------------------------------------------- #
+# What the compression keeps of the L2 bound: the inequality at sampled states
+# --------------------------------------------------------------------------- #
+
+
+def compressed_hji_worst(P, gamma, spec: DesignSpec, states, compression, h=None) -> float:
+    """The largest eigenvalue, over `states` (`design.certificate.sample_states`), of the
+    dissipation inequality of the compressed law (module docstring), for the design's
+    z = H s + D u_r, or with H = [h I; 0] when `h` is given (nominal model: the
+    controller's; the states' uncertainty factors are not used)."""
+    M, C, K = state_matrices(states["q2"], states["dq"], spec.params)
+    H, D = spec.H_matrix, spec.D_matrix
+    if h is not None:
+        H = diagonal_weights(h, _input_weight(spec))[0]
+        H = np.asarray(H, float)
+    R = D.T @ D
+    m_inv = np.linalg.inv(M)
+    A, B1, B2 = -m_inv @ C, -m_inv, m_inv @ K
+    B2t = np.swapaxes(B2, -1, -2)
+    X = B2 @ np.linalg.solve(R, B2t) @ P
+    G = np.linalg.solve(R, B2t) @ P @ np.linalg.inv(np.eye(2) + compression * X)
+    PA, PB1, cross = P @ A, P @ B1, P @ B2 @ G
+    out = (
+        PA + np.swapaxes(PA, -1, -2) + PB1 @ np.swapaxes(PB1, -1, -2) / gamma**2 + H.T @ H
+        - cross - np.swapaxes(cross, -1, -2) + np.swapaxes(G, -1, -2) @ R @ G
+    )  # fmt: skip
+    return float(np.max(np.linalg.eigvalsh(0.5 * (out + np.swapaxes(out, -1, -2)))))
+
+
+def sampled_gamma(P, spec: DesignSpec, compression: float, h=None, bisections: int = 60) -> float:
+    """The smallest gamma for which `compressed_hji_worst` <= 0 at the spec's sampled states
+    (its `n_samples` and `seed`, plus the box corners), by bisection on [1e-2, 1e4]; inf if
+    even 1e4 fails."""
+    states = sample_states(spec, spec.n_samples, spec.seed)
+    lo, hi = 1e-2, 1e4
+    if compressed_hji_worst(P, hi, spec, states, compression, h) > 0:
+        return math.inf
+    for _ in range(bisections):
+        mid = math.sqrt(lo * hi)
+        if compressed_hji_worst(P, mid, spec, states, compression, h) <= 0:
+            hi = mid
+        else:
+            lo = mid
+    return hi

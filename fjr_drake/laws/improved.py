@@ -279,7 +279,8 @@ def improved_fictitious_control(
         y_r = dyn.matvec(m_inv, dyn.matvec(gain.P, dyn.matvec(dyn.inv2(eye_cx), s)))
     else:
         y_r = y
-    torque = dyn.matvec(M, ddx1r) + dyn.matvec(C, dx1r) + G - d_hat
+    torque = dyn.matvec(M, ddx1r) + dyn.matvec(C, dx1r) + G
+    torque = dyn.vec2(torque[0] - d_hat[0], torque[1] - d_hat[1])  # entry by entry: batches
     u_t = dyn.ew(1.0 / k, torque) + q
     u_r = -dyn.matvec(gain.dtd_inv, dyn.ew(k, y_r))
     return ImprovedFictitiousControl(u_t + u_r, u_r, s, e, dyn.ew(2.0 * c_e * k, y))

@@ -27,7 +27,7 @@ __all__ = [
     "equilibrium_torque", "ew", "gravity", "inertia_terms", "inv2", "link_acceleration",
     "mass_matrix", "mat2", "matmul", "matvec", "matvec_t", "motor_acceleration", "motor_inertia",
     "potential_energy", "sin", "smul", "split_state", "sqrt", "state_derivative",
-    "static_equilibrium", "stiffness", "stiffness_matrix",
+    "static_equilibrium", "stiffness", "stiffness_matrix", "vec2",
 ]  # fmt: skip
 
 N_STATE = 8
@@ -47,6 +47,11 @@ def _mat(a, b, c, d):
     except ValueError:
         a, b, c, d = np.broadcast_arrays(a, b, c, d)
         return np.array([[a, b], [c, d]])
+
+
+def vec2(a, b):
+    """The 2-vector [a, b] of any scalar type, batch-safe (entries may be batches)."""
+    return _vec(a, b)
 
 
 def mat2(a, b, c, d):
@@ -167,8 +172,8 @@ def split_state(x):
 def link_acceleration(q, dq, theta, p, tau_ext=None):
     """ddq from (13): M^-1 (K (theta - q) + tau_ext - C dq - G)."""
     rhs = ew(stiffness(p), theta - q) - matvec(coriolis_matrix(q, dq, p), dq) - gravity(q, p)
-    if tau_ext is not None:
-        rhs = rhs + tau_ext
+    if tau_ext is not None:  # entry by entry: tau_ext may be a batch beside jets
+        rhs = _vec(rhs[0] + tau_ext[0], rhs[1] + tau_ext[1])
     return matvec(inv2(mass_matrix(q, p)), rhs)
 
 

@@ -49,3 +49,21 @@ def test_scenario_yaml_round_trip_and_validation(tmp_path):
 @pytest.mark.parametrize("name", SCENARIO_PARAMS)
 def test_shipped_scenarios_load(name):
     load_scenario(ROOT / "scenarios" / name)
+
+
+def test_the_improved_section_round_trips_and_is_checked(tmp_path):
+    from fjr_drake.laws.improved import ImprovedConstants
+    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CONTROLLERS
+
+    assert "improved" in CONTROLLERS and "improved" in PAPER_CONTROLLERS
+    sc = Scenario(controller="improved", improved=ImprovedConstants(alpha_ratio=0.3))
+    path = tmp_path / "s.yaml"
+    path.write_text(dump_scenario(sc))
+    back = load_scenario(path)
+    assert back.controller == "improved" and back.improved.alpha_ratio == 0.3
+    path.write_text("controller: improved\nimproved:\n  rho: -1.0\n")
+    with pytest.raises(ValueError, match=r"improved\.rho"):
+        load_scenario(path)
+    path.write_text("improved:\n  gain: 3.0\n")
+    with pytest.raises(ValueError, match="gain"):
+        load_scenario(path)

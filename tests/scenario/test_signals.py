@@ -25,3 +25,16 @@ def test_trajectory_source_matches_closed_form():
         assert np.max(np.abs(pp.EvalDerivative(1e-12, k))) < 1e-6
         assert np.max(np.abs(pp.EvalDerivative(2.0 - 1e-12, k))) < 1e-6
     assert poly.deriv(5)(1.0) != 0.0  # and not smoother: the 9th-order rule is the minimal one
+
+
+def test_disturbance_sides():
+    from fjr_drake.scenario.signals import DisturbanceSpec
+
+    link, motor, both = (DisturbanceSpec(side=s) for s in ("link", "motor", "both"))
+    assert link.on_link and not link.on_motor and DisturbanceSpec().side == "link"
+    assert motor.on_motor and not motor.on_link and both.on_link and both.on_motor
+    torque = np.array([[1.0, 2.0], [3.0, 4.0]])  # (2, T)
+    np.testing.assert_array_equal(motor.sides(torque), np.vstack([0 * torque, torque]))
+    np.testing.assert_array_equal(both.sides(torque[:, 0]), [1.0, 3.0, 1.0, 3.0])
+    with pytest.raises(ValueError, match=r"disturbance\.side"):
+        DisturbanceSpec(side="base")

@@ -160,3 +160,36 @@ def test_a_realism_sweep_without_engine_flag_runs_through_drake(tmp_path):
     assert sweep_store.resume_options(tmp_path / "new.db", scenario=realism)[0] == "drake"
     assert sweep_store.resume_options(tmp_path / "new.db", scenario=SHORT)[0] == "fused"
     assert sweep_store.resume_options(tmp_path / "new.db", "batched") == ("batched", 64)
+
+
+def test_a_db_made_before_the_improved_law_resumes(tmp_path, capsys):
+    """Issue 12 added an `improved:` section to every scenario; it changes no other
+    controller's samples, so a DB whose stored scenario lacks it (made before) resumes."""
+    import yaml
+
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(SHORT_YAML)
+    db = tmp_path / "old.db"
+    common = ["--seed", str(SEED), "--level", str(LEVEL), "--scenario", str(scenario)]
+    common += ["--workers", "0", "--no-progress", "--db", str(db)]
+    assert main(["sweep", "--samples", "1", *common]) == 0
+    with sqlite3.connect(db) as conn:
+        (text,) = conn.execute("SELECT value FROM config WHERE key = 'config_json'").fetchone()
+        data = json.loads(text)
+        stored = yaml.safe_load(data["scenario"])
+        assert "improved" in stored
+        del stored["improved"]
+        data["scenario"] = yaml.safe_dump(stored)
+        conn.execute("UPDATE config SET value = ? WHERE key = 'config_json'", (json.dumps(data),))
+    capsys.readouterr()
+    assert main(["sweep", "--samples", "2", *common]) == 0
+    assert "1 samples run" in capsys.readouterr().out
+    # for the improved law the section is part of the identity
+    improved = tmp_path / "improved.db"
+    args = ["sweep", "--samples", "1", "--controller", "improved", *common[:-1], str(improved)]
+    assert main(args) == 0
+    other = tmp_path / "other.yaml"
+    other.write_text(SHORT_YAML + "improved:\n  rho: 3.0\n")
+    args[args.index(str(scenario))] = str(other)
+    assert main(args) == 2
+    assert "improved.rho" in capsys.readouterr().err
