@@ -107,30 +107,33 @@ class ImprovedConstants:
     # -alpha +- 1j), alpha T_d = 0.3. The paper's law got its motor-loop stiffness under
     # stiffness error from the boundary layer of its robust term (J rho2 / eps2), which
     # this law drops; with 0.2 (the paper's 150 1/s at 1 kHz) the heavy, soft corner
-    # (mass x1.2, stiffness x0.8) rings (5 counted oscillations, docs/improved.md), with
-    # 0.4 it does not.
+    # (mass x1.2, stiffness x0.8) rings: 5 counted oscillations, against 0 with 0.4
+    # (scripts/improved_ablation.py).
     alpha_ratio: float = 0.4
     # k_f = filter_ratio * alpha: the bandwidth of the momentum observers' filtered
     # disturbance d_f; k_rel = release_ratio * alpha: the fast side of the asymmetric
     # estimate (falling |d_hat|). After a pulse the estimate is released in about
     # 1/k_f + 1/k_rel, which must be short against the e-loop's 1/Lambda, or the release
-    # acts as a kick-back (both at 150 1/s: one counted oscillation after the nominal
-    # pulse). As fast as the motor loop, no faster: the velocity-noise gain k_f M
-    # turns 1e-3 rad/s of speed noise into ~0.3 N m of estimate.
+    # acts as a kick-back: with both at 150 1/s the +-50 % corner mass x1.5 / stiffness
+    # x0.5 counts 3 oscillations, with 300 1/s 1 (scripts/improved_ablation.py). As fast
+    # as the motor loop, no faster: the velocity-noise gain k_f M turns 1e-3 rad/s of
+    # speed noise into ~0.3 N m of estimate.
     filter_ratio: float = 1.0
     release_ratio: float = 1.0
     # 1/c = s_loop_ratio * omega_max: the cap of the compressed s-loop, 1/1.2 of alpha:
     # the motor loops that realise the fictitious control u_f1 stay faster than every
     # mode of the s-loop they drive (the cascade order of backstepping). With 1/c =
-    # omega_max (above alpha) the light, stiff plants of +-50 % ask for more than
-    # 300 N m far more often (docs/improved.md, ablation).
+    # omega_max (above alpha), 85 of 1000 samples of the +-50 % sweep ask for more than
+    # 300 N m (light arms, heavy motors), with omega_max / 3, 11 (docs/improved.md).
     s_loop_ratio: float = 1.0 / 3.0
     # rho: the slow s-loop mode (the heavy joint's direction of P) must be >= rho Lambda.
     # With the true plant's gain ratio r = (k/k_hat) / (m/m_hat), the e and s loops give
     # e'' + r (Lambda + w) e' + r w Lambda e = 0 at rest (w the slow s-mode), damping
     # zeta = sqrt(r) (1 + rho) / (2 sqrt(rho)) for w = rho Lambda. The paper's P has
-    # w ~ Lambda (rho ~ 1, zeta = sqrt(r): 0.58 at r = 1/3, the +-50 % corner mass x1.5,
-    # stiffness x0.5, which rings); rho = 4 gives zeta >= 0.72 down to r = 1/3.
+    # w = 44.6 1/s at q2 = pi/2 (rho ~ 1 at its Lambda = 40; zeta = sqrt(r) = 0.58 at
+    # r = 1/3, the +-50 % corner mass x1.5, stiffness x0.5); rho = 4 gives zeta >= 0.72
+    # down to r = 1/3. Measured with rho = 1 (h = 10): that corner counts 5 oscillations
+    # (1 with rho = 4), and 32 of 1000 samples of the +-50 % sweep more than 2.
     rho: float = 4.0
     # Lambda = min(lam_max, 1 / (2 rho c)): the slowest loop, e' = -Lambda e + s. lam_max
     # = 20 1/s: after the paper's pulse (~0.08 rad) the error is within 1e-3 rad after

@@ -445,11 +445,7 @@ def write_curve(out: str | Path, levels, controllers) -> list[dict]:
     ax_err.axhline(PERTURBED_TARGETS["final_error"], color="k", ls="--", lw=1, label="target")
     ax_err.set_ylabel("final error [rad]")
     ax_err.set_yscale("log")  # from the observers' ~1e-9 rad to the offsets of 1e-2 rad
-    ax_err.set_title(
-        "Final error (the proposed law has no integral action; the improved law's observers "
-        "remove the offset)",
-        fontsize=9,
-    )
+    ax_err.set_title("Final error (log scale; the targets allow 0.01 rad)", fontsize=10)
     ax_err.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "robustness_curve.png", dpi=120)
