@@ -29,9 +29,11 @@ Layouts (w = 8 + nz, the loop's state: x and the controller's own state z):
   options  [rtol, atol, h_max, bound, log_period, h_init, t_end]
   traj     [q0 (2), qf (2), t0, duration]           (`TrajectorySpec`)
   breaks   (nb,) starts of the disturbance's pieces (breaks[0] = 0);
-  ext      (nb, 6) the disturbance on [breaks[i], breaks[i + 1]):
-           [a1, a2, omega, phi1, phi2, t_ref], the torque a_j when omega = 0, else
-           a_j sin(omega (t - t_ref) + phi_j) (`disturbance_pieces`)
+  ext      (nb, 8) the disturbance on [breaks[i], breaks[i + 1]):
+           [a1, a2, omega, phi1, phi2, t_ref, link, motor]: the torque a_j when
+           omega = 0, else a_j sin(omega (t - t_ref) + phi_j), applied on the link side
+           times `link` and on the motor side times `motor` (1 or 0: the loop's tau_ext
+           and tau_motor, `disturbance.side`) (`disturbance_pieces`)
   params   (n, 15) in PARAM_FIELDS order
   state    (n, 8 + 4 w): per arm the time reached, x and xdot there, the same at the
            start of the last step (for the log samples it covers), the step size to
@@ -51,7 +53,7 @@ import ctypes
 
 import numpy as np
 
-from fjr_drake.codegen.functions import controller_state_size, loop_tape
+from fjr_drake.codegen.functions import N_DISTURBANCE, controller_state_size, loop_tape
 from fjr_drake.codegen.tape import _c, build_library
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
@@ -73,8 +75,8 @@ __all__ = [
 #: Entries of one log sample: x[:8] and tau (2).
 LOG_WIDTH = 10
 N_OPTIONS = 7
-#: Entries of one disturbance piece (`ext`): [a1, a2, omega, phi1, phi2, t_ref].
-EXT_WIDTH = 6
+#: Entries of one disturbance piece (`ext`): [a1, a2, omega, phi1, phi2, t_ref, link, motor].
+EXT_WIDTH = 8
 
 
 def disturbance_pieces(spec, t_end: float) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +93,7 @@ def disturbance_pieces(spec, t_end: float) -> tuple[np.ndarray, np.ndarray]:
             ext[i, 2] = 2.0 * np.pi * spec.frequency
             ext[i, 3:5] = spec._phases()
             ext[i, 5] = spec.start
+    ext[:, 6], ext[:, 7] = float(spec.on_link), float(spec.on_motor)
     return breaks, np.ascontiguousarray(ext)
 
 
@@ -135,6 +138,7 @@ _DRIVER = r"""
 #define NOUT {n_out}
 #define NREF {n_ref}
 #define NPAR {n_par}
+#define NEXT {n_ext}
 #define LOGW {log_w}
 #define EXTW {ext_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
@@ -163,13 +167,17 @@ static void fjr_eval(fjr_ctx* c, double t, const double* x, long piece, double* 
     for (int i = 0; i < W; ++i) c->in[i] = x[i];
     fjr_reference(c->traj, t, c->in + W);
     const double* e = c->ext + EXTW * piece;
-    if (e[2] == 0.0) {{ c->in[W + NREF] = e[0]; c->in[W + NREF + 1] = e[1]; }}
-    else {{
+    double v[2] = {{e[0], e[1]}};
+    if (e[2] != 0.0) {{
         const double wt = e[2] * (t - e[5]);
-        c->in[W + NREF] = e[0] * sin(wt + e[3]);
-        c->in[W + NREF + 1] = e[1] * sin(wt + e[4]);
+        v[0] = e[0] * sin(wt + e[3]);
+        v[1] = e[1] * sin(wt + e[4]);
     }}
-    for (int i = 0; i < NPAR; ++i) c->in[W + NREF + 2 + i] = c->par[i];
+    for (int j = 0; j < 2; ++j) {{
+        c->in[W + NREF + j] = e[6] * v[j];
+        c->in[W + NREF + 2 + j] = e[7] * v[j];
+    }}
+    for (int i = 0; i < NPAR; ++i) c->in[W + NREF + NEXT + i] = c->par[i];
     fjr_loop_eval(c->in, c->out);
     for (int i = 0; i < W; ++i) xdot[i] = c->out[i];
     if (tau) {{ tau[0] = c->out[W]; tau[1] = c->out[W + 1]; }}
@@ -510,7 +518,8 @@ def stepper_function(
             n_in=tape.n_inputs,
             n_out=len(outputs),
             n_ref=REFERENCE_SIZE,
-            n_par=tape.n_inputs - width - REFERENCE_SIZE - 2,
+            n_par=tape.n_inputs - width - REFERENCE_SIZE - N_DISTURBANCE,
+            n_ext=N_DISTURBANCE,
             log_w=LOG_WIDTH,
             ext_w=EXT_WIDTH,
             name=name,

@@ -29,14 +29,21 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, DiscreteStateIndex, LeafSystem
 
-from fjr_drake.codegen.functions import N_PARAMS, controller_state_size, loop_function
+from fjr_drake.codegen.functions import (
+    N_DISTURBANCE,
+    N_PARAMS,
+    controller_state_size,
+    loop_function,
+)
 from fjr_drake.codegen.stepper import (
     LOG_WIDTH,
     N_OPTIONS,
     disturbance_pieces,
     stepper_function,
 )
+from fjr_drake.design.period import improved_gains
 from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.improved import initial_observer_state
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
@@ -46,20 +53,37 @@ __all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
 
 
 def _controller_constants(scenario: Scenario):
-    return scenario.baseline if scenario.controller == "baseline" else scenario.backstepping
+    """What the loop's controller is traced with: its constants, or the improved law's
+    numbers from its period rule (`design.period.improved_gains`)."""
+    if scenario.controller == "baseline":
+        return scenario.baseline
+    if scenario.controller == "improved":
+        return improved_gains(scenario.improved, scenario.realism.control_period)
+    return scenario.backstepping
 
 
 def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -> np.ndarray:
-    """(n, 8 + nz): each arm at rest at the static equilibrium of q0, z = 0."""
+    """(n, 8 + nz): each arm at rest at the static equilibrium of q0; z = 0, or the
+    improved law's observers set from that first measurement (its bumpless start, as
+    its LeafSystem's initialization event does)."""
     q0 = np.asarray(scenario.trajectory.q0, float)
-    return np.array([np.concatenate([dyn.static_equilibrium(q0, p), np.zeros(nz)]) for p in params])
+    rows = []
+    for p in params:
+        x0 = dyn.static_equilibrium(q0, p)
+        z0 = np.zeros(nz)
+        if scenario.controller == "improved":
+            gains = _controller_constants(scenario)
+            z0 = np.asarray(initial_observer_state(x0, ArmParams(), gains), float)
+        rows.append(np.concatenate([x0, z0]))
+    return np.array(rows)
 
 
 class FusedArmLoop(LeafSystem):
     """N flexible-joint arms under the scenario's controller, as one system.
 
-    Ports: input "reference" (10), input "disturbance" (2), output "state"
-    (8 N, arm-major: arm k is entries 8k .. 8k+7), output "tau" (2 N).
+    Ports: input "reference" (10), input "disturbance" (2: the torque, on the side or
+    sides of the scenario's `disturbance.side`), output "state" (8 N, arm-major: arm k
+    is entries 8k .. 8k+7), output "tau" (2 N).
     The N parameter sets are a numeric parameter (15 N), like the plant's.
     """
 
@@ -71,6 +95,8 @@ class FusedArmLoop(LeafSystem):
         self.nz = controller_state_size(scenario.controller)
         constants = _controller_constants(scenario)
         self.function = loop_function(scenario.controller, ArmParams(), constants, gain)
+        spec = scenario.disturbance
+        self._sides = np.repeat([float(spec.on_link), float(spec.on_motor)], 2)
         x0 = _initial_loop_states(scenario, params, self.nz).ravel()
         self._param_index = self.DeclareNumericParameter(
             BasicVector(np.concatenate([p.to_vector() for p in params]))
@@ -100,8 +126,10 @@ class FusedArmLoop(LeafSystem):
         w = self.width
         buf[:, :w] = context.get_continuous_state_vector().CopyToVector().reshape(self.n, w)
         buf[:, w : w + 10] = self.reference_port.Eval(context)
-        buf[:, w + 10 : w + 12] = self.disturbance_port.Eval(context)
-        buf[:, w + 12 :] = (
+        buf[:, w + 10 : w + 10 + N_DISTURBANCE] = self._sides * np.tile(
+            self.disturbance_port.Eval(context), 2
+        )
+        buf[:, w + 10 + N_DISTURBANCE :] = (
             context.get_numeric_parameter(self._param_index).get_value().reshape(self.n, N_PARAMS)
         )
         self._call()
@@ -131,7 +159,9 @@ class StepperSettings:
     over the five plants (`docs/performance.md`): backstepping laws, bs3 1e-6:
     1.1e-7 rad (bs3 1e-5: 9.7e-7; dp5 is no cheaper, its steps are held by the
     ~3000 rad/s modes like bs3's); baseline, dp5 1e-6: 4.8e-7 rad with 7,400
-    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations). The period
+    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations); the improved
+    law, bs3 1e-6: 1.25e-7 rad (bs3 1e-5: 9.2e-7, dp5 1e-6: 5.1e-7; docs/improved.md).
+    The period
     changes no number (the steps never stop at it), only the cost: one Python
     callback and one log record per period."""
 
@@ -164,7 +194,7 @@ class SteppedArmLoop(LeafSystem):
     width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
     parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
     are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
-    `DisturbanceSpec` edges and values).
+    `DisturbanceSpec` edges, values and sides).
     """
 
     def __init__(
