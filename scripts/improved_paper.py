@@ -14,19 +14,11 @@ import argparse
 import json
 from pathlib import Path
 
+from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.output.report import fmt
 from fjr_drake.studies.improved import paper_rows
 
-COLUMNS = (
-    "rms_error",
-    "max_error_motion",
-    "peak_error_disturbance",
-    "final_error",
-    "recovery_time",
-    "oscillations",
-    "peak_torque",
-    "torque_variation",
-)
+COLUMNS = METRIC_NAMES
 
 
 def main(argv=None) -> int:

@@ -58,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.laws.backstepping import (
     BacksteppingConstants,
     HinfGain,
@@ -88,17 +89,7 @@ RUNNING_POINT = {"c22": 300.0, "k3": 3000.0, "eps1": 4e-6, "eps2": 0.3}
 QUICK_POINTS = (DIVERGING_POINT, RUNNING_POINT)
 #: The selection's bound margin: rho >= BOUND_MARGIN ||Delta|| outside the pulse window.
 BOUND_MARGIN = 1.25
-METRICS = (
-    "rms_error",
-    "max_error_motion",
-    "peak_error_disturbance",
-    "final_error",
-    "recovery_time",
-    "oscillations",
-    "peak_torque",
-    "torque_variation",
-    "l2_gain",
-)
+METRICS = (*METRIC_NAMES, "l2_gain")
 T_PULSE, T_AFTER = 2.3, 2.4  # s: the pulse window [2.3, 2.4) (pulse 10 ms + 90 ms)
 SETTLE_WINDOW, SETTLE_TOL = 0.5, 0.05  # s, rad: "settled" (as in `fjr rates`)
 RAN = ("settled", "unsettled")
