@@ -374,6 +374,16 @@ def test_replay_writes_the_run_files_and_repeats_the_sample(tmp_path, local_db, 
     stored = _db_rows(local_db)[2]
     row = json.loads((out / "metrics.json").read_text())[0]
     assert replay.replay_differences(stored, row) == []
+    # the certified-box fields are part of the row, and the replay checks them
+    assert isinstance(stored["metrics"]["in_certified_box"], bool)
+    assert stored["metrics"]["box_usage"] == max(row["box_usage"].values())
+    flipped = {
+        **stored,
+        "metrics": {**stored["metrics"], "in_certified_box": not row["in_certified_box"]},
+    }
+    assert replay.replay_differences(flipped, row) == [
+        f"in_certified_box = {row['in_certified_box']!r} != stored {not row['in_certified_box']!r}"
+    ]
     # The replayed scenario is an ordinary one: the sample's factors are its plant.
     plant = load_scenario(out / "scenario.yaml").plant
     assert {f: getattr(plant, f) for f in FACTORS} == stored["params"]["factors"]
@@ -398,6 +408,13 @@ def test_report_and_curve_write_their_files(tmp_path, short_yaml, local_db, caps
     assert summary["samples"] == N
     assert summary["successes"] == sum(not sweep_report.judge(r) for r in rows)
     assert summary["quantiles"]["rms_error"]["q50"] > 0
+    inside = sum(r["metrics"]["in_certified_box"] for r in rows if r["status"] == "ok")
+    assert summary["certified_box"] == {
+        "inside": inside,
+        "outside": summary["ok_runs"] - inside,
+        "unknown": 0,
+    }
+    assert f"stayed inside the box the design is certified on: {inside} of" in text
 
     curve = tmp_path / "curve"
     args = [

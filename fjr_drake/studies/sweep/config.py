@@ -40,6 +40,7 @@ from fjr_drake.scenario.uncertainty import Uncertainty, dump_uncertainty, uncert
 from fjr_drake.systems.fused import StepperSettings
 
 __all__ = [
+    "BOX_FIELDS",
     "DEFAULT_BLOCK",
     "DEFAULT_ENGINE",
     "FORMAT",
@@ -67,6 +68,11 @@ FORMAT = 2
 STATUS_OK, STATUS_FAILED, STATUS_LOST = "ok", "failed", "lost"
 #: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
 STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
+#: Stored beside the metrics: whether the run's states stayed inside the box its design is
+#: certified on, and the largest fraction of a bound of that box it reached (max over q2,
+#: dq1, dq2 of `analysis.certified.box_usage`). Not quantiled as metrics are; a DB written
+#: before they were stored has neither (the report counts those rows as unknown).
+BOX_FIELDS = ("in_certified_box", "box_usage")
 SWEEP_ENGINES = ("drake", "batched", "fused")
 #: The engine of a new sweep made without --engine (`fjr sweep`, `fjr sweep curve`).
 DEFAULT_ENGINE = "fused"
@@ -94,6 +100,7 @@ REPLAY_TOLERANCE: dict[str, dict[str, tuple[float, float]] | None] = {
         "torque_variation": (0.0, 2e-2),
         "l2_gain": (0.0, 5e-4),
         "gamma": (0.0, 0.0),
+        "box_usage": (0.0, 1e-3),
     },
 }
 

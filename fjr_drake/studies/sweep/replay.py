@@ -50,8 +50,18 @@ def replay_differences(stored: dict, row: dict, engine: str = "drake") -> list[s
     status = STATUS_OK if row["ok"] else STATUS_FAILED
     if status != stored["status"]:
         diffs.append(f"status {status!r} != stored {stored['status']!r}")
-    for name in STORED_METRICS:
-        a, b = row.get(name), stored["metrics"].get(name)
+    if "in_certified_box" in stored["metrics"]:  # (a DB written before it was stored has none)
+        a, b = bool(row["in_certified_box"]), stored["metrics"]["in_certified_box"]
+        if a != b:
+            diffs.append(f"in_certified_box = {a!r} != stored {b!r}")
+    replayed = dict(row)
+    if "box_usage" in row:  # stored as its largest fraction; a non-finite one as null (nan)
+        usage = max(row["box_usage"].values())
+        replayed["box_usage"] = usage if math.isfinite(usage) else math.nan
+    for name in (*STORED_METRICS, "box_usage"):
+        if name == "box_usage" and name not in stored["metrics"]:
+            continue
+        a, b = replayed.get(name), stored["metrics"].get(name)
         a = math.nan if a is None else a
         b = math.nan if b is None else b
         if a == b or (math.isnan(a) and math.isnan(b)):

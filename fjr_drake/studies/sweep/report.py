@@ -134,6 +134,14 @@ def summarize(rows: list[dict]) -> dict:
             },
         }
 
+    # where the runs went against the box their design is certified on (BOX_FIELDS)
+    inside = [row["metrics"].get("in_certified_box") for row in rows if row["status"] == STATUS_OK]
+    box = {
+        "inside": sum(v is True for v in inside),
+        "outside": sum(v is False for v in inside),
+        "unknown": sum(not isinstance(v, bool) for v in inside),
+    }
+
     def badness(item):
         row, failures = item
         rms = row["metrics"].get("rms_error", math.nan)
@@ -153,6 +161,7 @@ def summarize(rows: list[dict]) -> dict:
         "wilson95": [lo, hi],
         "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
         "quantiles": quantiles,
+        "certified_box": box,
         "worst": worst,
         "compute_s": float(sum(row["wall_s"] for row in rows)),
     }
@@ -224,6 +233,15 @@ def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[
         lines += ["Why samples miss (a sample may have several reasons):", ""]
         lines += [f"- {kind}: {count}" for kind, count in summary["failure_reasons"].items()]
         lines.append("")
+    box = summary.get("certified_box")
+    if box:
+        lines += [
+            f"Finished runs whose states stayed inside the box the design is certified on: "
+            f"{box['inside']} of {summary['ok_runs']} ({box['outside']} left it"
+            + (f", {box['unknown']} not recorded" if box["unknown"] else "")
+            + "); a claim that leans on the certificate holds for those inside only.",
+            "",
+        ]
     lines += [
         "## Metric quantiles (finished runs)",
         "",

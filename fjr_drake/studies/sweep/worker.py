@@ -46,6 +46,7 @@ from fjr_drake.studies.sweep.config import (
 
 __all__ = [
     "block_of",
+    "box_fields",
     "lost_row",
     "run_blocks",
     "run_chunk",
@@ -53,6 +54,14 @@ __all__ = [
     "run_sample",
     "sample_row",
 ]
+
+
+def box_fields(evaluation: dict) -> dict:
+    """`BOX_FIELDS` of an `analysis.evaluate` row (none when the run has no evaluation)."""
+    if "box_usage" not in evaluation:
+        return {}
+    usage = max(evaluation["box_usage"].values())
+    return {"in_certified_box": bool(evaluation["in_certified_box"]), "box_usage": float(usage)}
 
 
 def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict:
@@ -65,7 +74,10 @@ def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict
         "status": status,
         "error": error,
         "params": {"factors": factors, "plant": plant},
-        "metrics": {name: metrics.get(name, math.nan) for name in STORED_METRICS},
+        "metrics": {
+            **{name: metrics.get(name, math.nan) for name in STORED_METRICS},
+            **box_fields(metrics),
+        },
         "wall_s": float(wall_s),
     }
 
