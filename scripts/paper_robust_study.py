@@ -460,19 +460,6 @@ def markdown(records, selected, engine_check, args, wall) -> str:
     return "\n".join(lines)
 
 
-CASE_COLUMNS = (
-    "rms_error",
-    "max_error_motion",
-    "peak_error_disturbance",
-    "final_error",
-    "recovery_time",
-    "oscillations",
-    "peak_torque",
-    "torque_variation",
-    "l2_gain",
-)
-
-
 def case_table(rows) -> list[str]:
     out = [
         "| case | engine | status | t reached [s] | RMS err | max err motion | peak err dist. "
@@ -485,7 +472,7 @@ def case_table(rows) -> list[str]:
             verdict = "met" if r.get("targets_met") else "; ".join(r.get("target_failures") or [])
         else:
             verdict = r["error"]
-        cells = " | ".join(_f(r.get(k)) for k in CASE_COLUMNS)
+        cells = " | ".join(_f(r.get(k)) for k in METRICS)
         out.append(
             f"| {r['case']} | {r['engine']} | {r['status']} | {r['t_reached']:.4g} | {cells} "
             f"| {verdict} | {r['wall_s']:.1f} |"

@@ -242,6 +242,16 @@ def final_error(e: ArrayLike) -> float:
     return _max_abs(e[:, -1])
 
 
+def _after_disturbance(t, e, t_dist):
+    """(t, the samples of e on [t_dist, t_end] or None if any is non-finite, the index of
+    the first), after checking the inputs."""
+    t = _as_times(t)
+    e = _as_signal(e, "e", t.size)
+    k0 = _disturbance_start(t, _check_t_dist(t_dist))
+    window = e[:, k0:]
+    return t, (window if np.all(np.isfinite(window)) else None), k0
+
+
 def recovery_time(
     t: ArrayLike,
     e: ArrayLike,
@@ -263,13 +273,9 @@ def recovery_time(
     Raises ``ValueError`` if ``[t_dist, t_end]`` holds no sample. Returns
     ``nan`` if ``e`` is non-finite anywhere in the window.
     """
-    t = _as_times(t)
-    e = _as_signal(e, "e", t.size)
-    t_dist = _check_t_dist(t_dist)
+    t, window, k0 = _after_disturbance(t, e, t_dist)
     tol = _check_tol(tol)
-    k0 = _disturbance_start(t, t_dist)
-    window = e[:, k0:]
-    if not np.all(np.isfinite(window)):
+    if window is None:
         return math.nan
     dev = np.max(np.abs(window - window[:, -1:]), axis=0)
     outside = np.flatnonzero(dev > tol)
@@ -298,12 +304,9 @@ def oscillations(
     Returns an int; ``nan`` (a float) if ``e`` is non-finite anywhere in the
     window. Raises ``ValueError`` if ``[t_dist, t_end]`` holds no sample.
     """
-    t = _as_times(t)
-    e = _as_signal(e, "e", t.size)
-    t_dist = _check_t_dist(t_dist)
+    t, window, _ = _after_disturbance(t, e, t_dist)
     tol = _check_tol(tol)
-    window = e[:, _disturbance_start(t, t_dist) :]
-    if not np.all(np.isfinite(window)):
+    if window is None:
         return math.nan
     count = 0
     for e_j in window:
@@ -327,13 +330,9 @@ def settle_time(
     last sample (or non-finite in the window). Raises ``ValueError`` if
     ``[t_dist, t_end]`` holds no sample.
     """
-    t = _as_times(t)
-    e = _as_signal(e, "e", t.size)
-    t_dist = _check_t_dist(t_dist)
+    t, window, k0 = _after_disturbance(t, e, t_dist)
     tol = _check_tol(tol)
-    k0 = _disturbance_start(t, t_dist)
-    window = e[:, k0:]
-    if not np.all(np.isfinite(window)):
+    if window is None:
         return math.nan
     outside = np.flatnonzero(np.max(np.abs(window), axis=0) > tol)
     if outside.size == 0:

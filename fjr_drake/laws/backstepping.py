@@ -50,8 +50,10 @@ __all__ = [
     "BacksteppingDiagnostics",
     "FictitiousControl",
     "HinfGain",
+    "LinkErrors",
     "backstepping_torque",
     "fictitious_control",
+    "link_errors",
     "performance_output",
     "robust_tau",
     "robust_uf2",
@@ -225,12 +227,22 @@ class BacksteppingDiagnostics(NamedTuple):
     u_r: Any  # rad
 
 
-def fictitious_control(q, dq, ref, p: ArmParams, gain: HinfGain, lam, c_e=1.0):
-    """u_f1 = u_t + u_r of III.B and the quantities it is built from.
+class LinkErrors(NamedTuple):
+    """The link errors of III.B and the model terms at (q, dq)."""
 
-    Works for any scalar type and for batches; with Jet inputs it returns
-    u_f1 with its time derivatives. `ref` is (q_d, dq_d, ddq_d) (2-vectors).
-    """
+    e: object  # q - q_d
+    s: object  # de + Lambda e
+    dx1r: object  # dq_d - Lambda e, the reference velocity of the s-loop
+    ddx1r: object  # ddq_d - Lambda de
+    M: object
+    C: object
+    G: object
+
+
+def link_errors(q, dq, ref, p: ArmParams, lam) -> LinkErrors:
+    """What every fictitious control u_t + u_r of III.B is built from: the errors and
+    M, C, G of the nominal model. `ref` is (q_d, dq_d, ddq_d); any scalar type, batches
+    and Jets."""
     q_d, dq_d, ddq_d = ref
     e = q - q_d
     de = dq - dq_d
@@ -240,6 +252,16 @@ def fictitious_control(q, dq, ref, p: ArmParams, gain: HinfGain, lam, c_e=1.0):
     M = dyn.mass_matrix(q, p)
     C = dyn.coriolis_matrix(q, dq, p)
     G = dyn.gravity(q, p)
+    return LinkErrors(e, s, dx1r, ddx1r, M, C, G)
+
+
+def fictitious_control(q, dq, ref, p: ArmParams, gain: HinfGain, lam, c_e=1.0):
+    """u_f1 = u_t + u_r of III.B and the quantities it is built from.
+
+    Works for any scalar type and for batches; with Jet inputs it returns
+    u_f1 with its time derivatives. `ref` is (q_d, dq_d, ddq_d) (2-vectors).
+    """
+    e, s, dx1r, ddx1r, M, C, G = link_errors(q, dq, ref, p, lam)
     # y = M^-1 P s, so that B2^T P s = K M^-1 P s = K y (K and M symmetric).
     y = dyn.matvec(dyn.inv2(M), dyn.matvec(gain.P, s))
     k = dyn.stiffness(p)

@@ -54,7 +54,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.backstepping import HinfGain, link_errors
 from fjr_drake.laws.reference import split_reference
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.jet import deriv1, deriv2, jet_array, value
@@ -258,15 +258,7 @@ def improved_fictitious_control(
 
     Any scalar type and batches; with Jet inputs it returns u_f1 with its time
     derivatives. `ref` is (q_d, dq_d, ddq_d); `d_hat` is held constant in the jets."""
-    q_d, dq_d, ddq_d = ref
-    e = q - q_d
-    de = dq - dq_d
-    dx1r = dq_d - dyn.ew(lam, e)
-    ddx1r = ddq_d - dyn.ew(lam, de)
-    s = dq - dx1r
-    M = dyn.mass_matrix(q, p)
-    C = dyn.coriolis_matrix(q, dq, p)
-    G = dyn.gravity(q, p)
+    e, s, dx1r, ddx1r, M, C, G = link_errors(q, dq, ref, p, lam)
     m_inv = dyn.inv2(M)
     k = dyn.stiffness(p)
     y = dyn.matvec(m_inv, dyn.matvec(gain.P, s))  # M^-1 P s: B2^T P s = K y

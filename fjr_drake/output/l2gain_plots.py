@@ -36,6 +36,11 @@ def plot_frequency(summary: dict, path: str | Path) -> Path:
     ax.set_xlabel("disturbance frequency [Hz] (sinusoid on one joint, at rest)")
     ax.set_ylabel("sqrt(int |dz|^2 / int |w|^2)")
     ax.set_title("L2 ratio of sinusoids, worst over poses and joints (star: linear peak)")
+    return _finish(fig, ax, path)
+
+
+def _finish(fig, ax, path) -> Path:
+    """Grid, legend and layout; the figure saved at `path` and closed."""
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -62,10 +67,4 @@ def plot_pose(summary: dict, path: str | Path) -> Path:
     ax.set_xlabel("q2 [rad] (q1 = 0, at rest)")
     ax.set_ylabel("H-infinity norm, w -> z")
     ax.set_title("Linearised closed loop (Drake's Linearize)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)

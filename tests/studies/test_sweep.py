@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from pydrake.common import RandomGenerator
 from pydrake.common.schema import Gaussian
+from sweep_common import SHORT_YAML, row_identity
 
 from fjr_drake.cli import build_parser, curve_samples, main
 from fjr_drake.scenario.scenario import load_scenario
@@ -38,32 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 
 
-SHORT = """\
-name: short
-t_end: 0.3
-trajectory:
-  qf: [0.3, 0.2]
-  duration: 0.1
-disturbance:
-  start: 0.15
-  amplitude: 20.0
-"""
-
-
 N, SEED, LEVEL = 4, 7, 0.3
-
-
-def _identity(row: dict) -> tuple:
-    """What must not depend on workers or chunks (wall_s does)."""
-    return (
-        row["sample_id"],
-        row["seed"],
-        row["controller"],
-        row["status"],
-        row["error"],
-        json.dumps(row["params"], sort_keys=True),
-        json.dumps(row["metrics"], sort_keys=True),
-    )
 
 
 def _db_rows(db) -> list[dict]:
@@ -74,7 +50,7 @@ def _db_rows(db) -> list[dict]:
 @pytest.fixture(scope="module")
 def short_yaml(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scenario") / "short.yaml"
-    path.write_text(SHORT)
+    path.write_text(SHORT_YAML)
     return path
 
 
@@ -184,7 +160,7 @@ def test_sampling_is_deterministic_and_follows_the_model():
 
 
 def test_same_seed_same_rows_whatever_the_workers_and_chunks(tmp_path, config, local_db):
-    reference = [_identity(r) for r in _db_rows(local_db)]
+    reference = [row_identity(r) for r in _db_rows(local_db)]
     assert [r[0] for r in reference] == list(range(N))
     # Replayed draws equal the stored ones, and the controller kept the nominal model.
     assert all(
@@ -195,10 +171,10 @@ def test_same_seed_same_rows_whatever_the_workers_and_chunks(tmp_path, config, l
     db = tmp_path / "dask.db"
     done = driver.run_sweep(db, N, config, workers=2, chunk_size=3, progress=False)
     assert done.workers == 2 and done.ran == N
-    assert [_identity(r) for r in _db_rows(db)] == reference
+    assert [row_identity(r) for r in _db_rows(db)] == reference
     # One chunk in another order, in this process.
     rows = {r["sample_id"]: r for r in worker.run_chunk(config.to_json(), [3, 1])}
-    assert _identity(rows[3]) == reference[3] and _identity(rows[1]) == reference[1]
+    assert row_identity(rows[3]) == reference[3] and row_identity(rows[1]) == reference[1]
 
 
 def test_resume_after_sigkill_has_every_row_once(tmp_path, short_yaml):
@@ -362,7 +338,7 @@ def test_sweep_through_a_dask_scheduler_gives_the_local_rows(
     db = tmp_path / "remote.db"
     done = driver.run_sweep(db, N, config, scheduler=loopback_cluster, progress=False)
     assert done.workers == 2 and done.ran == N
-    assert [_identity(r) for r in _db_rows(db)] == [_identity(r) for r in _db_rows(local_db)]
+    assert [row_identity(r) for r in _db_rows(db)] == [row_identity(r) for r in _db_rows(local_db)]
 
 
 def test_replay_writes_the_run_files_and_repeats_the_sample(tmp_path, local_db, capsys):
@@ -488,13 +464,13 @@ def test_batched_engine_rows_do_not_depend_on_n_or_chunks(tmp_path, config):
     small, large = tmp_path / "small.db", tmp_path / "large.db"
     driver.run_sweep(small, 2, batched, workers=0, progress=False)  # part of block 0
     driver.run_sweep(large, 5, batched, workers=0, progress=False)  # blocks 0 and 1
-    a = {r["sample_id"]: _identity(r) for r in _db_rows(small)}
-    b = {r["sample_id"]: _identity(r) for r in _db_rows(large)}
+    a = {r["sample_id"]: row_identity(r) for r in _db_rows(small)}
+    b = {r["sample_id"]: row_identity(r) for r in _db_rows(large)}
     assert set(a) == {0, 1} and set(b) == set(range(5))
     assert all(a[k] == b[k] for k in a)  # bit for bit
 
 
-def test_batched_engine_is_part_of_the_identity(tmp_path, config):
+def test_batched_engine_is_part_of_therow_identity(tmp_path, config):
     db = tmp_path / "s.db"
     driver.run_sweep(db, 1, replace(config, engine="batched", block=3), workers=0, progress=False)
     with pytest.raises(ValueError, match="engine"):

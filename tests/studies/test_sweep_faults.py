@@ -26,6 +26,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from sweep_common import SHORT_YAML, row_identity
 
 from fjr_drake.cli import build_parser, main
 from fjr_drake.errors import InputFileError
@@ -41,35 +42,12 @@ pytestmark = pytest.mark.faults
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
 
-SHORT = """\
-name: short
-t_end: 0.3
-trajectory:
-  qf: [0.3, 0.2]
-  duration: 0.1
-disturbance:
-  start: 0.15
-  amplitude: 20.0
-"""
 SEED, LEVEL = 11, 0.3
-
-
-def _identity(row: dict) -> tuple:
-    """What must not depend on faults, workers, drivers or chunks (wall_s does)."""
-    return (
-        row["sample_id"],
-        row["seed"],
-        row["controller"],
-        row["status"],
-        row["error"],
-        json.dumps(row["params"], sort_keys=True),
-        json.dumps(row["metrics"], sort_keys=True),
-    )
 
 
 def _rows(db) -> dict[int, tuple]:
     with sweep_store.SweepStore(db, create=False) as store:
-        return {r["sample_id"]: _identity(r) for r in store.rows()}
+        return {r["sample_id"]: row_identity(r) for r in store.rows()}
 
 
 def _statuses(db) -> dict[str, int]:
@@ -94,7 +72,7 @@ def _md5(path: Path) -> str:
 @pytest.fixture(scope="module")
 def short_yaml(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scenario") / "short.yaml"
-    path.write_text(SHORT)
+    path.write_text(SHORT_YAML)
     return path
 
 
@@ -112,7 +90,7 @@ class Reference:
     def __call__(self, ids) -> dict[int, tuple]:
         missing = [k for k in ids if k not in self.rows]
         for row in worker.run_chunk(self.config.to_json(), missing):
-            self.rows[row["sample_id"]] = _identity(row)
+            self.rows[row["sample_id"]] = row_identity(row)
         return {k: self.rows[k] for k in ids}
 
 
@@ -537,7 +515,7 @@ def test_lost_samples_are_no_results_and_a_resume_runs_them(
 
 def test_retry_failed_runs_the_failed_samples_again(tmp_path, capsys):
     db, scenario = tmp_path / "failed.db", tmp_path / "tight.yaml"
-    scenario.write_text(SHORT + "divergence_bound: 0.2\n")  # the motion to 0.3 rad "diverges"
+    scenario.write_text(SHORT_YAML + "divergence_bound: 0.2\n")  # the motion to 0.3 rad "diverges"
     args = _sweep_args(db, 2, scenario, "--workers", "0")
     assert main(args) == 0
     assert "2 samples run (2 failed runs)" in capsys.readouterr().out

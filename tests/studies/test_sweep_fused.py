@@ -7,6 +7,7 @@ import sqlite3
 from dataclasses import replace
 
 import pytest
+from sweep_common import SHORT_YAML
 
 from fjr_drake.cli import main
 from fjr_drake.scenario.scenario import Scenario
@@ -23,16 +24,6 @@ SHORT = Scenario(
     trajectory=TrajectorySpec(qf=[0.3, 0.2], duration=0.1),
     disturbance=DisturbanceSpec(start=0.15, amplitude=20.0),
 )
-SHORT_YAML = """\
-name: short
-t_end: 0.3
-trajectory:
-  qf: [0.3, 0.2]
-  duration: 0.1
-disturbance:
-  start: 0.15
-  amplitude: 20.0
-"""
 N, SEED, LEVEL = 5, 7, 0.3
 
 
