@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pydrake.common import RandomGenerator
 from pydrake.common.schema import Gaussian
-from sweep_common import SHORT_YAML, row_identity
+from sweep_common import row_identity
 
 from fjr_drake.cli import build_parser, curve_samples, main
 from fjr_drake.scenario.scenario import load_scenario
@@ -45,13 +45,6 @@ N, SEED, LEVEL = 4, 7, 0.3
 def _db_rows(db) -> list[dict]:
     with sweep_store.SweepStore(db, create=False) as store:
         return store.rows()
-
-
-@pytest.fixture(scope="module")
-def short_yaml(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("scenario") / "short.yaml"
-    path.write_text(SHORT_YAML)
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -70,13 +70,6 @@ def _md5(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def short_yaml(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("scenario") / "short.yaml"
-    path.write_text(SHORT_YAML)
-    return path
-
-
-@pytest.fixture(scope="module")
 def config(short_yaml) -> SweepConfig:
     return SweepConfig(SEED, "proposed", load_scenario(short_yaml), Uncertainty.uniform(LEVEL))
 

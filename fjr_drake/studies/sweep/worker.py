@@ -169,14 +169,7 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
                 ).result(0)
                 wall = time.perf_counter() - t0
             result.scenario = scenarios[i]
-            try:
-                ev = evaluate(result)
-                status = STATUS_OK if ev["ok"] else STATUS_FAILED
-                error, metrics = ev["error"], ev
-            except Exception as exc:
-                status, error, metrics = STATUS_FAILED, failure_text(exc), {}
-            seed = sample_seed(config.seed, k)
-            rows.append(sample_row(config, k, seed, factors[i], status, error, metrics, wall))
+            rows.append(_row_of(config, k, factors[i], result, wall))
     return rows
 
 
