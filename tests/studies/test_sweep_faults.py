@@ -102,6 +102,11 @@ def _assert_complete_and_identical(db, n: int, reference: Reference) -> None:
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
 
+#: The engine of the reference rows (`config`, `Reference`); a new DB's default is fused,
+#: which also runs the short sweeps too fast for a kill to land in them.
+DRAKE = ("--engine", "drake")
+
+
 def _sweep_args(db, n, short_yaml, *extra) -> list[str]:
     return [
         "sweep",
@@ -137,15 +142,19 @@ class Driver:
         )
 
     def workers(self) -> list[psutil.Process]:
-        """The driver's local Dask worker processes (multiprocessing's spawned children)."""
+        """The driver's local Dask worker processes: its children forked from it (the
+        command's own command line, `studies.sweep.local`), or spawned (`spawn_main`)
+        where the platform has no fork; not multiprocessing's resource tracker."""
         try:
-            children = psutil.Process(self.proc.pid).children(recursive=True)
+            driver = psutil.Process(self.proc.pid)
+            children, own = driver.children(recursive=True), driver.cmdline()
         except psutil.Error:
             return []
         found = []
         for child in children:
             try:
-                if "spawn_main" in " ".join(child.cmdline()):
+                cmdline = child.cmdline()
+                if cmdline == own or "spawn_main" in " ".join(cmdline):
                     found.append(child)
             except psutil.Error:
                 pass
@@ -561,9 +570,7 @@ def _run_drivers(tmp_path, short_yaml, drivers, n_drivers: int, n: int, *extra) 
 def test_two_drivers_on_one_db_share_the_work(tmp_path, short_yaml, drivers, reference):
     n = 12
     # the reference rows are the drake engine's (`config`); a new DB's default is fused
-    db, results = _run_drivers(
-        tmp_path, short_yaml, drivers, 2, n, "--workers", "0", "--engine", "drake"
-    )
+    db, results = _run_drivers(tmp_path, short_yaml, drivers, 2, n, "--workers", "0", *DRAKE)
     ran = [_ran(out) for _, out, _ in results]
     assert sum(ran) == n, f"samples run twice (or not at all): {ran}"
     _assert_complete_and_identical(db, n, reference)
@@ -640,8 +647,9 @@ def _resume(args, log: Path, drivers) -> str:
 
 @pytest.mark.slow
 def test_workers_killed_at_random_times(tmp_path, short_yaml, drivers, reference):
-    n, db = 60, tmp_path / "random.db"
-    args = _sweep_args(db, n, short_yaml, "--workers", "2", "--worker-timeout", "60")
+    # long enough for several kills: the forked workers run ~4 samples/s each (measured)
+    n, db = 300, tmp_path / "random.db"
+    args = _sweep_args(db, n, short_yaml, "--workers", "2", "--worker-timeout", "60", *DRAKE)
     d = Driver(args, tmp_path / "driver.log")
     drivers.append(d)
     _wait_for_rows(db, 1, [d], timeout=120)
@@ -670,8 +678,9 @@ def test_both_workers_killed_twice_15_s_apart(tmp_path, short_yaml, drivers, ref
     second kill at about that time left no worker, and the driver waited forever. Here the
     timeout is 1 s, so that every restart (pydrake's import alone takes longer) is
     forgotten: the driver must scale the cluster back up, twice."""
-    n, db = 120, tmp_path / "twice.db"
-    args = _sweep_args(db, n, short_yaml, "--workers", "2", "--worker-timeout", "90")
+    # past the 15 s wait and two restarts at ~4 samples/s per forked worker (measured)
+    n, db = 400, tmp_path / "twice.db"
+    args = _sweep_args(db, n, short_yaml, "--workers", "2", "--worker-timeout", "90", *DRAKE)
     d = Driver(
         args, tmp_path / "driver.log", env={"DASK_DISTRIBUTED__DEPLOY__LOST_WORKER_TIMEOUT": "1s"}
     )
@@ -695,7 +704,7 @@ def test_both_workers_killed_twice_15_s_apart(tmp_path, short_yaml, drivers, ref
 def test_drivers_on_one_db_share_the_work(tmp_path, short_yaml, drivers, reference, n_drivers):
     n = 40
     db, results = _run_drivers(
-        tmp_path, short_yaml, drivers, n_drivers, n, "--workers", "1", "--chunk-size", "2"
+        tmp_path, short_yaml, drivers, n_drivers, n, "--workers", "1", "--chunk-size", "2", *DRAKE
     )
     ran = [_ran(out) for _, out, _ in results]
     assert sum(ran) == n, f"samples run twice (or not at all): {ran}"
@@ -708,7 +717,7 @@ def test_a_driver_killed_while_another_runs(tmp_path, short_yaml, drivers, refer
     """The survivor takes over the killed driver's leased samples at once (its pid is gone on
     this host), not after the lease timeout, and completes the sweep."""
     n, db = 30, tmp_path / "killed.db"
-    args = _sweep_args(db, n, short_yaml, "--workers", "0")
+    args = _sweep_args(db, n, short_yaml, "--workers", "0", *DRAKE)
     a = Driver(args, tmp_path / "a.log")
     drivers.append(a)
     _wait_for_rows(db, 1, [a], timeout=120)
@@ -791,7 +800,7 @@ def test_a_remote_cluster_that_loses_its_workers_ends_with_an_error(
     try:
         node = cluster.worker()
         n, db = 60, tmp_path / "remote.db"
-        args = _sweep_args(db, n, short_yaml, "--scheduler", cluster.address)
+        args = _sweep_args(db, n, short_yaml, "--scheduler", cluster.address, *DRAKE)
         d = Driver([*args, "--worker-timeout", "10"], tmp_path / "driver.log")
         drivers.append(d)
         _wait_for_rows(db, 3, [d], timeout=120)
