@@ -189,7 +189,7 @@ def build_vertices(spec: DesignSpec) -> list[Vertex]:
     multi-affine function equals that same combination of its corner values.
     A convex combination of matrices <= -margin I is <= -margin I, so (19) at
     the corners implies it on the whole box, hence at every state with q2 in
-    the range and |dq_i| <= dq_max[i]. Checked numerically in tests/test_lmi.py.
+    the range and |dq_i| <= dq_max[i]. Checked numerically in tests/design/test_polytope.py.
 
     Uncertainty. With the true plant M = f M0, K = k K0 and the controller's u_r on
     the nominal B2, K enters (19) only as rho K (D^T D)^-1 K = (f^2 - 2 f k) K0 (D^T

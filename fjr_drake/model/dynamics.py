@@ -10,7 +10,7 @@ State order (docs/paper.md): x = [q1, q2, theta1, theta2, dq1, dq2, dtheta1, dth
 
 Every function works for float, AutoDiffXd and symbolic Expression scalars
 (numpy object arrays), so the Drake wrapper gets scalar conversion for free,
-for `fjr_drake.jet.Jet` (time derivatives), and for batches: a vector is
+for `fjr_drake.model.jet.Jet` (time derivatives), and for batches: a vector is
 indexed v[0], v[1] and each entry may be an array over samples (shape (N,)),
 so one call evaluates N arms at once. That is why 2x2 algebra is written
 out with `matvec` instead of numpy's `@` (which would contract batch axes).

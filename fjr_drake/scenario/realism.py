@@ -29,7 +29,7 @@ and the integral term matters only below its corner Ki / Kp = omega / 10 =
 5.25 rad/s, 1.8 decades below the slowest rate studied (50 Hz = 314 rad/s):
 0.05 rad there at 50 Hz, 0.013 rad at 200 Hz. Its proportional, derivative
 and feedforward terms are sampled and held like the proposed law's
-(tests/test_realism.py runs both at 10 kHz against the continuous loop).
+(tests/sim/test_realism_diagram.py runs both at 10 kHz against the continuous loop).
 
 Noise. Sample k of the noise (one per control period, held in between: the
 band-limited white noise a sampled sensor delivers) is row k of a table of

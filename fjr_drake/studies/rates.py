@@ -8,7 +8,7 @@ with the realistic sensors of
 `RealismSpec.realistic_sensors` (a 2^17-count encoder on the four angles,
 1e-5 rad and 1e-3 rad/s of Gaussian noise on the angles and speeds, seeded
 by the scenario's `seed`), on the paper's five plants
-(`scenario.PAPER_CASES`: nominal and +-20 % mass and stiffness), at the
+(`scenario.scenario.PAPER_CASES`: nominal and +-20 % mass and stiffness), at the
 rates `RATES_HZ`. Everything else is the paper's experiment: the same
 trajectory, the 100 N m disturbance pulse at 2.3 s, the 4 s horizon.
 
