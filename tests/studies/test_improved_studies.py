@@ -7,7 +7,13 @@ import math
 
 import pytest
 
+from fjr_drake.analysis.targets import SWEEP_TARGETS
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.uncertainty import Uncertainty
 from fjr_drake.studies import improved as study
+from fjr_drake.studies.sweep.config import SweepConfig, default_block
+from fjr_drake.studies.sweep.driver import run_sweep
+from fjr_drake.studies.sweep.report import load_sweep, summarize
 
 
 def test_the_margin_of_the_1khz_design_and_the_papers_law():
@@ -45,3 +51,24 @@ def test_ablation_rows_carry_their_variant_and_case():
     rows = study.ablation_rows(("final law",), ("pulse nominal",), workers=1)
     assert [(r["variant"], r["ablation_case"]) for r in rows] == [("final law", "pulse nominal")]
     assert rows[0]["oscillations"] == 0 and len(rows[0]["error_integral"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("level", sorted(SWEEP_TARGETS))
+def test_the_sweep_meets_its_success_target(tmp_path, level):
+    """`fjr sweep --controller improved --level L --samples 1000` (seed 0, fused engine):
+    the success rate of SWEEP_TARGETS (99.5 % at +-20 %, 90 % at +-50 %); ~25 s each."""
+    config = SweepConfig(
+        0,
+        "improved",
+        Scenario(),
+        Uncertainty.uniform(level),
+        engine="fused",
+        block=default_block("fused"),
+    )
+    db = tmp_path / f"improved_{level:g}.db"
+    summary = run_sweep(db, 1000, config, workers=0, progress=False)
+    assert summary.ran == 1000 and summary.failed == 0
+    _, _, rows = load_sweep(db)
+    s = summarize(rows)
+    assert s["samples"] == 1000 and s["success_rate"] >= SWEEP_TARGETS[level], s["failure_reasons"]
