@@ -1,12 +1,14 @@
 # Drake's Acrobot (the URDF shipped with the drake wheel) as a flexible-joint arm,
 # both joints driven through a spring by a motor (issue 14, "Bring your own arm").
 #
-# `arm:` is the proposed schema (fjr_drake/scenario/arm.py, `ArmSpec`); the scenario
-# loader does not read it yet. Two forms:
+# `arm:` (fjr_drake/scenario/arm.py, `ArmSpec`; docs/arm.md) has two forms:
 #   - `model:` (a URDF/SDFormat path or a package:// URL, resolved through Drake's
 #     package map) plus the values a file cannot give, as below;
 #   - or every field of ArmParams (m1, m2, l1, l2, lc1, lc2, I1, I2, k1, k2, b1, b2,
 #     J1, J2, g) and no `model:`.
+# The controller constants the file does not give (Lambda, alpha, k1, the baseline's
+# omega) come from the tuning rules applied to this arm, and the H-infinity design is
+# computed for it and cached (docs/tuning.md, docs/arm.md).
 # fjr_drake.systems.arm_file.load_arm_model reads the rest from the file: masses,
 # lengths, centres of mass, inertias about the joint axes, joint damping, gravity, the
 # angle map q_file = offset + sign * q. For this file: m1 = m2 = 1 kg, l1 = 1 m,
@@ -34,13 +36,23 @@ arm:
   # optional: damping: [b1, b2] (motor side) replaces the file's joint damping;
   # gravity: [0.0, 0.0, -9.81] (the file's world frame, Drake's default); l2 (m) when
   # the file has neither a tip frame nor geometry; tolerance: 1.0e-06.
-controller: baseline
+# The paper's scenario (docs/paper.md) scaled to this arm.
+controller: proposed
 trajectory:
-  # the package's angles (q = 0 horizontal): from hanging down to link 1 horizontal,
-  # link 2 pointing up
+  # the package's angles (q = 0 horizontal): from hanging straight down to the paper's
+  # final geometry, link 1 horizontal and link 2 hanging down (the paper: q = (pi, pi/2),
+  # here (0, -pi/2)); 2 s like the paper's motion
   q0: [-1.5707963267948966, 0.0]
-  qf: [0.0, 1.5707963267948966]
+  qf: [0.0, -1.5707963267948966]
   duration: 2.0
 disturbance:
-  amplitude: 0.0
-t_end: 3.0
+  # the paper's 100 N m, 10 ms pulse at 2.3 s on both links, scaled by the arms' largest
+  # gravity torque (arm horizontal): 100 x 24.525 / 26.487 N m (this arm's G1(0) against
+  # the paper arm's)
+  amplitude: 92.59
+  start: 2.3
+  duration: 0.01
+  shape: pulse
+  joints: [0, 1]
+  side: link
+t_end: 4.0

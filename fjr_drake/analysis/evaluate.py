@@ -9,7 +9,6 @@ from fjr_drake.analysis.l2gain import empirical_l2_gain, performance_signals
 from fjr_drake.analysis.metrics import METRIC_NAMES, compute_metrics
 from fjr_drake.analysis.targets import target_failures
 from fjr_drake.laws.backstepping import LAWS, HinfGain
-from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import PlantSpec
 from fjr_drake.sim.diagram import scenario_design
 from fjr_drake.sim.results import SimResult
@@ -57,7 +56,7 @@ def evaluate(result: SimResult) -> dict:
             result.reference,
             result.disturbance,
             result.params,
-            ArmParams(),
+            sc.nominal,
             HinfGain.from_design(design),
             sc.backstepping.lam,
         )

@@ -75,6 +75,10 @@ class ArmSpec:
     J1: float | None = None
     J2: float | None = None
     g: float | None = None
+    # The ArmParams the file gave (PARAM_FIELDS order), written by the loader
+    # (`sim.arm.resolve_scenario`) so that a dumped scenario carries them to worker
+    # processes without parsing the file again; empty until then. Not for users.
+    extracted: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, str):
@@ -87,6 +91,13 @@ class ArmSpec:
             self._check_model_form(given)
         else:
             self._check_params_form(given)
+        if self.extracted:
+            if not self.model or len(self.extracted) != len(PARAM_FIELDS):
+                raise ValueError(
+                    "arm.extracted is written by the loader for a model file; remove it"
+                )
+            ArmParams.from_vector(self.extracted)  # each value checked by name
+            self.extracted = [float(v) for v in self.extracted]
         # numbers as floats (YAML's 1400 and 1400.0 are the same spec)
         for name in ("stiffness", "motor_inertia", "damping", "gravity"):
             setattr(self, name, [None if v is None else float(v) for v in getattr(self, name)])
@@ -138,12 +149,19 @@ class ArmSpec:
     def is_model_file(self) -> bool:
         return bool(self.model)
 
+    @property
+    def is_empty(self) -> bool:
+        """No arm given: the paper's arm."""
+        return not self.to_mapping()
+
     def params(self) -> ArmParams:
         """The ArmParams of the second form (the paper's arm if the spec is empty)."""
         if self.model:
+            if self.extracted:
+                return ArmParams.from_vector(self.extracted)
             raise ValueError(
                 f"arm.model {self.model!r}: the parameters come from the file; load them with "
-                "fjr_drake.systems.arm_file.arm_from_spec"
+                "fjr_drake.systems.arm_file.arm_from_spec (or fjr_drake.sim.arm.resolve_scenario)"
             )
         given = {name: getattr(self, name) for name in PARAM_FIELDS}
         given = {name: value for name, value in given.items() if value is not None}

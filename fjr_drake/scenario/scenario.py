@@ -25,6 +25,7 @@ from fjr_drake.laws.backstepping import LAWS, VARIANT_ALIASES, BacksteppingConst
 from fjr_drake.laws.baseline import BaselineConstants
 from fjr_drake.laws.improved import ImprovedConstants
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.arm import ArmSpec
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
 from fjr_drake.scenario.yamlfile import read_yaml
@@ -34,6 +35,7 @@ __all__ = [
     "ENGINES",
     "PAPER_CASES",
     "PAPER_CONTROLLERS",
+    "TUNED_CONSTANTS",
     "PlantSpec",
     "Scenario",
     "default_simulator_config",
@@ -50,6 +52,16 @@ CONTROLLERS = (*LAWS, "baseline", "improved")
 #: paper's law, III.C as written, the baseline, and the improved law beside them.
 PAPER_CONTROLLERS = ("proposed", "paper_robust", "baseline", "improved")
 ENGINES = ("auto", "compiled", "python", "fused")
+#: The controller constants the tuning rules set from the arm (docs/tuning.md), as
+#: `section.field`: with an `arm:` that is not the paper's, each one the file does not
+#: give is computed for the arm (`sim.arm.resolve_scenario`).
+TUNED_CONSTANTS = (
+    "backstepping.lam",
+    "backstepping.alpha1",
+    "backstepping.alpha2",
+    "backstepping.k1",
+    "baseline.omega",
+)
 
 
 @dataclass
@@ -101,6 +113,14 @@ class Scenario:
 
     name: str = "nominal"
     controller: str = "proposed"  # one of CONTROLLERS
+    # The nominal arm (`scenario.arm.ArmSpec`): the fields of ArmParams, or a URDF/SDFormat
+    # file `{model: PATH_OR_PACKAGE_URL, stiffness: [k1, k2], ...}`; empty: the paper's.
+    # The controllers keep it as their model; `plant:` scales it into the true plant.
+    arm: ArmSpec = field(default_factory=ArmSpec)
+    # The constants of TUNED_CONSTANTS still to be set by the tuning rules for `arm`:
+    # `load_scenario` lists those a file with another arm than the paper's does not give,
+    # `sim.arm.resolve_scenario` computes them (and empties the list).
+    by_rule: list[str] = field(default_factory=list)
     plant: PlantSpec = field(default_factory=PlantSpec)
     backstepping: BacksteppingConstants = field(default_factory=BacksteppingConstants)
     baseline: BaselineConstants = field(default_factory=BaselineConstants)
@@ -153,6 +173,27 @@ class Scenario:
             )
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        unknown = [name for name in self.by_rule if name not in TUNED_CONSTANTS]
+        if unknown:
+            raise ValueError(
+                f"by_rule: unknown constant(s) {', '.join(unknown)}; the tuned constants are "
+                f"{', '.join(TUNED_CONSTANTS)}"
+            )
+
+    @property
+    def nominal(self) -> ArmParams:
+        """The nominal arm, the controllers' model (the paper's arm without `arm:`)."""
+        return self.arm.params()
+
+    @property
+    def is_paper_arm(self) -> bool:
+        """Whether the nominal arm is the paper's (then every constant and the stored
+        design are the paper's, bit for bit)."""
+        return self.arm.is_empty or (not self.arm.model and self.arm.params() == ArmParams())
+
+    def plant_params(self) -> ArmParams:
+        """The true plant: the nominal arm scaled by the `plant:` factors."""
+        return self.plant.params(self.nominal)
 
     def _fold_variant(self) -> None:
         """`backstepping.variant` (the old name of the choice) into `controller`."""
@@ -205,7 +246,26 @@ def load_scenario(path: str | Path) -> Scenario:
         validate(scenario)
     except ValueError as exc:
         raise InputFileError(f"{path}: {one_line(exc)}") from None
+    scenario.by_rule = _by_rule(text, scenario)
     return scenario
+
+
+def _by_rule(text: str, scenario: Scenario) -> list[str]:
+    """The tuned constants a file leaves to the rules: with an arm other than the paper's,
+    each of TUNED_CONSTANTS it does not give (a file that lists `by_rule` keeps its list)."""
+    import yaml
+
+    data = yaml.safe_load(text) or {}
+    if "by_rule" in data:
+        return list(scenario.by_rule)
+    if scenario.is_paper_arm:
+        return []
+    missing = []
+    for name in TUNED_CONSTANTS:
+        section, key = name.split(".")
+        if key not in (data.get(section) or {}):
+            missing.append(name)
+    return missing
 
 
 def _name_bad_key(text: str) -> str:

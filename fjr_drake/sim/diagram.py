@@ -122,8 +122,9 @@ def use_compiled(scenario: Scenario) -> bool:
 
 
 def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=None):
-    """The scenario's controller, on the nominal model (controllers never see the true plant)."""
-    nominal = ArmParams() if nominal is None else nominal
+    """The scenario's controller, on the nominal model (controllers never see the true plant):
+    the scenario's arm unless `nominal` is given."""
+    nominal = scenario.nominal if nominal is None else nominal
     compiled = use_compiled(scenario)
     if scenario.controller == "improved":
         rule_gain, gains = improved_setup(scenario)
@@ -245,7 +246,7 @@ def build_diagram(
     `loggers=False` adds no logger (the "steps" log of `sim.simulate`)."""
     builder = DiagramBuilder()
     # The true plant: the scenario's perturbed arm, unless a sample overrides it.
-    plant = AddPlant(builder, scenario, scenario.plant.params() if params is None else params)
+    plant = AddPlant(builder, scenario, scenario.plant_params() if params is None else params)
     # The controller, on the nominal model.
     controller = AddController(builder, scenario, gain)
     # The desired trajectory with its derivatives 1 to 4, and the external torque.

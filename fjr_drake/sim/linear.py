@@ -21,7 +21,6 @@ from pydrake.systems.primitives import ConstantVectorSource, Linearize
 
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_SIZE
-from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import TrajectorySpec
@@ -58,9 +57,9 @@ def closed_loop_at_rest(scenario: Scenario, pose, gain: HinfGain | None = None) 
     input "w" (link-side torque, N m), output "z"."""
     gain = load_gain(scenario) if gain is None else gain
     pose = np.asarray(pose, float)
-    nominal = ArmParams()
+    nominal = scenario.nominal
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("plant", FlexibleJointArm(scenario.plant.params(), q0=pose))
+    plant = builder.AddNamedSystem("plant", FlexibleJointArm(scenario.plant_params(), q0=pose))
     lam = scenario.backstepping.lam
     if scenario.controller == "baseline":
         law = BaselineController(nominal, scenario.baseline, False, gain, lam)

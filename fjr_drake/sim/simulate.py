@@ -37,6 +37,7 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import sample_index
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
+from fjr_drake.sim.arm import resolve_scenario
 from fjr_drake.sim.batched import simulate_batch
 from fjr_drake.sim.diagram import DiagramParts, build_diagram, use_compiled
 from fjr_drake.sim.results import DivergenceMonitor, SimResult, failure_text
@@ -81,6 +82,7 @@ def make_simulator(
     """
     if log not in LOG_MODES:
         raise ValueError(f"log must be one of {LOG_MODES}, got {log!r}")
+    scenario = resolve_scenario(scenario)  # its arm's parameters, constants and design
     if log == "steps" and (scenario.realism.enabled or not use_compiled(scenario)):
         raise ValueError("log 'steps' needs the compiled equations and models no realism")
     parts = build_diagram(scenario, gain=gain, params=params, loggers=log == "periodic")
@@ -175,7 +177,7 @@ def _collect_steps(run: PreparedRun, context, wall: float) -> SimResult:
         constants, gain = controller.gains, controller.gain
     else:
         constants, gain = sc.backstepping, controller.gain
-    loop = loop_function(sc.controller, ArmParams(), constants, gain)
+    loop = loop_function(sc.controller, sc.nominal, constants, gain)
     params = np.asarray(run.params.to_vector(), float)
     width = states.shape[1]  # the plant's 8, then the controller's own state (if any)
 
@@ -236,8 +238,9 @@ def simulate(
     plant; `gain` the H-infinity gain of its design; `log` how the modular diagram
     is logged (`LOG_MODES`; the fused engine logs its own way).
     """
+    scenario = resolve_scenario(scenario)  # its arm's parameters, constants and design
     if scenario.engine == "fused":
-        true_params = scenario.plant.params() if params is None else params
+        true_params = scenario.plant_params() if params is None else params
         return simulate_batch(scenario, [true_params], gain=gain).result(0)
     run = make_simulator(scenario, gain=gain, params=params, log=log)
     advance(run)

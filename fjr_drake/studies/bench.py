@@ -43,7 +43,6 @@ import numpy as np
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.laws.backstepping import backstepping_torque
 from fjr_drake.model import dynamics as dyn
-from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import reference_at
 from fjr_drake.scenario.uncertainty import Uncertainty
@@ -94,8 +93,8 @@ def scipy_closed_loop(scenario: Scenario, method: str, rtol: float, atol: float)
     """The closed loop through solve_ivp; returns (t, x) on the scenario's 1 ms grid."""
     from scipy.integrate import solve_ivp
 
-    plant = scenario.plant.params()
-    nominal = ArmParams()
+    plant = scenario.plant_params()
+    nominal = scenario.nominal
     gain = load_gain(scenario)
     consts = scenario.backstepping
     spec, dist = scenario.trajectory, scenario.disturbance
@@ -222,7 +221,7 @@ def _fused_counters(scenario, gain) -> dict:
     from fjr_drake.systems.fused import SteppedArmLoop
 
     builder = DiagramBuilder()
-    loop = builder.AddSystem(SteppedArmLoop(scenario, [scenario.plant.params()], gain))
+    loop = builder.AddSystem(SteppedArmLoop(scenario, [scenario.plant_params()], gain))
     diagram = builder.Build()
     simulator = Simulator(diagram, diagram.CreateDefaultContext())
     simulator.AdvanceTo(scenario.t_end)

@@ -38,7 +38,6 @@ from fjr_drake.analysis.hinf import hinf_norm, sigma_max
 from fjr_drake.analysis.l2gain import empirical_l2_gain
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.laws.backstepping import BacksteppingConstants, performance_output
-from fjr_drake.model.params import ArmParams
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.l2gain_plots import plot_frequency, plot_pose
 from fjr_drake.scenario.scenario import Scenario, dump_scenario, scenario_from_yaml
@@ -147,7 +146,7 @@ def _scenario(base: Scenario, controller: str, trajectory, signal, t_end) -> Sce
 
 def _z(result, gain) -> np.ndarray:
     return performance_output(
-        result.x, result.reference, ArmParams(), gain, result.scenario.backstepping.lam
+        result.x, result.reference, result.scenario.nominal, gain, result.scenario.backstepping.lam
     )
 
 

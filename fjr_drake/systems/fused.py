@@ -73,7 +73,7 @@ def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -
         z0 = np.zeros(nz)
         if scenario.controller == "improved":
             gains = _controller_constants(scenario)
-            z0 = np.asarray(initial_observer_state(x0, ArmParams(), gains), float)
+            z0 = np.asarray(initial_observer_state(x0, scenario.nominal, gains), float)
         rows.append(np.concatenate([x0, z0]))
     return np.array(rows)
 
@@ -94,7 +94,7 @@ class FusedArmLoop(LeafSystem):
         self.n = len(params)
         self.nz = controller_state_size(scenario.controller)
         constants = _controller_constants(scenario)
-        self.function = loop_function(scenario.controller, ArmParams(), constants, gain)
+        self.function = loop_function(scenario.controller, scenario.nominal, constants, gain)
         spec = scenario.disturbance
         self._sides = np.repeat([float(spec.on_link), float(spec.on_motor)], 2)
         x0 = _initial_loop_states(scenario, params, self.nz).ravel()
@@ -214,7 +214,11 @@ class SteppedArmLoop(LeafSystem):
         self.nz = controller_state_size(scenario.controller)
         self.width = 8 + self.nz
         self.stepper = stepper_function(
-            scenario.controller, ArmParams(), _controller_constants(scenario), gain, settings.method
+            scenario.controller,
+            scenario.nominal,
+            _controller_constants(scenario),
+            gain,
+            settings.method,
         )
         lp = scenario.log_period
         self.samples_per_period = max(1, round(settings.period / lp))

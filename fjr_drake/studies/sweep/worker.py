@@ -57,7 +57,7 @@ __all__ = [
 
 def sample_row(config, k, seed, factors, status, error, metrics, wall_s) -> dict:
     """The stored row of sample k."""
-    plant = PlantSpec(**factors).params().to_dict() if factors else {}
+    plant = PlantSpec(**factors).params(config.scenario.nominal).to_dict() if factors else {}
     return {
         "sample_id": int(k),
         "seed": int(seed),
@@ -78,7 +78,7 @@ def run_sample(config: SweepConfig, k: int, gain=None) -> dict:
     def make_simulator_k(generator: RandomGenerator):
         factors = config.uncertainty.sample(generator)
         scenario = config.sample_scenario(k, factors)
-        run = make_simulator(scenario, gain=gain, params=scenario.plant.params())
+        run = make_simulator(scenario, gain=gain, params=scenario.plant_params())
         box.update(factors=factors, run=run)
         run.start()  # the divergence monitor's wall-clock budget
         return run.simulator
@@ -141,7 +141,7 @@ def run_blocks(config: SweepConfig, sample_ids: list[int], gain=None) -> list[di
         ids = list(range(b * config.block, (b + 1) * config.block))
         factors = [draw_factors(config, k) for k in ids]
         scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
-        params = [sc.plant.params() for sc in scenarios]
+        params = [sc.plant_params() for sc in scenarios]
         start = time.perf_counter()
         batch = simulate_batch(config.scenario, params, gain=gain, method="continuous")
         per_sample = (time.perf_counter() - start) / len(ids)
@@ -196,7 +196,7 @@ def run_fused(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dic
         scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
         start = time.perf_counter()
         try:
-            batch = simulate_batch(config.scenario, [sc.plant.params() for sc in scenarios], gain)
+            batch = simulate_batch(config.scenario, [sc.plant_params() for sc in scenarios], gain)
         except Exception as exc:  # a batch that cannot run at all: every sample says why
             error = failure_text(exc)
             wall = (time.perf_counter() - start) / len(ids)

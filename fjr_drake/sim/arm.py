@@ -1,0 +1,316 @@
+"""The scenario's own arm: its parameters, its H-infinity design and its tuned constants.
+
+`resolve_scenario` turns a scenario with an `arm:` (docs/arm.md) into one every tool
+runs as it is:
+
+- a model file is loaded once through Drake's parser (`systems.arm_file`) and its
+  ArmParams written into `arm.extracted` (so worker processes need not parse it);
+- the constants listed in `by_rule` are computed by the tuning rules (docs/tuning.md)
+  applied to the arm (`tuned_constants`);
+- without a `design:` file, the LMI design is computed for the arm (`arm_design`):
+  weights d, h and gamma by their rules, the speed bounds of the polytope from the
+  trajectory and the disturbance (`design_bounds`), cached on disk under
+  `cache_dir()/designs` by a hash of everything it depends on; `design:` then names
+  the cached file.
+
+The paper's arm (no `arm:`) is returned unchanged: its constants and its design are the
+ones stored in the package.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fjr_drake.codegen.tape import cache_dir
+from fjr_drake.design import tuning as rules
+from fjr_drake.design.result import LmiDesign, load_design
+from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.spec import DesignSpec
+from fjr_drake.laws.baseline import best_omega, least_damping_ratio
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import make_trajectory
+from fjr_drake.systems.arm_file import ArmModel, load_arm_model
+
+__all__ = [
+    "DESIGN_CACHE_FORMAT",
+    "KICK_MASS_FACTOR",
+    "LAMBDA_STEP",
+    "ROBUST_STIFFNESS_ERROR",
+    "SPEED_MARGIN",
+    "arm_design",
+    "arm_model",
+    "design_bounds",
+    "design_cache_path",
+    "lambda_rule",
+    "link_modes",
+    "resolve_scenario",
+    "tuned_constants",
+]
+
+#: Stored with each cached design; a change of the rules below changes it (and the hash).
+DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/1"
+#: 1/s: Lambda is a multiple of this (as in the run-based rule, `studies.tuning`).
+LAMBDA_STEP = 10.0
+#: The speed bounds of the polytope cover the motion and the pulse's kick with this
+#: factor to spare: the paper arm's bounds (8, 12) rad/s cover its largest kick (9.0
+#: rad/s on joint 2 at mass x0.8) by 1.33 (spec.DEFAULT_DQ_MAX).
+SPEED_MARGIN = 1.3
+#: The kick is computed for the lightest plant of the paper's cases (mass x0.8): the
+#: lighter the links, the faster the pulse throws them.
+KICK_MASS_FACTOR = 0.8
+#: k1 of rho2 bounds J^-1 dK (theta - q) for this relative stiffness error (the paper's
+#: cases are +-20 %): k1 = ROBUST_STIFFNESS_ERROR * k_max / J_min.
+ROBUST_STIFFNESS_ERROR = 0.2
+
+
+# --------------------------------------------------------------------------
+# The arm
+# --------------------------------------------------------------------------
+
+
+@functools.cache
+def _load(spec_json: str) -> ArmModel:
+    from fjr_drake.scenario.arm import ArmSpec
+
+    mapping = json.loads(spec_json)
+    mapping.pop("extracted", None)
+    spec = ArmSpec.from_mapping(mapping)
+    return load_arm_model(spec.model, **spec.load_options())
+
+
+def arm_model(scenario: Scenario) -> ArmModel | None:
+    """The model file of the scenario's arm, loaded (cached), or None without one."""
+    if not scenario.arm.model:
+        return None
+    return _load(json.dumps(scenario.arm.to_mapping(), sort_keys=True))
+
+
+def link_modes(arm: ArmParams) -> list[float]:
+    """rad/s, sqrt(k_i / M_ii) with the arm stretched (q2 = 0, the largest M_11): the
+    link-side natural frequency of each joint with the motor held."""
+    M = np.asarray(dyn.mass_matrix(np.zeros(2), arm), float)
+    return [math.sqrt(arm.k1 / M[0, 0]), math.sqrt(arm.k2 / M[1, 1])]
+
+
+def lambda_rule(arm: ArmParams) -> dict:
+    """Lambda, closed form: the smallest multiple of LAMBDA_STEP at or above the slowest
+    link mode (`link_modes`). On the paper's arm (38.3 and 100 rad/s) it gives 40, the
+    value the run-based rule (`studies.tuning.lambda_rule`) gives there."""
+    modes = link_modes(arm)
+    return {"lam": LAMBDA_STEP * math.ceil(min(modes) / LAMBDA_STEP), "link_modes_rad_s": modes}
+
+
+def tuned_constants(scenario: Scenario, arm: ArmParams | None = None) -> dict:
+    """{"section.field": (value, reason)} of every TUNED_CONSTANTS entry for the arm."""
+    arm = scenario.nominal if arm is None else arm
+    lam = lambda_rule(arm)
+    alpha = rules.alpha_rule(arm)
+    k_robust = ROBUST_STIFFNESS_ERROR * max(arm.k1, arm.k2) / min(arm.J1, arm.J2)
+    qf = tuple(scenario.trajectory.qf)
+    omega = best_omega(arm, q=qf)
+    zeta = least_damping_ratio(omega, arm, qf)
+    links = ", ".join(f"{m:.1f}" for m in lam["link_modes_rad_s"])
+    motors = ", ".join(f"{m:.1f}" for m in alpha["motor_modes_rad_s"])
+    return {
+        "backstepping.lam": (
+            [lam["lam"], lam["lam"]],
+            f"the smallest multiple of {LAMBDA_STEP:g} at or above the slowest link mode "
+            f"sqrt(k_i / M_ii) ({links} rad/s)",
+        ),
+        "backstepping.alpha1": (
+            alpha["alpha"],
+            f"the smallest multiple of {rules.ALPHA_STEP:g} at or above the fastest motor "
+            f"mode sqrt(k_i / J_i) ({motors} rad/s)",
+        ),
+        "backstepping.alpha2": (alpha["alpha"], "= alpha1"),
+        "backstepping.k1": (
+            k_robust,
+            f"{ROBUST_STIFFNESS_ERROR:g} k_max / J_min, the bound of J^-1 dK (theta - q) at "
+            f"+-{100 * ROBUST_STIFFNESS_ERROR:g} % stiffness",
+        ),
+        "baseline.omega": (
+            omega,
+            "the bandwidth with the best least damping ratio of the linearised error "
+            f"dynamics at the final pose (laws.baseline.best_omega): {zeta:.3g}"
+            + ("" if zeta > 0.0 else ", NOT STABLE: no bandwidth on the grid stabilises it"),
+        ),
+    }
+
+
+# --------------------------------------------------------------------------
+# The design
+# --------------------------------------------------------------------------
+
+
+def design_bounds(scenario: Scenario, arm: ArmParams | None = None) -> dict:
+    """The speed bounds dq_max of the polytope for the arm, with what they rest on: per
+    joint, SPEED_MARGIN times the larger of the desired motion's peak speed and the
+    pulse's kick (the impulse through M(q_f)^-1 of the mass x KICK_MASS_FACTOR plant,
+    the links thrown before the springs act), rounded up to a whole rad/s. q2 keeps
+    the whole circle (the certificate does not depend on the path)."""
+    arm = scenario.nominal if arm is None else arm
+    traj = make_trajectory(scenario.trajectory, scenario.t_end)
+    t = np.linspace(traj.start_time(), traj.end_time(), 2001)
+    speed = traj.MakeDerivative(1)
+    peak = np.max(np.abs(np.hstack([speed.value(ti) for ti in t])), axis=1)
+    dist = scenario.disturbance
+    impulse = np.zeros(2)
+    if dist.shape in ("pulse", "sine") and dist.on_link:
+        weights = dist.weights or [1.0, 1.0]
+        for j in dist.joints:
+            impulse[j] = abs(dist.amplitude) * weights[j] * dist.duration
+    light = arm.perturbed(mass=KICK_MASS_FACTOR)
+    M = np.asarray(dyn.mass_matrix(np.asarray(scenario.trajectory.qf, float), light), float)
+    kick = np.abs(np.linalg.solve(M, impulse))
+    dq_max = [float(math.ceil(SPEED_MARGIN * max(p, k))) for p, k in zip(peak, kick, strict=True)]
+    return {
+        "dq_max": dq_max,
+        "q2_range": [-math.pi, math.pi],
+        "motion_peak_rad_s": peak.tolist(),
+        "pulse_kick_rad_s": kick.tolist(),
+    }
+
+
+def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
+    return dataclasses.replace(
+        DesignSpec(),
+        params=arm,
+        dq_max=list(bounds["dq_max"]),
+        q2_range=list(bounds["q2_range"]),
+        nominal_q2=float(scenario.trajectory.q0[1]),
+    )
+
+
+def _design_key(base: DesignSpec) -> str:
+    """The hash of everything the design depends on: the base spec (the arm, the bounds,
+    the solver and its margins, the sample count ...) and the rules' constants."""
+    inputs = {
+        "format": DESIGN_CACHE_FORMAT,
+        "spec": base.to_dict(),
+        "rules": {
+            "MAX_GAIN_ENTRY": rules.MAX_GAIN_ENTRY,
+            "GAIN_SLACK": rules.GAIN_SLACK,
+        },
+    }
+    text = json.dumps(inputs, sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def design_cache_path(scenario: Scenario, arm: ArmParams | None = None) -> Path:
+    """Where the arm's design is (or will be) cached."""
+    arm = scenario.nominal if arm is None else arm
+    base = _base_spec(scenario, arm, design_bounds(scenario, arm))
+    return cache_dir() / "designs" / f"arm_{_design_key(base)}.json"
+
+
+def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict]:
+    """(design, its cache file, the record) of the scenario's arm: computed once by the
+    rules (d, h, gamma of `design.tuning`, bounds of `design_bounds`), then read back.
+    The record says whether it was computed ("computed": True) or reused."""
+    arm = scenario.nominal
+    bounds = design_bounds(scenario, arm)
+    base = _base_spec(scenario, arm, bounds)
+    path = cache_dir() / "designs" / f"arm_{_design_key(base)}.json"
+    if path.exists():
+        record = json.loads(path.read_text()).get("arm_design", {})
+        return load_design(path), path, {**record, "computed": False, "path": str(path)}
+    say = progress or (lambda _msg: None)
+    say(f"designing the arm's H-infinity gain (cached as {path})")
+    start = time.perf_counter()
+    d = rules.input_weight_rule(arm)
+    probe = dataclasses.replace(base, **_weights(10.0, d), gamma=None, adversarial_starts=0)
+    gamma_min = solve_design(probe).gamma_min
+    h_record = rules.state_weight_rule(arm, d, 2.0 * gamma_min, base=base)
+    h = h_record["h"]
+    g_record = rules.gamma_rule(arm, h, d, base=base)
+    gamma = g_record["gamma"]
+    design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
+    record = {
+        "format": DESIGN_CACHE_FORMAT,
+        "d": d,
+        "h": h,
+        "gamma": gamma,
+        "gamma_min": g_record["gamma_min"],
+        "bounds": bounds,
+        "rules": {"h": h_record, "gamma": g_record},
+        "seconds": time.perf_counter() - start,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{time.time_ns()}.tmp")
+    tmp.write_text(design.to_json({"arm_design": record}))
+    tmp.replace(path)  # atomic: a concurrent run reads the old or the whole new file
+    say(f"design done in {record['seconds']:.1f} s")
+    return design, path, {**record, "computed": True, "path": str(path)}
+
+
+def _weights(h: float, d: float) -> dict:
+    spec = DesignSpec.from_weights(h, d)
+    return {"H": spec.H, "D": spec.D}
+
+
+# --------------------------------------------------------------------------
+# The scenario
+# --------------------------------------------------------------------------
+
+
+def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = None) -> Scenario:
+    """The scenario with its arm's parameters, tuned constants and design filled in
+    (see the module docstring); the paper's arm is returned as it is. `record`, when
+    given, receives what was derived (the arm, the constants with their reasons, the
+    design's record)."""
+    if scenario.is_paper_arm:
+        return scenario
+    sc = scenario
+    if sc.arm.model and not sc.arm.extracted:
+        model = arm_model(sc)
+        arm = dataclasses.replace(sc.arm, extracted=model.params.to_vector())
+        sc = dataclasses.replace(sc, arm=arm)
+    if sc.controller == "improved":
+        raise ValueError(
+            "controller 'improved' designs its gain for the paper's arm only "
+            "(design.period); with arm: use controller proposed, paper_robust or baseline"
+        )
+    arm = sc.nominal
+    if record is not None:
+        record["arm"] = arm.to_mapping()
+    if sc.by_rule:
+        constants = tuned_constants(sc, arm)
+        sections = {
+            "backstepping": sc.backstepping,
+            "baseline": sc.baseline,
+        }
+        changes: dict[str, dict] = {"backstepping": {}, "baseline": {}}
+        for name in sc.by_rule:
+            section, key = name.split(".")
+            changes[section][key] = constants[name][0]
+        sections = {k: dataclasses.replace(v, **changes[k]) for k, v in sections.items()}
+        sc = dataclasses.replace(sc, by_rule=[], **sections)
+        if record is not None:
+            record["tuned"] = {
+                name: {"value": constants[name][0], "rule": constants[name][1]}
+                for name in scenario.by_rule
+            }
+    if not sc.design:
+        design, path, design_record = arm_design(sc, progress)
+        sc = dataclasses.replace(sc, design=str(path))
+        if record is not None:
+            c = design.certificate
+            record["design"] = {
+                **design_record,
+                "gain_norm": design.gain_norm,
+                "gain_norm_max": design.gain_norm_max,
+                "max_vertex_eig": c.max_vertex_eig,
+                "worst_sampled_eig": c.worst_sampled_eig,
+                "adversarial_eig": c.adversarial_eig,
+            }
+    return sc
