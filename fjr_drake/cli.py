@@ -55,6 +55,25 @@ def _out_file(path: str, option: str = "--out") -> Path:
     return out
 
 
+def _load_scenario(path: str, say=print):
+    """(scenario, record): the file loaded and its arm resolved (`sim.arm.resolve_scenario`:
+    a model file's parameters, the tuned constants, the arm's cached design), with what
+    the arm brought printed; the paper's arm comes back as it is (record {})."""
+    from fjr_drake.errors import InputFileError, one_line
+    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.sim.arm import arm_summary, resolve_scenario
+
+    scenario = load_scenario(path)
+    record: dict = {}
+    try:
+        resolved = resolve_scenario(scenario, progress=say, record=record)
+    except ValueError as exc:
+        raise InputFileError(f"{path}: {one_line(exc)}") from None
+    if record:
+        say(arm_summary(record))
+    return resolved, record
+
+
 def _add_lmi(sub) -> None:
     p = sub.add_parser(
         "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
@@ -164,11 +183,12 @@ def _cmd_run(args) -> int:
 
     from fjr_drake.analysis.evaluate import evaluate
     from fjr_drake.output.jsonio import jsonable
-    from fjr_drake.scenario.scenario import dump_scenario, load_scenario
+    from fjr_drake.scenario.scenario import dump_scenario
+    from fjr_drake.sim.arm import arm_model
     from fjr_drake.sim.simulate import simulate
     from fjr_drake.studies.paper import write_block_diagram
 
-    scenario = load_scenario(args.scenario)
+    scenario, _ = _load_scenario(args.scenario)
     out = _out_dir(args.out)
     result = simulate(scenario)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
@@ -181,7 +201,8 @@ def _cmd_run(args) -> int:
     if args.html:
         from fjr_drake.output.animation import write_animation
 
-        print(f"  animation {write_animation(path, out / 'animation.html')}")
+        html = write_animation(path, out / "animation.html", arm=arm_model(scenario))
+        print(f"  animation {html}")
     for key in (
         "rms_error",
         "peak_error_disturbance",
@@ -213,22 +234,25 @@ def _add_paper(sub) -> None:
 def _cmd_paper(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.sim.arm import arm_model
     from fjr_drake.studies.paper import run_paper
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base, record = _load_scenario(args.scenario) if args.scenario else (None, {})
     _out_dir(args.out)
-    rows = run_paper(args.out, base=base, workers=args.workers)
+    rows = run_paper(args.out, base=base, workers=args.workers, arm_record=record)
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/metrics.md, metrics.json, fig1..fig4, runs/ in {elapsed:.0f} s")
     if args.html:
         from fjr_drake.output.animation import write_animation
 
         out = Path(args.out)
-        html = write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html")
+        arm = arm_model(base) if base is not None else None
+        html = write_animation(
+            out / "runs" / "proposed_nominal.npz", out / "animation.html", arm=arm
+        )
         print(f"wrote {html} (the nominal proposed run)")
     for row in rows:
         if "targets_met" in row:
@@ -268,8 +292,8 @@ def _add_rates(sub) -> None:
 def _cmd_rates(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, load_scenario
-    from fjr_drake.studies.rates import run_rates
+    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES
+    from fjr_drake.studies.rates import RATE_CONTROLLERS, run_rates
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
@@ -289,7 +313,15 @@ def _cmd_rates(args) -> int:
             f"got {args.controllers!r}"
         )
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base = _load_scenario(args.scenario)[0] if args.scenario else None
+    if base is not None and not base.is_paper_arm and "improved" in controllers:
+        if args.controllers != ",".join(RATE_CONTROLLERS):
+            raise ValueError(
+                "--controllers: 'improved' designs its gain for the paper's arm only; "
+                "leave it out with the scenario's arm"
+            )
+        controllers = tuple(c for c in controllers if c != "improved")
+        print("  (the improved law is for the paper's arm only: left out)")
     _out_dir(args.out)
     summary = run_rates(
         args.out, base=base, rates=rates, cases=cases, workers=args.workers,
@@ -332,7 +364,7 @@ def _add_l2gain(sub) -> None:
 def _cmd_l2gain(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import CONTROLLERS, load_scenario
+    from fjr_drake.scenario.scenario import CONTROLLERS
     from fjr_drake.studies.l2gain import run_l2gain
 
     if args.workers < 1:
@@ -342,7 +374,7 @@ def _cmd_l2gain(args) -> int:
     if not controllers or unknown:
         raise ValueError(f"--controllers must list some of {CONTROLLERS}, got {args.controllers!r}")
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base = _load_scenario(args.scenario)[0] if args.scenario else None
     summary = run_l2gain(
         args.out, base=base, controllers=controllers, workers=args.workers, quick=args.quick
     )
@@ -488,9 +520,9 @@ def _sweep_db(args) -> str:
 
 
 def _cmd_sweep_scenario(args):
-    from fjr_drake.scenario.scenario import Scenario, load_scenario
+    from fjr_drake.scenario.scenario import Scenario
 
-    return load_scenario(args.scenario) if args.scenario else Scenario()
+    return _load_scenario(args.scenario)[0] if args.scenario else Scenario()
 
 
 def _cmd_sweep(args) -> int:

@@ -49,6 +49,7 @@ __all__ = [
     "SPEED_MARGIN",
     "arm_design",
     "arm_model",
+    "arm_summary",
     "design_bounds",
     "design_cache_path",
     "lambda_rule",
@@ -314,3 +315,31 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 "adversarial_eig": c.adversarial_eig,
             }
     return sc
+
+
+def arm_summary(record: dict) -> str:
+    """What `resolve_scenario` derived for an arm (its `record`), as text lines."""
+    if not record:
+        return "arm: the paper's (its stored design and constants)"
+    arm = record.get("arm", {})
+    lines = ["arm: " + ", ".join(f"{k} = {v:.4g}" for k, v in arm.items())]
+    for name, entry in record.get("tuned", {}).items():
+        value = entry["value"]
+        shown = ", ".join(f"{v:.4g}" for v in value) if isinstance(value, list) else f"{value:.4g}"
+        lines.append(f"  {name} = {shown}: {entry['rule']}")
+    design = record.get("design")
+    if design:
+        b = design["bounds"]
+        how = "computed" if design["computed"] else "reused from the cache"
+        lines += [
+            f"  design ({how}: {design['path']}): d = {design['d']:g}, h = {design['h']:g}, "
+            f"gamma = {design['gamma']:g} (smallest feasible {design['gamma_min']:.4g})",
+            f"    bounds: q2 in [{b['q2_range'][0]:.4g}, {b['q2_range'][1]:.4g}] rad, |dq| <= "
+            f"({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) rad/s = {SPEED_MARGIN:g} x max(motion "
+            f"peak ({b['motion_peak_rad_s'][0]:.3g}, {b['motion_peak_rad_s'][1]:.3g}), pulse "
+            f"kick ({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g})) rad/s",
+            f"    gain norm {design['gain_norm']:.4g} (max over q2 {design['gain_norm_max']:.4g});"
+            f" certificate: max vertex eigenvalue {design['max_vertex_eig']:.3e}, worst sampled "
+            f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
+        ]
+    return "\n".join(lines)

@@ -24,11 +24,12 @@ from fjr_drake.scenario.scenario import (
     paper_cases,
     scenario_from_yaml,
 )
+from fjr_drake.sim.arm import resolve_scenario
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.pool import map_in_pool
 
-__all__ = ["run_cases", "run_paper", "write_block_diagram"]
+__all__ = ["ARM_CONTROLLERS", "run_cases", "run_paper", "write_block_diagram"]
 
 
 def _run_one(scenario_yaml: str, runs_dir: str) -> dict:
@@ -60,12 +61,32 @@ def write_block_diagram(scenario: Scenario, out: Path) -> Path:
     return dot_path
 
 
-def run_paper(out: str | Path, base: Scenario | None = None, workers: int = 2, progress=True):
-    """The whole experiment; returns the metric rows."""
+#: The controllers of the experiment on an arm that is not the paper's: the paper's law
+#: and the baseline, both with constants by the tuning rules. III.C as written takes its
+#: bounding constants from runs on the paper's arm (docs/paper_robust.md) and the
+#: improved law its gain from the paper arm's period rule (design.period): left out.
+ARM_CONTROLLERS = ("proposed", "baseline")
+
+
+def run_paper(
+    out: str | Path,
+    base: Scenario | None = None,
+    workers: int = 2,
+    progress=True,
+    arm_record: dict | None = None,
+):
+    """The whole experiment; returns the metric rows. With an arm other than the paper's
+    (`base.arm`) the controllers are ARM_CONTROLLERS, and `out/arm.json` records the arm,
+    its tuned constants and its design (`arm_record`, from `sim.arm.resolve_scenario`)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = Scenario() if base is None else base
-    scenarios = paper_cases(base, controllers=PAPER_CONTROLLERS)
+    record = dict(arm_record or {})
+    base = resolve_scenario(base, record=record)
+    controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
+    if not base.is_paper_arm:
+        (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
+    scenarios = paper_cases(base, controllers=controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
     order = {sc.label: i for i, sc in enumerate(scenarios)}
     rows.sort(key=lambda r: order[r["label"]])

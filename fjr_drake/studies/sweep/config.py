@@ -194,6 +194,10 @@ class SweepConfig:
             # the improved law's constants (issue 12) change no other controller's
             # samples: left out, a DB made before they existed resumes
             scenario.pop("improved", None)
+        if self.scenario.arm.is_empty and not self.scenario.by_rule:
+            # the paper's arm (issue 14): left out, a DB made before `arm:` existed resumes
+            scenario.pop("arm", None)
+            scenario.pop("by_rule", None)
         identity = {
             "format": FORMAT,
             "seed": self.seed,
