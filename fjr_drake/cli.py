@@ -79,6 +79,12 @@ def _add_lmi(sub) -> None:
         "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
     )
     p.add_argument("--scenario", help="YAML file with a `design:` section (optional)")
+    p.add_argument(
+        "--arm",
+        help="a scenario YAML with an `arm:` (e.g. scenarios/acrobot_flexible.yaml): design "
+        "for that arm; without --scenario, by the tuning rules (d, h, gamma) and the bounds "
+        "from its trajectory and disturbance, the design `fjr run` uses (cached)",
+    )
     p.add_argument("--gamma", type=float, help="override the design's gamma")
     p.add_argument("--solver", choices=["clarabel", "scs", "csdp"], help="override the solver")
     p.add_argument(
@@ -121,6 +127,26 @@ def _cmd_lmi(args) -> int:
 
     start = time.perf_counter()
     spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
+    if args.arm:
+        arm_scenario, _ = _load_scenario(args.arm, say=lambda _msg: None)
+        if arm_scenario.is_paper_arm:
+            raise ValueError(f"--arm {args.arm}: the file has no `arm:` other than the paper's")
+        if args.period is not None:
+            raise ValueError("--period designs for the paper's arm only; leave out --arm")
+        if not args.scenario:
+            from fjr_drake.sim.arm import arm_design, design_bounds
+
+            # the rules' design for the arm (the one its runs use), then any override below
+            spec = arm_design(arm_scenario)[0].spec
+            b = design_bounds(arm_scenario)
+            print(
+                f"arm of {args.arm}: bounds |dq| <= ({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) "
+                f"rad/s from the motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
+                f"{b['motion_peak_rad_s'][1]:.3g}) and the pulse kick "
+                f"({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g}) rad/s"
+            )
+        else:
+            spec = dataclasses.replace(spec, params=arm_scenario.nominal)
     if args.period is not None:
         from fjr_drake.design.period import period_design_spec
 
@@ -525,6 +551,37 @@ def _cmd_sweep_scenario(args):
     return _load_scenario(args.scenario)[0] if args.scenario else Scenario()
 
 
+def _uncertainty_arm(scenario, arm, path):
+    """The sweep's scenario on the uncertainty file's arm (constants and design by the
+    rules, as for a scenario file that gives none); the same arm twice is accepted."""
+    from dataclasses import replace
+
+    from fjr_drake.scenario.scenario import TUNED_CONSTANTS, Scenario
+    from fjr_drake.sim.arm import arm_summary, resolve_scenario
+
+    mine = replace(scenario.arm, extracted=[])
+    if not mine.is_empty:
+        if mine.to_mapping() != arm.to_mapping():
+            raise ValueError(
+                f"{path}: its arm: differs from the scenario's; give the arm in one of them"
+            )
+        return scenario
+    if scenario.design or scenario.by_rule:
+        raise ValueError(f"{path}: arm: with a scenario that names a design; give arm: there")
+    # the scenario's constants are the defaults (Scenario()) unless it set them
+    given = {
+        name
+        for name in TUNED_CONSTANTS
+        if getattr(getattr(scenario, name.split(".")[0]), name.split(".")[1])
+        != getattr(getattr(Scenario(), name.split(".")[0]), name.split(".")[1])
+    }
+    by_rule = [name for name in TUNED_CONSTANTS if name not in given]
+    record: dict = {}
+    resolved = resolve_scenario(replace(scenario, arm=arm, by_rule=by_rule), print, record)
+    print(arm_summary(record))
+    return resolved
+
+
 def _cmd_sweep(args) -> int:
     from fjr_drake.errors import SweepClusterError
     from fjr_drake.scenario.uncertainty import Uncertainty, load_uncertainty
@@ -541,6 +598,8 @@ def _cmd_sweep(args) -> int:
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
     scenario = _cmd_sweep_scenario(args)
+    if not uncertainty.arm.is_empty:
+        scenario = _uncertainty_arm(scenario, uncertainty.arm, args.uncertainty)
     engine, block = resume_options(args.db, args.engine, args.block, scenario)
     config = SweepConfig(
         args.seed,

@@ -39,6 +39,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.arm import ArmSpec
 from fjr_drake.scenario.yamlfile import node_line, parse_yaml, read_yaml
 
 __all__ = [
@@ -89,12 +90,17 @@ class Uncertainty:
     damping: FactorDistribution = field(default_factory=_default_factor)  # scales b1, b2
     # Gaussian draws below this factor are redrawn (truncated normal).
     min_factor: float = 0.05
+    # The arm the factors scale (`scenario.arm.ArmSpec`, as a scenario's `arm:`); empty:
+    # the sweep's scenario's arm (the paper's without one). `fjr sweep` refuses two
+    # different arms.
+    arm: ArmSpec = field(default_factory=ArmSpec)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_factor) and self.min_factor > 0.0):
             raise ValueError(f"uncertainty.min_factor must be > 0, got {self.min_factor!r}")
         for name in FACTORS:
             _check(name, getattr(self, name), self.min_factor)
+        self.arm.__post_init__()  # the loader assigns it without its checks
 
     @classmethod
     def uniform(cls, level: float) -> "Uncertainty":
@@ -128,6 +134,8 @@ class Uncertainty:
         """A JSON-able description, e.g. {"mass": {"Uniform": {"min": 0.8, "max": 1.2}}}."""
         out: dict = {name: _plain(getattr(self, name)) for name in FACTORS}
         out["min_factor"] = self.min_factor
+        if not self.arm.is_empty:  # left out for the paper's arm: older DBs resume
+            out["arm"] = self.arm.to_mapping()
         return out
 
     def describe(self) -> str:
