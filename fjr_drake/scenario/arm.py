@@ -142,6 +142,12 @@ class ArmSpec:
             raise ValueError("arm.tip_frame is for a model file (arm.model); give l2 instead")
         if self.tolerance != _DEFAULT_TOLERANCE:
             raise ValueError("arm.tolerance is for a model file (arm.model)")
+        missing = [name for name in PARAM_FIELDS if name not in given]
+        if given and missing:
+            raise ValueError(
+                f"arm: missing field(s) {', '.join(missing)}; give every field of ArmParams "
+                "(m1 ... g) or a model file (arm.model: PATH_OR_PACKAGE_URL)"
+            )
         if given:
             ArmParams.from_mapping(given, where="arm")
 

@@ -123,7 +123,7 @@ def test_every_armparams_field_is_a_spec_field():
 
 def test_the_acrobot_scenario_example(tmp_path):
     """scenarios/acrobot_flexible.yaml: its `arm:` is a valid ArmSpec, and the rest of the
-    file is a valid scenario (the loader does not read `arm:` yet)."""
+    file is a valid scenario without it too."""
     data = yaml.safe_load((ROOT / "scenarios" / "acrobot_flexible.yaml").read_text())
     spec = ArmSpec.from_mapping(data.pop("arm"))
     assert spec.model == ACROBOT and spec.stiffness == [1400.0, 2000.0]

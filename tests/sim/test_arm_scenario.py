@@ -1,0 +1,229 @@
+"""A scenario's own arm (issue 14): loaded, tuned, designed (and cached), and run.
+
+The Acrobot runs use scenarios/acrobot_flexible.yaml, the paper's scenario scaled to
+Drake's Acrobot; the design cache is a fresh directory per test (FJR_CACHE_DIR).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import yaml
+
+from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.analysis.targets import PERTURBED_TARGETS, target_failures
+from fjr_drake.errors import InputFileError
+from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import (
+    TUNED_CONSTANTS,
+    PlantSpec,
+    Scenario,
+    dump_scenario,
+    load_scenario,
+    paper_cases,
+    scenario_from_yaml,
+)
+from fjr_drake.sim import arm as sim_arm
+from fjr_drake.sim.arm import (
+    design_bounds,
+    lambda_rule,
+    resolve_scenario,
+    tuned_constants,
+)
+from fjr_drake.sim.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[2]
+ACROBOT_YAML = ROOT / "scenarios" / "acrobot_flexible.yaml"
+#: A second arm in the ArmParams form: the paper's arm with a longer, lighter link 2.
+OTHER = ArmParams(l2=0.4, lc2=0.2, m2=3.0, I2=3.0 * 0.4**2 / 12.0, k2=1000.0)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    path = tmp_path / "cache"
+    monkeypatch.setenv("FJR_CACHE_DIR", str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def acrobot(tmp_path_factory):
+    """The Acrobot scenario resolved once (its design in a cache of this module)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FJR_CACHE_DIR", str(tmp_path_factory.mktemp("acrobot_cache")))
+        yield resolve_scenario(load_scenario(ACROBOT_YAML))
+
+
+def _write(tmp_path, data: dict) -> Path:
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_the_paper_arm_is_left_as_it_is(tmp_path):
+    """No arm: nothing tuned, no design computed, the same object back (bit for bit)."""
+    sc = load_scenario(ROOT / "scenarios" / "nominal.yaml")
+    assert sc.is_paper_arm and sc.by_rule == [] and sc.nominal == ArmParams()
+    assert resolve_scenario(sc) is sc
+    assert Scenario().plant_params() == ArmParams()
+    # the paper's arm written out field by field is the paper's arm too
+    sc = load_scenario(_write(tmp_path, {"arm": ArmParams().to_mapping()}))
+    assert sc.is_paper_arm and sc.by_rule == [] and resolve_scenario(sc) is sc
+
+
+def test_the_rules_give_the_constants_in_use_on_the_paper_arm():
+    """The rules applied to the paper's arm give its constants (docs/tuning.md): the check
+    that they are the same rules, now applied to any arm."""
+    paper = Scenario()
+    values = {name: value for name, (value, _) in tuned_constants(paper, ArmParams()).items()}
+    assert values["backstepping.lam"] == paper.backstepping.lam == [40.0, 40.0]
+    assert values["backstepping.alpha1"] == paper.backstepping.alpha1 == 150.0
+    assert values["backstepping.k1"] == paper.backstepping.k1 == 3000.0
+    # the rule's 52.51 rad/s, rounded in use to 52.5
+    assert values["baseline.omega"] == pytest.approx(paper.baseline.omega, abs=0.05)
+    assert lambda_rule(ArmParams())["link_modes_rad_s"] == pytest.approx([38.35, 100.0], abs=0.01)
+
+
+def test_arm_fields_in_yaml_give_the_nominal_and_the_true_plant(tmp_path, cache):
+    data = {"arm": OTHER.to_mapping(), "plant": {"mass": 1.2}, "backstepping": {"lam": [30, 30]}}
+    sc = load_scenario(_write(tmp_path, data))
+    assert sc.nominal == OTHER and sc.plant_params() == OTHER.perturbed(mass=1.2)
+    # lam is given: a YAML value overrides its rule; the rest is left to the rules
+    assert sc.by_rule == [n for n in TUNED_CONSTANTS if n != "backstepping.lam"]
+    record: dict = {}
+    resolved = resolve_scenario(sc, record=record)
+    rules = tuned_constants(sc)
+    assert resolved.backstepping.lam == [30.0, 30.0]
+    assert resolved.backstepping.alpha1 == rules["backstepping.alpha1"][0]
+    assert resolved.backstepping.k1 == rules["backstepping.k1"][0] == 0.2 * 1500.0 / 0.1
+    assert resolved.baseline.omega == rules["baseline.omega"][0]
+    assert resolved.by_rule == [] and Path(resolved.design).is_file()
+    assert set(record) == {"arm", "tuned", "design"}
+    # the resolved scenario travels as YAML (to worker processes) unchanged
+    assert dump_scenario(scenario_from_yaml(dump_scenario(resolved))) == dump_scenario(resolved)
+    # ... and a file written from it is not tuned again
+    again = load_scenario(_write(tmp_path, yaml.safe_load(dump_scenario(resolved))))
+    assert again.by_rule == [] and resolve_scenario(again).backstepping == resolved.backstepping
+
+
+@pytest.mark.parametrize(
+    "arm, message",
+    [
+        ({"m1": 2.0}, r"arm: missing field\(s\) m2"),
+        ({**OTHER.to_mapping(), "m1": -1.0}, r"arm\.m1 must be > 0"),
+        ({**OTHER.to_mapping(), "k2": "stiff"}, r"arm"),
+        ({**OTHER.to_mapping(), "mass": 2.0}, r"mass"),
+        ({"model": "x.urdf"}, r"arm\.stiffness \[joint 1, joint 2\] \(N m/rad\) is required"),
+        ({"model": "x.urdf", "stiffness": [1.0, 2.0], "m1": 2.0}, r"arm\.m1: with arm\.model"),
+        ({"model": "x.urdf", "stiffness": [1.0, -2.0]}, r"arm\.stiffness\[1\] must be"),
+        ({"extracted": [1.0] * 15}, r"arm\.extracted is written by the loader"),
+    ],
+)
+def test_a_bad_arm_is_refused_with_its_field(tmp_path, arm, message):
+    with pytest.raises(InputFileError, match=message):
+        load_scenario(_write(tmp_path, {"arm": arm}))
+
+
+def test_a_missing_model_file_is_refused_on_resolution(tmp_path):
+    sc = load_scenario(_write(tmp_path, {"arm": {"model": "nope.urdf", "stiffness": [1, 2]}}))
+    with pytest.raises((RuntimeError, ValueError, FileNotFoundError), match=r"nope\.urdf"):
+        resolve_scenario(sc)
+
+
+def test_the_improved_law_is_refused_on_another_arm(tmp_path, cache):
+    sc = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "controller": "improved"}))
+    with pytest.raises(ValueError, match="paper's arm only"):
+        resolve_scenario(sc)
+
+
+def test_the_design_bounds_come_from_the_trajectory_and_the_pulse():
+    """The speed bounds cover the motion and the pulse's kick (1.3x), per joint."""
+    sc = Scenario()
+    b = design_bounds(sc, ArmParams())
+    assert b["motion_peak_rad_s"] == pytest.approx([3.866, 1.933], abs=1e-3)
+    for k in range(2):
+        need = 1.3 * max(b["motion_peak_rad_s"][k], b["pulse_kick_rad_s"][k])
+        assert need <= b["dq_max"][k] < need + 1.0
+    # no pulse: the motion alone
+    calm = design_bounds(replace(sc, disturbance=replace(sc.disturbance, amplitude=0.0)))
+    assert calm["pulse_kick_rad_s"] == [0.0, 0.0] and calm["dq_max"] == [6.0, 3.0]
+
+
+def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
+    sc = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping()}))
+    first: dict = {}
+    resolved = resolve_scenario(sc, record=first)
+    assert first["design"]["computed"] and Path(resolved.design).parent == cache / "designs"
+    assert list((cache / "designs").glob("*.json")) == [Path(resolved.design)]
+
+    # the second run reads the file: no SDP is solved
+    def no_solve(*args, **kwargs):
+        raise AssertionError("the design was recomputed")
+
+    monkeypatch.setattr(sim_arm, "solve_design", no_solve)
+    second: dict = {}
+    assert resolve_scenario(sc, record=second).design == resolved.design
+    assert not second["design"]["computed"]
+    assert second["design"]["gamma"] == first["design"]["gamma"]
+    # another arm (or other bounds) is another design
+    stiffer = replace(OTHER, k1=2000.0)
+    other = load_scenario(_write(tmp_path, {"arm": stiffer.to_mapping()}))
+    with pytest.raises(AssertionError, match="recomputed"):
+        resolve_scenario(other)
+    longer = replace(sc, trajectory=replace(sc.trajectory, duration=1.0))
+    assert sim_arm.design_cache_path(longer) != Path(resolved.design)
+
+
+def test_the_acrobot_design_is_cached_on_the_second_run(cache):
+    sc = load_scenario(ACROBOT_YAML)
+    assert not sc.is_paper_arm and sc.by_rule == list(TUNED_CONSTANTS)
+    first: dict = {}
+    resolved = resolve_scenario(sc, record=first)
+    assert first["design"]["computed"] and Path(resolved.design).is_file()
+    mtime = Path(resolved.design).stat().st_mtime_ns
+    second: dict = {}
+    assert resolve_scenario(load_scenario(ACROBOT_YAML), record=second).design == resolved.design
+    assert not second["design"]["computed"]
+    assert Path(resolved.design).stat().st_mtime_ns == mtime
+    # the extracted arm: Drake's Acrobot.urdf with the file's stiffness and motor inertia
+    arm = resolved.nominal
+    assert (arm.m1, arm.m2, arm.l1, arm.l2, arm.lc1, arm.lc2) == pytest.approx(
+        (1.0, 1.0, 1.0, 2.1, 0.5, 1.0)
+    )
+    assert (arm.I1, arm.I2, arm.k1, arm.k2, arm.J1, arm.J2) == pytest.approx(
+        (0.083, 0.33, 1400.0, 2000.0, 0.3, 0.1)
+    )
+    # its constants by the rules, not the paper arm's: Lambda from its slowest link mode
+    # sqrt(k1 / M11) = sqrt(1400 / 4.663) = 17.3 rad/s, k1 = 0.2 * 2000 / 0.1
+    assert resolved.backstepping.lam == [20.0, 20.0]
+    assert resolved.backstepping.k1 == pytest.approx(4000.0)
+    assert resolved.baseline.omega != Scenario().baseline.omega
+
+
+def test_the_acrobot_tracks_and_does_not_oscillate_after_the_pulse(acrobot):
+    """The paper's law on the Acrobot, the five cases of the paper's experiment, against
+    the package's targets (analysis.targets). The nominal recovery target (0.3 s) is
+    not asserted: it is missed (0.34 s; Lambda = 20 here against 40 on the paper's arm,
+    and the recovery time scales like 1 / Lambda), which the report states."""
+    for sc in paper_cases(replace(acrobot, engine="fused"), ("proposed",)):
+        row = evaluate(simulate(sc))
+        assert row["ok"], sc.label
+        nominal = sc.plant == PlantSpec()
+        failures = [f for f in target_failures(row, nominal) if not f.startswith("recovery_time")]
+        assert failures == [], (sc.label, failures)
+        # no oscillation after the pulse, perturbed or not
+        assert row["oscillations"] == 0, sc.label
+        assert row["recovery_time"] <= PERTURBED_TARGETS["recovery_time"], sc.label
+        assert math.isfinite(row["peak_error_disturbance"]) and row["peak_error_disturbance"] > 0
+
+
+def test_the_acrobot_engines_agree(acrobot):
+    """compiled (modular diagram) and fused on the Acrobot: the same closed loop."""
+    rows = {}
+    for engine in ("compiled", "fused"):
+        rows[engine] = evaluate(simulate(replace(acrobot, engine=engine)))
+    for key in ("rms_error", "peak_error_disturbance", "final_error"):
+        assert rows["fused"][key] == pytest.approx(rows["compiled"][key], rel=1e-3, abs=1e-6)
+    assert rows["fused"]["oscillations"] == rows["compiled"]["oscillations"]
