@@ -47,6 +47,7 @@ __all__ = [
     "LAMBDA_STEP",
     "ROBUST_STIFFNESS_ERROR",
     "SPEED_MARGIN",
+    "arm_base_spec",
     "arm_design",
     "arm_model",
     "arm_summary",
@@ -190,6 +191,13 @@ def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
         q2_range=list(bounds["q2_range"]),
         nominal_q2=float(scenario.trajectory.q0[1]),
     )
+
+
+def arm_base_spec(scenario: Scenario) -> DesignSpec:
+    """The DesignSpec of the scenario's arm before its weights: the arm, the polytope of
+    `design_bounds`, the gain reported at the trajectory's start."""
+    arm = scenario.nominal
+    return _base_spec(scenario, arm, design_bounds(scenario, arm))
 
 
 def _design_key(base: DesignSpec) -> str:

@@ -31,6 +31,7 @@ from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain
 from fjr_drake.laws.baseline import best_omega
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import PlantSpec, Scenario, paper_cases
+from fjr_drake.sim.arm import arm_base_spec, resolve_scenario
 from fjr_drake.sim.simulate import simulate
 
 __all__ = ["LAMBDA_STEP", "TARGET_MARGIN", "lambda_rule", "margin_failures", "tune"]
@@ -73,6 +74,11 @@ def lambda_rule(base: Scenario, constants: BacksteppingConstants, gain: HinfGain
     raise ValueError(f"no Lambda up to {LAMBDA_MAX:g} meets the targets with their margin")
 
 
+def _weights(h: float, d: float) -> dict:
+    spec = DesignSpec.from_weights(h, d)
+    return {"H": spec.H, "D": spec.D}
+
+
 def tune(arm: ArmParams | None = None, base: Scenario | None = None, progress=print) -> dict:
     """Every constant of the paper's law and of the baseline for `arm`, with the record.
 
@@ -80,21 +86,31 @@ def tune(arm: ArmParams | None = None, base: Scenario | None = None, progress=pr
     scenario whose five cases Lambda is judged on (its arm must be `arm`)."""
     from fjr_drake.design.sdp import solve_design
 
-    arm = ArmParams() if arm is None else arm
-    if arm != ArmParams():
-        raise ValueError("tune() simulates the scenario's arm, which is the paper's for now")
-    base = Scenario(engine="fused") if base is None else base
+    arm = (ArmParams() if base is None else base.nominal) if arm is None else arm
+    if base is None:
+        if arm != ArmParams():
+            raise ValueError(
+                "tune(arm) of an arm other than the paper's needs base: a scenario with that "
+                "arm (its trajectory and disturbance set the design's bounds)"
+            )
+        base = Scenario(engine="fused")
+    base = resolve_scenario(base)
+    if base.nominal != arm:
+        raise ValueError("tune(arm, base): base's arm (base.nominal) must be arm")
+    # the design's polytope: the package's default for the paper's arm, else the bounds
+    # of the arm's scenario (sim.arm.design_bounds)
+    bounds = DesignSpec() if base.is_paper_arm else arm_base_spec(base)
     d = input_weight_rule(arm)
     progress(f"d = {d:g} (the power of ten nearest sqrt(k1 k2) = {math.sqrt(arm.k1 * arm.k2):.4g})")
     gamma_min = solve_design(
         dataclasses.replace(
-            DesignSpec.from_weights(10.0, d, gamma=None), params=arm, adversarial_starts=0
+            bounds, **_weights(10.0, d), gamma=None, params=arm, adversarial_starts=0
         )
     ).gamma_min
-    h_record = state_weight_rule(arm, d, 2.0 * gamma_min)
+    h_record = state_weight_rule(arm, d, 2.0 * gamma_min, base=bounds)
     h = h_record["h"]
     progress(f"h = {h:g} (the largest 1-2-5 value with gain entries <= 0.1 at 2 gamma_min)")
-    g_record = gamma_rule(arm, h, d)
+    g_record = gamma_rule(arm, h, d, base=bounds)
     gamma = g_record["gamma"]
     progress(
         f"gamma = {gamma:g} (gamma_min {g_record['gamma_min']:.4g}; gain within 10 % of its limit)"
@@ -103,15 +119,13 @@ def tune(arm: ArmParams | None = None, base: Scenario | None = None, progress=pr
     alpha = a_record["alpha"]
     modes = ", ".join(f"{m:.1f}" for m in a_record["motor_modes_rad_s"])
     progress(f"alpha = {alpha:g} (motor modes {modes} rad/s)")
-    design = solve_design(
-        dataclasses.replace(DesignSpec.from_weights(h, d, gamma=gamma), params=arm)
-    )
+    design = solve_design(dataclasses.replace(bounds, **_weights(h, d), gamma=gamma, params=arm))
     constants = replace(base.backstepping, alpha1=alpha, alpha2=alpha)
     l_record = lambda_rule(base, constants, HinfGain.from_design(design))
     progress(
         f"Lambda = {l_record['lam']:g} (the smallest multiple of 10 meeting the targets at 75 %)"
     )
-    omega = best_omega(arm)
+    omega = best_omega(arm, q=tuple(base.trajectory.qf))
     progress(f"baseline omega = {omega:.4g} rad/s (best least damping ratio)")
     return {
         "d": d,
