@@ -74,6 +74,20 @@ def _load_scenario(path: str, say=print):
     return resolved, record
 
 
+def _arm_controllers(base, controllers: tuple, given: str, default: tuple) -> tuple:
+    """`controllers` without the improved law when the base scenario's arm is not the
+    paper's (its gain comes from the paper arm's period rule); asked for by name, refused."""
+    if base is None or base.is_paper_arm or "improved" not in controllers:
+        return controllers
+    if given != ",".join(default):
+        raise ValueError(
+            "--controllers: 'improved' designs its gain for the paper's arm only; leave it "
+            "out with the scenario's arm"
+        )
+    print("  (the improved law is for the paper's arm only: left out)")
+    return tuple(c for c in controllers if c != "improved")
+
+
 def _add_lmi(sub) -> None:
     p = sub.add_parser(
         "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
@@ -340,14 +354,7 @@ def _cmd_rates(args) -> int:
         )
     start = time.perf_counter()
     base = _load_scenario(args.scenario)[0] if args.scenario else None
-    if base is not None and not base.is_paper_arm and "improved" in controllers:
-        if args.controllers != ",".join(RATE_CONTROLLERS):
-            raise ValueError(
-                "--controllers: 'improved' designs its gain for the paper's arm only; "
-                "leave it out with the scenario's arm"
-            )
-        controllers = tuple(c for c in controllers if c != "improved")
-        print("  (the improved law is for the paper's arm only: left out)")
+    controllers = _arm_controllers(base, controllers, args.controllers, RATE_CONTROLLERS)
     _out_dir(args.out)
     summary = run_rates(
         args.out, base=base, rates=rates, cases=cases, workers=args.workers,
@@ -401,6 +408,7 @@ def _cmd_l2gain(args) -> int:
         raise ValueError(f"--controllers must list some of {CONTROLLERS}, got {args.controllers!r}")
     start = time.perf_counter()
     base = _load_scenario(args.scenario)[0] if args.scenario else None
+    controllers = _arm_controllers(base, controllers, args.controllers, CONTROLLERS)
     summary = run_l2gain(
         args.out, base=base, controllers=controllers, workers=args.workers, quick=args.quick
     )

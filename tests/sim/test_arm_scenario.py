@@ -227,3 +227,54 @@ def test_the_acrobot_engines_agree(acrobot):
     for key in ("rms_error", "peak_error_disturbance", "final_error"):
         assert rows["fused"][key] == pytest.approx(rows["compiled"][key], rel=1e-3, abs=1e-6)
     assert rows["fused"]["oscillations"] == rows["compiled"]["oscillations"]
+
+
+def test_an_uncertainty_file_names_its_arm(tmp_path):
+    from fjr_drake.scenario.uncertainty import load_uncertainty
+
+    path = tmp_path / "u.yaml"
+    path.write_text(yaml.safe_dump({"arm": OTHER.to_mapping()}))
+    u = load_uncertainty(path)
+    assert u.arm.params() == OTHER and u.to_plain()["arm"] == OTHER.to_mapping()
+    assert "arm" not in load_uncertainty(ROOT / "scenarios" / "uncertainty_20.yaml").to_plain()
+    path.write_text(yaml.safe_dump({"arm": {"m1": 1.0}}))
+    with pytest.raises(ValueError, match=r"arm: missing field\(s\) m2"):
+        load_uncertainty(path)
+
+
+def test_fjr_lmi_designs_for_the_arm(tmp_path, cache, capsys):
+    from fjr_drake import cli
+
+    path = _write(tmp_path, {"arm": OTHER.to_mapping()})
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--arm", str(path), "--no-compare", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "bounds |dq| <=" in text and "certificate: max vertex eigenvalue" in text
+    design = sim_arm.load_design(out)
+    assert design.spec.params == OTHER
+    # the same design as the one the arm's runs use (cached by the first call)
+    cached = sim_arm.load_design(resolve_scenario(load_scenario(path)).design)
+    assert design.gamma == cached.gamma and design.spec.dq_max == cached.spec.dq_max
+    paper = _write(tmp_path, {"name": "no arm"})
+    assert cli.main(["lmi", "--arm", str(paper), "--no-compare", "--out", str(out)]) == 2
+
+
+@pytest.mark.slow
+def test_fjr_paper_on_the_acrobot(tmp_path, cache):
+    """`fjr paper --scenario scenarios/acrobot_flexible.yaml`: the five cases of the
+    proposed law and the baseline, arm.json, the figures; a second run reuses the design."""
+    import json
+
+    from fjr_drake import cli
+
+    out = tmp_path / "acrobot"
+    assert cli.main(["paper", "--scenario", str(ACROBOT_YAML), "--out", str(out)]) == 0
+    rows = json.loads((out / "metrics.json").read_text())
+    assert sorted({r["controller"] for r in rows}) == ["baseline", "proposed"]
+    assert len(rows) == 10 and all(r["ok"] for r in rows)
+    record = json.loads((out / "arm.json").read_text())
+    assert record["design"]["computed"] and record["tuned"]["backstepping.lam"]["value"] == [20, 20]
+    assert (out / "fig1_angles.png").is_file()
+    again = tmp_path / "again"
+    assert cli.main(["paper", "--scenario", str(ACROBOT_YAML), "--out", str(again)]) == 0
+    assert not json.loads((again / "arm.json").read_text())["design"]["computed"]
