@@ -14,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENARIO_FILES = sorted(
     p.name for p in (ROOT / "scenarios").glob("*.yaml") if not p.name.startswith("uncertainty")
 )
+
+
 def test_scenario_yaml_round_trip_and_validation(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(dump_scenario(Scenario()))
