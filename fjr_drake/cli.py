@@ -55,11 +55,50 @@ def _out_file(path: str, option: str = "--out") -> Path:
     return out
 
 
+def _load_scenario(path: str, say=print):
+    """(scenario, record): the file loaded and its arm resolved (`sim.arm.resolve_scenario`:
+    a model file's parameters, the tuned constants, the arm's cached design), with what
+    the arm brought printed; the paper's arm comes back as it is (record {})."""
+    from fjr_drake.errors import InputFileError, one_line
+    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.sim.arm import arm_summary, resolve_scenario
+
+    scenario = load_scenario(path)
+    record: dict = {}
+    try:
+        resolved = resolve_scenario(scenario, progress=say, record=record)
+    except ValueError as exc:
+        raise InputFileError(f"{path}: {one_line(exc)}") from None
+    if record:
+        say(arm_summary(record))
+    return resolved, record
+
+
+def _arm_controllers(base, controllers: tuple, given: str, default: tuple) -> tuple:
+    """`controllers` without the improved law when the base scenario's arm is not the
+    paper's (its gain comes from the paper arm's period rule); asked for by name, refused."""
+    if base is None or base.is_paper_arm or "improved" not in controllers:
+        return controllers
+    if given != ",".join(default):
+        raise ValueError(
+            "--controllers: 'improved' designs its gain for the paper's arm only; leave it "
+            "out with the scenario's arm"
+        )
+    print("  (the improved law is for the paper's arm only: left out)")
+    return tuple(c for c in controllers if c != "improved")
+
+
 def _add_lmi(sub) -> None:
     p = sub.add_parser(
         "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
     )
     p.add_argument("--scenario", help="YAML file with a `design:` section (optional)")
+    p.add_argument(
+        "--arm",
+        help="a scenario YAML with an `arm:` (e.g. scenarios/acrobot_flexible.yaml): design "
+        "for that arm; without --scenario, by the tuning rules (d, h, gamma) and the bounds "
+        "from its trajectory and disturbance, the design `fjr run` uses (cached)",
+    )
     p.add_argument("--gamma", type=float, help="override the design's gamma")
     p.add_argument("--solver", choices=["clarabel", "scs", "csdp"], help="override the solver")
     p.add_argument(
@@ -102,6 +141,26 @@ def _cmd_lmi(args) -> int:
 
     start = time.perf_counter()
     spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
+    if args.arm:
+        arm_scenario, _ = _load_scenario(args.arm, say=lambda _msg: None)
+        if arm_scenario.is_paper_arm:
+            raise ValueError(f"--arm {args.arm}: the file has no `arm:` other than the paper's")
+        if args.period is not None:
+            raise ValueError("--period designs for the paper's arm only; leave out --arm")
+        if not args.scenario:
+            from fjr_drake.sim.arm import arm_design, design_bounds
+
+            # the rules' design for the arm (the one its runs use), then any override below
+            spec = arm_design(arm_scenario)[0].spec
+            b = design_bounds(arm_scenario)
+            print(
+                f"arm of {args.arm}: bounds |dq| <= ({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) "
+                f"rad/s from the motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
+                f"{b['motion_peak_rad_s'][1]:.3g}) and the pulse kick "
+                f"({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g}) rad/s"
+            )
+        else:
+            spec = dataclasses.replace(spec, params=arm_scenario.nominal)
     if args.period is not None:
         from fjr_drake.design.period import period_design_spec
 
@@ -164,11 +223,12 @@ def _cmd_run(args) -> int:
 
     from fjr_drake.analysis.evaluate import evaluate
     from fjr_drake.output.jsonio import jsonable
-    from fjr_drake.scenario.scenario import dump_scenario, load_scenario
+    from fjr_drake.scenario.scenario import dump_scenario
+    from fjr_drake.sim.arm import arm_model
     from fjr_drake.sim.simulate import simulate
     from fjr_drake.studies.paper import write_block_diagram
 
-    scenario = load_scenario(args.scenario)
+    scenario, _ = _load_scenario(args.scenario)
     out = _out_dir(args.out)
     result = simulate(scenario)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
@@ -181,7 +241,8 @@ def _cmd_run(args) -> int:
     if args.html:
         from fjr_drake.output.animation import write_animation
 
-        print(f"  animation {write_animation(path, out / 'animation.html')}")
+        html = write_animation(path, out / "animation.html", arm=arm_model(scenario))
+        print(f"  animation {html}")
     for key in (
         "rms_error",
         "peak_error_disturbance",
@@ -213,22 +274,25 @@ def _add_paper(sub) -> None:
 def _cmd_paper(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.sim.arm import arm_model
     from fjr_drake.studies.paper import run_paper
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base, record = _load_scenario(args.scenario) if args.scenario else (None, {})
     _out_dir(args.out)
-    rows = run_paper(args.out, base=base, workers=args.workers)
+    rows = run_paper(args.out, base=base, workers=args.workers, arm_record=record)
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/metrics.md, metrics.json, fig1..fig4, runs/ in {elapsed:.0f} s")
     if args.html:
         from fjr_drake.output.animation import write_animation
 
         out = Path(args.out)
-        html = write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html")
+        arm = arm_model(base) if base is not None else None
+        html = write_animation(
+            out / "runs" / "proposed_nominal.npz", out / "animation.html", arm=arm
+        )
         print(f"wrote {html} (the nominal proposed run)")
     for row in rows:
         if "targets_met" in row:
@@ -268,8 +332,8 @@ def _add_rates(sub) -> None:
 def _cmd_rates(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, load_scenario
-    from fjr_drake.studies.rates import run_rates
+    from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES
+    from fjr_drake.studies.rates import RATE_CONTROLLERS, run_rates
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
@@ -289,7 +353,8 @@ def _cmd_rates(args) -> int:
             f"got {args.controllers!r}"
         )
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base = _load_scenario(args.scenario)[0] if args.scenario else None
+    controllers = _arm_controllers(base, controllers, args.controllers, RATE_CONTROLLERS)
     _out_dir(args.out)
     summary = run_rates(
         args.out, base=base, rates=rates, cases=cases, workers=args.workers,
@@ -332,7 +397,7 @@ def _add_l2gain(sub) -> None:
 def _cmd_l2gain(args) -> int:
     import time
 
-    from fjr_drake.scenario.scenario import CONTROLLERS, load_scenario
+    from fjr_drake.scenario.scenario import CONTROLLERS
     from fjr_drake.studies.l2gain import run_l2gain
 
     if args.workers < 1:
@@ -342,7 +407,8 @@ def _cmd_l2gain(args) -> int:
     if not controllers or unknown:
         raise ValueError(f"--controllers must list some of {CONTROLLERS}, got {args.controllers!r}")
     start = time.perf_counter()
-    base = load_scenario(args.scenario) if args.scenario else None
+    base = _load_scenario(args.scenario)[0] if args.scenario else None
+    controllers = _arm_controllers(base, controllers, args.controllers, CONTROLLERS)
     summary = run_l2gain(
         args.out, base=base, controllers=controllers, workers=args.workers, quick=args.quick
     )
@@ -488,9 +554,40 @@ def _sweep_db(args) -> str:
 
 
 def _cmd_sweep_scenario(args):
-    from fjr_drake.scenario.scenario import Scenario, load_scenario
+    from fjr_drake.scenario.scenario import Scenario
 
-    return load_scenario(args.scenario) if args.scenario else Scenario()
+    return _load_scenario(args.scenario)[0] if args.scenario else Scenario()
+
+
+def _uncertainty_arm(scenario, arm, path):
+    """The sweep's scenario on the uncertainty file's arm (constants and design by the
+    rules, as for a scenario file that gives none); the same arm twice is accepted."""
+    from dataclasses import replace
+
+    from fjr_drake.scenario.scenario import TUNED_CONSTANTS, Scenario
+    from fjr_drake.sim.arm import arm_summary, resolve_scenario
+
+    mine = replace(scenario.arm, extracted=[])
+    if not mine.is_empty:
+        if mine.to_mapping() != arm.to_mapping():
+            raise ValueError(
+                f"{path}: its arm: differs from the scenario's; give the arm in one of them"
+            )
+        return scenario
+    if scenario.design or scenario.by_rule:
+        raise ValueError(f"{path}: arm: with a scenario that names a design; give arm: there")
+    # the scenario's constants are the defaults (Scenario()) unless it set them
+    given = {
+        name
+        for name in TUNED_CONSTANTS
+        if getattr(getattr(scenario, name.split(".")[0]), name.split(".")[1])
+        != getattr(getattr(Scenario(), name.split(".")[0]), name.split(".")[1])
+    }
+    by_rule = [name for name in TUNED_CONSTANTS if name not in given]
+    record: dict = {}
+    resolved = resolve_scenario(replace(scenario, arm=arm, by_rule=by_rule), print, record)
+    print(arm_summary(record))
+    return resolved
 
 
 def _cmd_sweep(args) -> int:
@@ -509,6 +606,8 @@ def _cmd_sweep(args) -> int:
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
     scenario = _cmd_sweep_scenario(args)
+    if not uncertainty.arm.is_empty:
+        scenario = _uncertainty_arm(scenario, uncertainty.arm, args.uncertainty)
     engine, block = resume_options(args.db, args.engine, args.block, scenario)
     config = SweepConfig(
         args.seed,
