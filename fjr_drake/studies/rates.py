@@ -315,7 +315,11 @@ def plot_rates(summary: dict, path: str | Path) -> Path:
                     transform=ax.get_xaxis_transform(), clip_on=False,
                 )  # fmt: skip
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        # log scale needs a positive value: a study in which no run is stable has none
+        if any(np.isfinite(v) and v > 0 for line in ax.get_lines() for v in line.get_ydata()):
+            ax.set_yscale("log")
+        else:
+            ax.text(0.5, 0.5, "no stable run", transform=ax.transAxes, ha="center")
         ax.set_xlabel("control rate [Hz]")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")

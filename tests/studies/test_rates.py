@@ -101,3 +101,17 @@ def test_fjr_rates_cli(tmp_path):
         text=True,
     )
     assert bad.returncode == 2 and "--controllers" in bad.stderr
+
+
+def test_the_plot_is_written_when_no_run_is_stable(tmp_path):
+    """Every run diverged (e.g. the paper's law at 1500 and 1000 Hz): no value for a log
+    scale, and still a figure (it used to raise "Data cannot be log-scaled")."""
+    from fjr_drake.studies.rates import plot_rates
+
+    failed = {"stable": False, "rms_error": None, "torque_variation": None}
+    summary = {
+        "cases": ["nominal", "mass_p20"],
+        "results": {"proposed": {"1500": {"nominal": failed, "mass_p20": failed}}},
+    }
+    path = plot_rates(summary, tmp_path / "rates.png")
+    assert path.stat().st_size > 5_000
