@@ -80,15 +80,13 @@ from pydrake.multibody.tree import (
     JointActuatorIndex,
     JointIndex,
     RevoluteJoint,
-    RotationalInertia,
-    SpatialInertia,
 )
 
 from fjr_drake.errors import ModelFileError
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.arm import ArmSpec
-from fjr_drake.systems.multibody import JOINT_AXIS, multibody_terms
+from fjr_drake.systems.multibody import add_arm_links, multibody_terms
 
 __all__ = [
     "ArmModel",
@@ -732,23 +730,7 @@ def add_plane_arm_links(
             model_instance,
         )
     )
-    bodies = []
-    for name, mass, com, inertia in (
-        ("link1", params.m1, params.lc1, params.I1),
-        ("link2", params.m2, params.lc2, params.I2),
-    ):
-        spatial = SpatialInertia.MakeFromCentralInertia(
-            mass=mass,
-            p_PScm_E=np.array([com, 0.0, 0.0]),
-            I_SScm_E=RotationalInertia(inertia, inertia, inertia),
-        )
-        bodies.append(plant.AddRigidBody(name, model_instance, spatial))
-    joint1 = plant.AddJoint(RevoluteJoint("joint1", shoulder, bodies[0].body_frame(), JOINT_AXIS))
-    elbow = plant.AddFrame(
-        FixedOffsetFrame("elbow", bodies[0].body_frame(), RigidTransform([params.l1, 0.0, 0.0]))
-    )
-    joint2 = plant.AddJoint(RevoluteJoint("joint2", elbow, bodies[1].body_frame(), JOINT_AXIS))
-    return bodies[0], bodies[1], joint1, joint2
+    return add_arm_links(plant, params, model_instance, parent_frame=shoulder)
 
 
 def arm_from_spec(spec: ArmSpec) -> tuple[ArmParams, ArmModel | None]:

@@ -35,11 +35,14 @@ __all__ = [
 JOINT_AXIS = np.array([0.0, -1.0, 0.0])
 
 
-def add_arm_links(plant: MultibodyPlant, params: ArmParams, model_instance=None):
+def add_arm_links(plant: MultibodyPlant, params: ArmParams, model_instance=None, parent_frame=None):
     """Add the two links and joints to `plant` (in `model_instance`, default: the
-    plant's default instance); returns (body1, body2, joint1, joint2)."""
+    plant's default instance), the shoulder on `parent_frame` (default: the world
+    frame); returns (body1, body2, joint1, joint2)."""
     if model_instance is None:
         model_instance = default_model_instance()
+    if parent_frame is None:
+        parent_frame = plant.world_frame()
     bodies = []
     for name, mass, com, inertia in (
         ("link1", params.m1, params.lc1, params.I1),
@@ -52,7 +55,7 @@ def add_arm_links(plant: MultibodyPlant, params: ArmParams, model_instance=None)
         )
         bodies.append(plant.AddRigidBody(name, model_instance, spatial))
     joint1 = plant.AddJoint(
-        RevoluteJoint("joint1", plant.world_frame(), bodies[0].body_frame(), JOINT_AXIS)
+        RevoluteJoint("joint1", parent_frame, bodies[0].body_frame(), JOINT_AXIS)
     )
     elbow = plant.AddFrame(
         FixedOffsetFrame("elbow", bodies[0].body_frame(), RigidTransform([params.l1, 0.0, 0.0]))
