@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pydrake.common import RandomGenerator
 from pydrake.common.schema import Gaussian
-from sweep_common import row_identity
+from sweep_common import dask_command, row_identity, stop_processes
 
 from fjr_drake.cli import build_parser, curve_samples, main
 from fjr_drake.scenario.scenario import load_scenario
@@ -62,11 +62,6 @@ def local_db(tmp_path_factory, config) -> Path:
     return db
 
 
-def _dask_command(*args) -> list[str]:
-    script = Path(sys.executable).with_name("dask")
-    return [str(script), *args] if script.exists() else [sys.executable, "-m", "dask", *args]
-
-
 @pytest.fixture
 def loopback_cluster(tmp_path):
     """A `dask scheduler` and two `dask worker` processes on 127.0.0.1; always stopped."""
@@ -79,7 +74,7 @@ def loopback_cluster(tmp_path):
         procs.append(
             (
                 subprocess.Popen(
-                    _dask_command(*args), stdout=log, stderr=log, env=ENV, start_new_session=True
+                    dask_command(*args), stdout=log, stderr=log, env=ENV, start_new_session=True
                 ),
                 log,
             )
@@ -110,16 +105,7 @@ def loopback_cluster(tmp_path):
             client.wait_for_workers(2, timeout=90)
         yield address
     finally:
-        for proc, _ in reversed(procs):
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc, log in procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-            log.close()
+        stop_processes(procs)
 
 
 def test_sampling_is_deterministic_and_follows_the_model():

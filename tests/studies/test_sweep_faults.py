@@ -26,7 +26,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from sweep_common import SHORT_YAML, row_identity
+from sweep_common import SHORT_YAML, dask_command, row_identity, stop_processes
 
 from fjr_drake.cli import build_parser, main
 from fjr_drake.errors import InputFileError
@@ -735,11 +735,6 @@ def test_a_driver_killed_while_another_runs(tmp_path, short_yaml, drivers, refer
         assert conn.execute("SELECT COUNT(*) FROM drivers").fetchone()[0] == 0
 
 
-def _dask_command(*args) -> list[str]:
-    script = Path(sys.executable).with_name("dask")
-    return [str(script), *args] if script.exists() else [sys.executable, "-m", "dask", *args]
-
-
 class Loopback:
     """A `dask scheduler` and `dask worker` processes on 127.0.0.1, each in its own session
     (killing a worker's group is a preempted node: nanny and worker gone)."""
@@ -760,7 +755,7 @@ class Loopback:
     def _start(self, *args) -> subprocess.Popen:
         log = open(self.tmp_path / f"dask{len(self.procs)}.log", "w")
         proc = subprocess.Popen(
-            _dask_command(*args), stdout=log, stderr=log, env=ENV, start_new_session=True
+            dask_command(*args), stdout=log, stderr=log, env=ENV, start_new_session=True
         )
         self.procs.append((proc, log))
         return proc
@@ -776,16 +771,7 @@ class Loopback:
         return proc
 
     def close(self) -> None:
-        for proc, _ in reversed(self.procs):
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc, log in self.procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-            log.close()
+        stop_processes(self.procs)
 
 
 @pytest.mark.slow
