@@ -29,15 +29,19 @@ import numpy as np
 
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
+from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 
 __all__ = [
     "ALPHA_STEP",
     "GAIN_SLACK",
+    "LAMBDA_STEP",
     "MAX_GAIN_ENTRY",
     "alpha_rule",
     "gamma_rule",
     "input_weight_rule",
+    "lambda_rule",
+    "link_modes",
     "one_two_five",
     "state_weight_rule",
 ]
@@ -50,6 +54,9 @@ MAX_GAIN_ENTRY = 0.1
 GAIN_SLACK = 0.10
 #: rad/s: the motor loops' rates are multiples of this.
 ALPHA_STEP = 50.0
+#: 1/s: Lambda is a multiple of this (the closed-form rule here and the run-based rule
+#: of `studies.tuning`).
+LAMBDA_STEP = 10.0
 #: The "infinite" gamma of the gain's limit, as a multiple of the smallest feasible gamma.
 _GAMMA_LIMIT_FACTOR = 100.0
 
@@ -112,3 +119,19 @@ def alpha_rule(arm: ArmParams) -> dict:
     modes = [math.sqrt(arm.k1 / arm.J1), math.sqrt(arm.k2 / arm.J2)]
     alpha = ALPHA_STEP * math.ceil(max(modes) / ALPHA_STEP)
     return {"alpha": alpha, "motor_modes_rad_s": modes}
+
+
+def link_modes(arm: ArmParams) -> list[float]:
+    """rad/s, sqrt(k_i / M_ii) with the arm stretched (q2 = 0, the largest M_11): the
+    link-side natural frequency of each joint with the motor held."""
+    M = np.asarray(dyn.mass_matrix(np.zeros(2), arm), float)
+    return [math.sqrt(arm.k1 / M[0, 0]), math.sqrt(arm.k2 / M[1, 1])]
+
+
+def lambda_rule(arm: ArmParams) -> dict:
+    """Lambda, closed form (the automatic rule on another arm, `sim.arm`): the smallest
+    multiple of LAMBDA_STEP at or above the slowest link mode (`link_modes`). On the
+    paper's arm (38.3 and 100 rad/s) it gives 40, the value the run-based rule
+    (`studies.tuning.lambda_rule`) gives there."""
+    modes = link_modes(arm)
+    return {"lam": LAMBDA_STEP * math.ceil(min(modes) / LAMBDA_STEP), "link_modes_rad_s": modes}

@@ -44,7 +44,6 @@ from fjr_drake.systems.arm_file import ArmModel, load_arm_model
 __all__ = [
     "DESIGN_CACHE_FORMAT",
     "KICK_MASS_FACTOR",
-    "LAMBDA_STEP",
     "ROBUST_STIFFNESS_ERROR",
     "SPEED_MARGIN",
     "arm_base_spec",
@@ -53,16 +52,12 @@ __all__ = [
     "arm_summary",
     "design_bounds",
     "design_cache_path",
-    "lambda_rule",
-    "link_modes",
     "resolve_scenario",
     "tuned_constants",
 ]
 
 #: Stored with each cached design; a change of the rules below changes it (and the hash).
 DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/1"
-#: 1/s: Lambda is a multiple of this (as in the run-based rule, `studies.tuning`).
-LAMBDA_STEP = 10.0
 #: The speed bounds of the polytope cover the motion and the pulse's kick with this
 #: factor to spare: the paper arm's bounds (8, 12) rad/s cover its largest kick (9.0
 #: rad/s on joint 2 at mass x0.8) by 1.33 (spec.DEFAULT_DQ_MAX).
@@ -97,25 +92,10 @@ def arm_model(scenario: Scenario) -> ArmModel | None:
     return _load(json.dumps(scenario.arm.to_mapping(), sort_keys=True))
 
 
-def link_modes(arm: ArmParams) -> list[float]:
-    """rad/s, sqrt(k_i / M_ii) with the arm stretched (q2 = 0, the largest M_11): the
-    link-side natural frequency of each joint with the motor held."""
-    M = np.asarray(dyn.mass_matrix(np.zeros(2), arm), float)
-    return [math.sqrt(arm.k1 / M[0, 0]), math.sqrt(arm.k2 / M[1, 1])]
-
-
-def lambda_rule(arm: ArmParams) -> dict:
-    """Lambda, closed form: the smallest multiple of LAMBDA_STEP at or above the slowest
-    link mode (`link_modes`). On the paper's arm (38.3 and 100 rad/s) it gives 40, the
-    value the run-based rule (`studies.tuning.lambda_rule`) gives there."""
-    modes = link_modes(arm)
-    return {"lam": LAMBDA_STEP * math.ceil(min(modes) / LAMBDA_STEP), "link_modes_rad_s": modes}
-
-
 def tuned_constants(scenario: Scenario, arm: ArmParams | None = None) -> dict:
     """{"section.field": (value, reason)} of every TUNED_CONSTANTS entry for the arm."""
     arm = scenario.nominal if arm is None else arm
-    lam = lambda_rule(arm)
+    lam = rules.lambda_rule(arm)
     alpha = rules.alpha_rule(arm)
     k_robust = ROBUST_STIFFNESS_ERROR * max(arm.k1, arm.k2) / min(arm.J1, arm.J2)
     qf = tuple(scenario.trajectory.qf)
@@ -126,7 +106,7 @@ def tuned_constants(scenario: Scenario, arm: ArmParams | None = None) -> dict:
     return {
         "backstepping.lam": (
             [lam["lam"], lam["lam"]],
-            f"the smallest multiple of {LAMBDA_STEP:g} at or above the slowest link mode "
+            f"the smallest multiple of {rules.LAMBDA_STEP:g} at or above the slowest link mode "
             f"sqrt(k_i / M_ii) ({links} rad/s)",
         ),
         "backstepping.alpha1": (

@@ -26,7 +26,13 @@ from dataclasses import replace
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.analysis.targets import targets_for
 from fjr_drake.design.spec import DesignSpec
-from fjr_drake.design.tuning import alpha_rule, gamma_rule, input_weight_rule, state_weight_rule
+from fjr_drake.design.tuning import (
+    LAMBDA_STEP,
+    alpha_rule,
+    gamma_rule,
+    input_weight_rule,
+    state_weight_rule,
+)
 from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain
 from fjr_drake.laws.baseline import best_omega
 from fjr_drake.model.params import ArmParams
@@ -36,8 +42,6 @@ from fjr_drake.sim.simulate import simulate
 
 __all__ = ["LAMBDA_STEP", "TARGET_MARGIN", "lambda_rule", "margin_failures", "tune"]
 
-#: 1/s: Lambda is a multiple of this.
-LAMBDA_STEP = 10.0
 #: Every metric must lie within this fraction of its target's bound.
 TARGET_MARGIN = 0.75
 #: The largest Lambda tried.

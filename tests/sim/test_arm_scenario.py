@@ -15,6 +15,7 @@ import yaml
 
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.analysis.targets import PERTURBED_TARGETS, target_failures
+from fjr_drake.design.tuning import lambda_rule
 from fjr_drake.errors import InputFileError
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import (
@@ -29,7 +30,6 @@ from fjr_drake.scenario.scenario import (
 from fjr_drake.sim import arm as sim_arm
 from fjr_drake.sim.arm import (
     design_bounds,
-    lambda_rule,
     resolve_scenario,
     tuned_constants,
 )
