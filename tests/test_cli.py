@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import subprocess
@@ -106,3 +107,21 @@ def test_cli_lmi_period_designs_by_the_improved_laws_rule(tmp_path, capsys):
     assert data["H"][0][0] == pytest.approx(g.state_weight)
     assert cli.main(["lmi", "--period", "-1", "--no-compare", "--out", str(out)]) == 2
     assert "design period" in capsys.readouterr().err
+
+
+def test_every_command_is_one_module_of_the_cli_package():
+    """`fjr COMMAND` is read and changed in one place: the module `fjr_drake.cli.COMMAND`,
+    whose `add_parser` registers it and whose `command` (or, for the sweep's subcommands,
+    a function of the same module) runs it."""
+    import importlib
+
+    from fjr_drake.cli.main import COMMANDS
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == [m.__name__.rsplit(".", 1)[1] for m in COMMANDS]
+    for name, command_parser in sub.choices.items():
+        module = importlib.import_module(f"fjr_drake.cli.{name}")
+        assert command_parser.get_default("func").__module__ == module.__name__
+    args = parser.parse_args(["sweep", "replay", "--db", "x.db", "--sample", "1", "--out", "o"])
+    assert args.func.__module__ == "fjr_drake.cli.sweep"

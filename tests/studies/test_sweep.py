@@ -20,6 +20,7 @@ from pydrake.common.schema import Gaussian
 from sweep_common import dask_command, row_identity, stop_processes
 
 from fjr_drake.cli import build_parser, curve_samples, main
+from fjr_drake.cli import sweep as sweep_cli
 from fjr_drake.scenario.scenario import load_scenario
 from fjr_drake.scenario.uncertainty import (
     FACTORS,
@@ -415,9 +416,9 @@ def test_cli_parses_the_sweep_and_its_subcommands():
         "proposed",
     )
     args = parser.parse_args(["sweep", "report", "--db", "x.db", "--out", "d"])
-    assert args.sweep_command == "report" and args.func.__name__ == "_cmd_sweep_report"
+    assert args.sweep_command == "report" and args.func is sweep_cli.report
     args = parser.parse_args(["sweep", "curve", "--levels", "0.1,0.2", "--out", "d"])
-    assert args.func.__name__ == "_cmd_sweep_curve" and curve_samples(args) == 50
+    assert args.func is sweep_cli.curve and curve_samples(args) == 50
     with pytest.raises(ValueError, match="level"):
         sweep_curve.parse_levels("0.1,1.5")
     assert main(["sweep", "--samples", "2", "--db", "x.db", "--level", "1.2"]) == 2

@@ -29,6 +29,7 @@ import pytest
 from sweep_common import SHORT_YAML, dask_command, row_identity, stop_processes
 
 from fjr_drake.cli import build_parser, main
+from fjr_drake.cli import sweep as sweep_cli
 from fjr_drake.errors import InputFileError
 from fjr_drake.scenario.scenario import load_scenario
 from fjr_drake.scenario.uncertainty import Uncertainty
@@ -375,7 +376,7 @@ def test_db_given_before_the_subcommand_is_kept(tmp_path, capsys, small_db):
     args = build_parser().parse_args(
         ["sweep", "--db", "x.db", "replay", "--sample", "1", "--out", "o"]
     )
-    assert args.db == "x.db" and args.func.__name__ == "_cmd_sweep_replay"
+    assert args.db == "x.db" and args.func is sweep_cli.replay
     args = build_parser().parse_args(["sweep", "report", "--db", "y.db", "--out", "o"])
     assert args.db == "y.db"
     out = tmp_path / "rp"
