@@ -54,6 +54,7 @@ __all__ = [
     "backstepping_torque",
     "fictitious_control",
     "link_errors",
+    "per_joint",
     "performance_output",
     "robust_tau",
     "robust_uf2",
@@ -81,12 +82,14 @@ class BacksteppingConstants:
     # a phantom acceleration M^-1 (G - G_hat)); 40 is the smallest multiple of 10
     # with which all five paper cases meet every target with a 25 % margin
     # (docs/tuning.md; scripts/tuning.py reproduces it).
-    lam: list[float] = field(default_factory=lambda: [40.0, 40.0])
+    # One value per joint, or one for all joints (a scalar or a 1-list in YAML).
+    lam: list[float] | float = field(default_factory=lambda: [40.0, 40.0])
     # alpha1, alpha2 of (3)-(4), 1/s: the e1 and e2 loop rates. The (e1, e2) error
     # system has eigenvalues -alpha +- 1j; 150 is the smallest multiple of 50 at or
-    # above the fastest motor mode sqrt(k/J) = 122.5 rad/s (docs/tuning.md).
-    alpha1: float = 150.0
-    alpha2: float = 150.0
+    # above the fastest motor mode sqrt(k/J) = 122.5 rad/s (docs/tuning.md). One value
+    # for all joints, or one per joint.
+    alpha1: list[float] | float = 150.0
+    alpha2: list[float] | float = 150.0
     # rho1 = c11 ||e1|| + d1 ||s|| + d2 and boundary layer eps1 (rad^3) of (12):
     # for ||e1|| >> eps1^(1/3) = 0.01 rad the term is -rho1 e1/||e1||.
     # d2 = 1 rad/s bounds the certainty-equivalence residual of d/dt u_f1 at
@@ -153,10 +156,18 @@ class BacksteppingConstants:
                 f"backstepping.variant must be one of {tuple(VARIANT_ALIASES)} (a deprecated "
                 f"alias: prefer `controller:` {LAWS}), got {self.variant!r}"
             )
-        self.lam = list(self.lam)
-        if len(self.lam) != 2:
-            raise ValueError(f"controller.lam must have 2 entries, got {self.lam!r}")
-        for name in ("alpha1", "alpha2", "eps1", "eps2", "j_max_factor", "norm_smoothing"):
+        self.lam = [float(v) for v in self.lam] if _is_list(self.lam) else [float(self.lam)]
+        if not self.lam:
+            raise ValueError("controller.lam must have one entry per joint (or one for all)")
+        for name in ("alpha1", "alpha2"):
+            v = getattr(self, name)
+            if _is_list(v):
+                if not v or not all(math.isfinite(x) and x > 0.0 for x in v):
+                    raise ValueError(f"controller.{name} entries must be > 0, got {v!r}")
+                setattr(self, name, float(v[0]) if len(v) == 1 else [float(x) for x in v])
+            elif not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"controller.{name} must be > 0, got {v!r}")
+        for name in ("eps1", "eps2", "j_max_factor", "norm_smoothing"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"controller.{name} must be > 0, got {v!r}")
@@ -197,6 +208,30 @@ class HinfGain:
         return float(np.min(np.linalg.eigvalsh(self.dtd_inv)))
 
 
+def _is_list(value) -> bool:
+    return isinstance(value, (list, tuple, np.ndarray))
+
+
+def per_joint(value, n: int, name: str = "value"):
+    """A per-joint constant as n entries: a scalar (or a 1-list) for every joint, or an
+    n-list as it is. A scalar comes back as it is (the law multiplies vectors by it)."""
+    if not _is_list(value):
+        return value
+    if len(value) == 1:
+        return value[0]
+    if len(value) != n:
+        raise ValueError(
+            f"controller.{name} has {len(value)} entries but the arm has {n} joints: give "
+            f"one value per joint or one for all"
+        )
+    return np.asarray(value, float)
+
+
+def _times(k, v):
+    """k v for a per-joint constant k (scalar or n-vector) and an n-vector."""
+    return dyn.ew(k, v) if _is_list(k) else k * v
+
+
 def _norm(x, nu=0.0):
     """Euclidean norm; with nu > 0 the smooth sqrt(x.x + nu^2) - nu."""
     if nu == 0.0:
@@ -205,7 +240,7 @@ def _norm(x, nu=0.0):
 
 
 class FictitiousControl(NamedTuple):
-    """u_f1 = u_t + u_r of III.B and what it is built from (2-vectors of any scalar type)."""
+    """u_f1 = u_t + u_r of III.B and what it is built from (n-vectors of any scalar type)."""
 
     u_f1: Any  # rad, the fictitious motor angle
     u_r: Any  # rad, the H-infinity term (10)
@@ -215,7 +250,7 @@ class FictitiousControl(NamedTuple):
 
 
 class BacksteppingDiagnostics(NamedTuple):
-    """The intermediate signals of one evaluation of a backstepping law (2-vectors)."""
+    """The intermediate signals of one evaluation of a backstepping law (n-vectors)."""
 
     s: Any  # rad/s
     e1: Any  # rad, theta - u_f1
@@ -228,44 +263,53 @@ class BacksteppingDiagnostics(NamedTuple):
 
 
 class LinkErrors(NamedTuple):
-    """The link errors of III.B and the model terms at (q, dq)."""
+    """The link errors of III.B and the model's terms at (q, dq)."""
 
     e: object  # q - q_d
     s: object  # de + Lambda e
     dx1r: object  # dq_d - Lambda e, the reference velocity of the s-loop
     ddx1r: object  # ddq_d - Lambda de
-    M: object
-    C: object
-    G: object
+    terms: dyn.LinkTerms  # M, C, G of the nominal model at (q, dq)
+
+
+def lambda_vector(lam, n: int) -> list:
+    """Lambda's diagonal for n joints: one entry per joint, or one for all."""
+    lam = list(lam) if _is_list(lam) else [lam]
+    if len(lam) == 1:
+        return lam * n
+    if len(lam) != n:
+        raise ValueError(
+            f"controller.lam has {len(lam)} entries but the arm has {n} joints: give one "
+            "value per joint or one for all"
+        )
+    return lam
 
 
 def link_errors(q, dq, ref, p: ArmParams, lam) -> LinkErrors:
-    """What every fictitious control u_t + u_r of III.B is built from: the errors and
-    M, C, G of the nominal model. `ref` is (q_d, dq_d, ddq_d); any scalar type, batches
-    and Jets."""
+    """What every fictitious control u_t + u_r of III.B is built from: the errors and the
+    nominal model's terms. `ref` is (q_d, dq_d, ddq_d); any scalar type, batches and Jets;
+    `p` any arm of `model.dynamics`."""
     q_d, dq_d, ddq_d = ref
+    lam = lambda_vector(lam, len(q))
     e = q - q_d
     de = dq - dq_d
     dx1r = dq_d - dyn.ew(lam, e)
     ddx1r = ddq_d - dyn.ew(lam, de)
     s = dq - dx1r
-    M = dyn.mass_matrix(q, p)
-    C = dyn.coriolis_matrix(q, dq, p)
-    G = dyn.gravity(q, p)
-    return LinkErrors(e, s, dx1r, ddx1r, M, C, G)
+    return LinkErrors(e, s, dx1r, ddx1r, dyn.link_terms(q, dq, p))
 
 
 def fictitious_control(q, dq, ref, p: ArmParams, gain: HinfGain, lam, c_e=1.0):
     """u_f1 = u_t + u_r of III.B and the quantities it is built from.
 
     Works for any scalar type and for batches; with Jet inputs it returns
-    u_f1 with its time derivatives. `ref` is (q_d, dq_d, ddq_d) (2-vectors).
+    u_f1 with its time derivatives. `ref` is (q_d, dq_d, ddq_d) (n-vectors).
     """
-    e, s, dx1r, ddx1r, M, C, G = link_errors(q, dq, ref, p, lam)
+    e, s, dx1r, ddx1r, terms = link_errors(q, dq, ref, p, lam)
     # y = M^-1 P s, so that B2^T P s = K M^-1 P s = K y (K and M symmetric).
-    y = dyn.matvec(dyn.inv2(M), dyn.matvec(gain.P, s))
+    y = dyn.matvec(terms.mass_inverse(), dyn.matvec(gain.P, s))
     k = dyn.stiffness(p)
-    torque = dyn.matvec(M, ddx1r) + dyn.matvec(C, dx1r) + G
+    torque = terms.inverse_dynamics(dx1r, ddx1r)
     u_t = dyn.ew(1.0 / k, torque) + q
     u_r = -dyn.matvec(gain.dtd_inv, dyn.ew(k, y))
     return FictitiousControl(u_t + u_r, u_r, s, e, dyn.ew(2.0 * c_e * k, y))
@@ -296,11 +340,14 @@ def performance_output(x, ref, p: ArmParams, gain: HinfGain, lam):
     r = split_reference(ref)
     f = fictitious_control(q, dq, (r[0], r[1], r[2]), p, gain, lam)
     rows = []
+    n = len(q)
     for i in range(gain.H.shape[0]):
-        rows.append(
-            gain.H[i, 0] * f.s[0] + gain.H[i, 1] * f.s[1]
-            + gain.D[i, 0] * f.u_r[0] + gain.D[i, 1] * f.u_r[1]
-        )  # fmt: skip
+        row = gain.H[i, 0] * f.s[0]
+        for j in range(1, n):
+            row = row + gain.H[i, j] * f.s[j]
+        for j in range(n):
+            row = row + gain.D[i, j] * f.u_r[j]
+        rows.append(row)
     return np.array(rows)
 
 
@@ -311,13 +358,14 @@ def backstepping_torque(
 
     Parameters
     ----------
-    x : the 8-vector state; ref : the 10-vector (q_d, dq_d, ddq_d, d3q_d, d4q_d).
-        Both may be batches (shape (8, N) and (10, N)) and of any scalar type.
-    p : the controller's nominal model; gain : the H-infinity design's P and (D^T D)^-1.
+    x : the 4n-vector state; ref : the 5n-vector (q_d, dq_d, ddq_d, d3q_d, d4q_d).
+        Both may be batches (shape (4n, N) and (5n, N)) and of any scalar type.
+    p : the controller's nominal model (any arm of `model.dynamics`); gain : the
+        H-infinity design's P and (D^T D)^-1.
 
     Returns
     -------
-    tau : the 2-vector of motor torques (N m).
+    tau : the n-vector of motor torques (N m).
     diagnostics : `BacksteppingDiagnostics`.
     """
     q, theta, dq, dtheta = dyn.split_state(x)
@@ -350,9 +398,11 @@ def backstepping_torque(
     de1 = dtheta - du_f1
     u_f2 = 0.0 * e1
     du_f2 = 0.0 * e1
+    n = len(q)
+    alpha1 = per_joint(c.alpha1, n, "alpha1")
     if use_ce:
-        u_f2 = du_f1 - value(f.coupling) - c.alpha1 * e1
-        du_f2 = ddu_f1 - deriv1(f.coupling) - c.alpha1 * de1
+        u_f2 = du_f1 - value(f.coupling) - _times(alpha1, e1)
+        du_f2 = ddu_f1 - deriv1(f.coupling) - _times(alpha1, de1)
     if use_robust:
         rob = robust_uf2(jet_array(e1, de1), jet_array(s, ds), c)
         u_f2 = u_f2 + value(rob)
@@ -363,7 +413,7 @@ def backstepping_torque(
     if use_ce:
         J = dyn.motor_inertia(p)
         tau = (
-            dyn.ew(J, du_f2 - e1 - c.alpha2 * e2)
+            dyn.ew(J, du_f2 - e1 - _times(per_joint(c.alpha2, n, "alpha2"), e2))
             + dyn.ew(dyn.damping(p), dtheta)
             + dyn.ew(dyn.stiffness(p), theta - q)
         )

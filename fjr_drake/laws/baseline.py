@@ -63,10 +63,10 @@ class BaselineConstants:
 
     def gains(self, p: ArmParams):
         """(Kp, Kd, Ki) per joint from the critically damped PD rule of the module docstring."""
-        J = np.array([p.J1, p.J2])
-        B = np.array([p.b1, p.b2])
+        J = np.asarray(dyn.motor_inertia(p), float)
+        B = np.asarray(dyn.damping(p), float)
         w = self.omega
-        ki = J * w**3 / 10.0 if self.integral else np.zeros(2)
+        ki = J * w**3 / 10.0 if self.integral else np.zeros(J.size)
         return J * w**2, 2.0 * J * w - B, ki
 
 
@@ -78,17 +78,21 @@ def error_dynamics_matrix(omega: float, p: ArmParams, q, integral: bool = True) 
         J ddeps = -K (eps - e) - B deps - Kp eps - Kd deps - Ki int eps
     """
     q = np.asarray(q, float)
-    M = dyn.mass_matrix(q, p)
-    K = np.diag(dyn.stiffness(p))
-    J_inv = np.diag(1.0 / dyn.motor_inertia(p))
-    B = np.diag(dyn.damping(p))
+    n = q.size
+    M = np.asarray(dyn.mass_matrix(q, p), float)
+    K = np.diag(np.asarray(dyn.stiffness(p), float))
+    J_inv = np.diag(1.0 / np.asarray(dyn.motor_inertia(p), float))
+    B = np.diag(np.asarray(dyn.damping(p), float))
     h = 1e-6
     dG = np.column_stack(
-        [(dyn.gravity(q + h * e, p) - dyn.gravity(q - h * e, p)) / (2 * h) for e in np.eye(2)]
+        [
+            np.asarray(dyn.gravity(q + h * e, p) - dyn.gravity(q - h * e, p), float) / (2 * h)
+            for e in np.eye(n)
+        ]
     )
     kp, kd, ki = (np.diag(g) for g in BaselineConstants(omega=omega, integral=integral).gains(p))
     M_inv = np.linalg.inv(M)
-    Z, eye = np.zeros((2, 2)), np.eye(2)
+    Z, eye = np.zeros((n, n)), np.eye(n)
     return np.block(
         [
             [Z, eye, Z, Z, Z],
@@ -120,8 +124,7 @@ def motor_reference(ref, p: ArmParams):
     q_d = jet_array(r[0], r[1], r[2])
     dq_d = jet_array(r[1], r[2], r[3])
     ddq_d = jet_array(r[2], r[3], r[4])
-    torque = dyn.matvec(dyn.mass_matrix(q_d, p), ddq_d)
-    torque = torque + dyn.matvec(dyn.coriolis_matrix(q_d, dq_d, p), dq_d) + dyn.gravity(q_d, p)
+    torque = dyn.inverse_dynamics(q_d, dq_d, dq_d, ddq_d, p)
     theta_d = q_d + dyn.ew(1.0 / dyn.stiffness(p), torque)
     return value(theta_d), deriv1(theta_d), deriv2(theta_d)
 
@@ -129,7 +132,7 @@ def motor_reference(ref, p: ArmParams):
 def feedforward_torque(ref, p: ArmParams):
     """tau_ff and theta_d, dtheta_d (docs/paper.md, the baseline)."""
     theta_d, dtheta_d, ddtheta_d = motor_reference(ref, p)
-    q_d = np.asarray(ref)[0:2]
+    q_d = split_reference(ref)[0]
     tau_ff = (
         dyn.ew(dyn.motor_inertia(p), ddtheta_d)
         + dyn.ew(dyn.damping(p), dtheta_d)

@@ -70,12 +70,21 @@ __all__ = [
     "asymmetric_rate",
     "improved_fictitious_control",
     "improved_law",
+    "improved_state_size",
     "initial_observer_state",
     "storage_weight",
 ]
 
-#: Entries of the controller state z = [zeta, d_hat, zeta_m, d_hat_m].
+#: Entries of the controller state z = [zeta, d_hat, zeta_m, d_hat_m] on the paper's arm
+#: (n entries each: `improved_state_size`).
 IMPROVED_STATE_SIZE = 8
+
+
+def improved_state_size(n: int) -> int:
+    """Entries of the controller state z of an n-joint arm: 4 n."""
+    return 4 * n
+
+
 #: How the s-loop is fitted to the period (`ImprovedConstants.lmi_rule`).
 LMI_RULES = ("compress", "rate_bound")
 
@@ -205,7 +214,7 @@ class ImprovedGains:
 
 
 class ImprovedFictitiousControl(NamedTuple):
-    """u_f1 = u_t + u_r of the improved law and what it is built from (2-vectors)."""
+    """u_f1 = u_t + u_r of the improved law and what it is built from (n-vectors)."""
 
     u_f1: Any  # rad, the fictitious motor angle
     u_r: Any  # rad, the compressed H-infinity term
@@ -215,7 +224,7 @@ class ImprovedFictitiousControl(NamedTuple):
 
 
 class ImprovedDiagnostics(NamedTuple):
-    """The intermediate signals of one evaluation of the improved law (2-vectors)."""
+    """The intermediate signals of one evaluation of the improved law (n-vectors)."""
 
     s: Any  # rad/s, the link error of (16)
     e1: Any  # rad, theta - u_f1
@@ -258,10 +267,11 @@ def improved_fictitious_control(
 
     Any scalar type and batches; with Jet inputs it returns u_f1 with its time
     derivatives. `ref` is (q_d, dq_d, ddq_d); `d_hat` is held constant in the jets."""
-    e, s, dx1r, ddx1r, M, C, G = link_errors(q, dq, ref, p, lam)
-    m_inv = dyn.inv2(M)
+    e, s, dx1r, ddx1r, terms = link_errors(q, dq, ref, p, lam)
+    m_inv = terms.mass_inverse()
     k = dyn.stiffness(p)
     y = dyn.matvec(m_inv, dyn.matvec(gain.P, s))  # M^-1 P s: B2^T P s = K y
+    n = len(q)
     if compression > 0.0:
         # the s-loop matrix X = B2 (D^T D)^-1 B2^T P; u_r acts on (I + c X)^-1 s, so that
         # every s-loop mode lambda becomes lambda / (1 + c lambda) < 1 / c
@@ -270,12 +280,14 @@ def improved_fictitious_control(
         b2t = dyn.matmul(K, m_inv)
         X = dyn.matmul(dyn.matmul(b2, gain.dtd_inv), dyn.matmul(b2t, gain.P))
         c = compression
-        eye_cx = dyn.mat2(1.0 + c * X[0, 0], c * X[0, 1], c * X[1, 0], 1.0 + c * X[1, 1])
-        y_r = dyn.matvec(m_inv, dyn.matvec(gain.P, dyn.matvec(dyn.inv2(eye_cx), s)))
+        eye_cx = dyn.matrix(
+            [[1.0 + c * X[i, j] if i == j else c * X[i, j] for j in range(n)] for i in range(n)]
+        )
+        y_r = dyn.matvec(m_inv, dyn.matvec(gain.P, dyn.matvec(dyn.inverse(eye_cx), s)))
     else:
         y_r = y
-    torque = dyn.matvec(M, ddx1r) + dyn.matvec(C, dx1r) + G
-    torque = dyn.vec2(torque[0] - d_hat[0], torque[1] - d_hat[1])  # entry by entry: batches
+    torque = terms.inverse_dynamics(dx1r, ddx1r)
+    torque = dyn.vec(*(torque[i] - d_hat[i] for i in range(n)))  # entry by entry: batches
     u_t = dyn.ew(1.0 / k, torque) + q
     u_r = -dyn.matvec(gain.dtd_inv, dyn.ew(k, y_r))
     return ImprovedFictitiousControl(u_t + u_r, u_r, s, e, dyn.ew(2.0 * c_e * k, y))
@@ -304,8 +316,8 @@ def improved_law(
 
     Parameters
     ----------
-    x : the measured 8-vector state; ref : the 10-vector (q_d .. d4q_d); z : the
-        8-vector controller state [zeta, d_hat, zeta_m, d_hat_m]. Any scalar type, batches.
+    x : the measured 4n-vector state; ref : the 5n-vector (q_d .. d4q_d); z : the
+        4n-vector controller state [zeta, d_hat, zeta_m, d_hat_m]. Any scalar type, batches.
     p : the controller's nominal model; gain : P and (D^T D)^-1 of the rule's design
         (`design.period.improved_gain`); g : the rule's numbers (`ImprovedGains`).
     tau_applied : the torque the motor receives (e.g. the held, saturated torque of a
@@ -319,17 +331,17 @@ def improved_law(
     q, theta, dq, dtheta = dyn.split_state(x)
     r = split_reference(ref)
     z = np.asarray(z)
-    zeta, d_hat, zeta_m, d_hat_m = z[0:2], z[2:4], z[4:6], z[6:8]
+    n = len(q)
+    zeta, d_hat, zeta_m, d_hat_m = z[0:n], z[n : 2 * n], z[2 * n : 3 * n], z[3 * n : 4 * n]
     k = dyn.stiffness(p)
     J = dyn.motor_inertia(p)
     B = dyn.damping(p)
     spring = dyn.ew(k, theta - q)
 
     # Link momentum observer: d_f = k_f (M dq - zeta), zeta' = K (theta - q) + C^T dq - G + d_f.
-    M = dyn.mass_matrix(q, p)
-    C = dyn.coriolis_matrix(q, dq, p)
-    d_f = g.k_filter * (dyn.matvec(M, dq) - zeta)
-    dzeta = spring + dyn.matvec_t(C, dq) - dyn.gravity(q, p) + d_f
+    momentum, known_rate = dyn.momentum_terms(q, dq, p)
+    d_f = g.k_filter * (momentum - zeta)
+    dzeta = spring + known_rate - dyn.gravity(q, p) + d_f
     dd_hat = asymmetric_rate(d_hat, d_f, g)
 
     # Jets of u_f1 along the nominal model with the load estimate (held constant).

@@ -10,15 +10,22 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["REFERENCE_DERIVATIVES", "REFERENCE_SIZE", "split_reference"]
+__all__ = ["REFERENCE_DERIVATIVES", "REFERENCE_SIZE", "reference_size", "split_reference"]
 
 #: Number of time derivatives of q_d the laws need.
 REFERENCE_DERIVATIVES = 4
-#: Entries of the reference vector: q_d and its 4 derivatives, 2 joints each.
+#: Entries of the reference vector of the paper's arm: q_d and its 4 derivatives, 2 joints
+#: each (an n-joint arm's: `reference_size(n)`).
 REFERENCE_SIZE = 2 * (REFERENCE_DERIVATIVES + 1)
 
 
+def reference_size(n: int) -> int:
+    """Entries of the reference vector of an n-joint arm: 5 n."""
+    return n * (REFERENCE_DERIVATIVES + 1)
+
+
 def split_reference(ref) -> list:
-    """[q_d, dq_d, ddq_d, d3q_d, d4q_d] (2-vectors, or (2, N) batches) of the 10-vector."""
+    """[q_d, dq_d, ddq_d, d3q_d, d4q_d] (n-vectors, or (n, N) batches) of the 5n-vector."""
     ref = np.asarray(ref)
-    return [ref[2 * k : 2 * k + 2] for k in range(REFERENCE_DERIVATIVES + 1)]
+    n = ref.shape[0] // (REFERENCE_DERIVATIVES + 1)
+    return [ref[n * k : n * k + n] for k in range(REFERENCE_DERIVATIVES + 1)]

@@ -64,7 +64,7 @@ def test_robust_terms_change_the_combined_law(gain):
     assert np.max(np.abs(combined - ce)) > 1e-3
 
 
-def test_bad_constants_raise():
+def test_bad_constants_raise(gain):
     with pytest.raises(ValueError, match="variant"):
         BacksteppingConstants(variant="bogus")
     with pytest.raises(ValueError, match="law must be one of"):
@@ -72,7 +72,30 @@ def test_bad_constants_raise():
     with pytest.raises(ValueError, match="alpha1"):
         BacksteppingConstants(alpha1=-1.0)
     with pytest.raises(ValueError, match="lam"):
-        BacksteppingConstants(lam=[1.0])
+        BacksteppingConstants(lam=[1.0, -2.0])
+    with pytest.raises(ValueError, match="alpha2 entries"):
+        BacksteppingConstants(alpha2=[1.0, 0.0])
+    # a per-joint constant must have one entry per joint of the arm it runs on (or one for all)
+    x, ref = dyn.static_equilibrium(np.array([0.3, 0.2]), NOMINAL), np.zeros(10)
+    with pytest.raises(ValueError, match="lam has 3 entries but the arm has 2 joints"):
+        backstepping_torque(x, ref, NOMINAL, gain, BacksteppingConstants(lam=[1.0] * 3))
+
+
+def test_one_value_of_a_per_joint_constant_serves_every_joint(gain):
+    """lam: 40 (or [40]) and alpha1: [150, 150] are the same law as the defaults."""
+    x = dyn.static_equilibrium(np.array([0.3, 0.2]), NOMINAL) + 0.01
+    ref = np.concatenate([[0.3, 0.2], np.zeros(8)])
+    want, _ = backstepping_torque(x, ref, NOMINAL, gain, BacksteppingConstants())
+    for constants in (
+        BacksteppingConstants(lam=40.0),
+        BacksteppingConstants(lam=[40.0], alpha1=[150.0, 150.0], alpha2=[150.0]),
+    ):
+        got, _ = backstepping_torque(x, ref, NOMINAL, gain, constants)
+        np.testing.assert_array_equal(got, want)
+    other, _ = backstepping_torque(
+        x, ref, NOMINAL, gain, BacksteppingConstants(alpha1=[150.0, 100.0])
+    )
+    assert np.max(np.abs(other - want)) > 1e-3
     with pytest.raises(ValueError, match="omega"):
         BaselineConstants(omega=0.0)
 
