@@ -147,8 +147,9 @@ def _sym6(m: np.ndarray) -> list[float]:
 class ChainParams:
     """An arm with n flexible revolute joints (module docstring).
 
-    Per link i (its own frame): `mass[i]` kg, `com[i]` m, `inertia[i]` kg m^2 (3 x 3,
-    about the centre of mass). Per joint: `stiffness` N m/rad, `motor_inertia` kg m^2
+    Per link i (its own frame): `mass[i]` kg (>= 0: a link may be a massless frame
+    between two joints, as long as M stays positive definite), `com[i]` m, `inertia[i]`
+    kg m^2 (3 x 3, about the centre of mass). Per joint: `stiffness` N m/rad, `motor_inertia` kg m^2
     (reflected through the gearbox), `damping` N m s/rad (motor side, B dtheta of (14)).
     """
 
@@ -171,8 +172,8 @@ class ChainParams:
             set_(self, name, _finite_array(name, getattr(self, name), (n,)))
         names = self.structure.joint_names
         for i in range(n):
-            if not self.mass[i] > 0.0:
-                raise ValueError(f"link {i + 1} (joint {names[i]!r}): mass must be > 0")
+            if not self.mass[i] >= 0.0:
+                raise ValueError(f"link {i + 1} (joint {names[i]!r}): mass must be >= 0")
             eig = np.linalg.eigvalsh(0.5 * (inertia[i] + inertia[i].T))
             if np.max(np.abs(inertia[i] - inertia[i].T)) > 1e-12 * max(1.0, eig[-1]) or eig[0] < 0:
                 raise ValueError(
@@ -242,7 +243,7 @@ class ChainParams:
         for i in range(n):
             row = values[PARAMS_PER_BODY * i : PARAMS_PER_BODY * (i + 1)]
             m, h, s = row[0], row[1:4], row[4:10]
-            c = h / m
+            c = h / m if m > 0.0 else np.zeros(3)
             i_o = np.array([[s[0], s[3], s[4]], [s[3], s[1], s[5]], [s[4], s[5], s[2]]])
             mass.append(m)
             com.append(c)

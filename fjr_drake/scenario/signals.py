@@ -58,8 +58,15 @@ class TrajectorySpec:
     def __post_init__(self) -> None:
         for name in ("q0", "qf"):
             values = getattr(self, name)
-            if len(values) != 2 or not all(math.isfinite(v) for v in values):
-                raise ValueError(f"trajectory.{name} must be 2 finite angles, got {values!r}")
+            if not values or not all(math.isfinite(v) for v in values):
+                raise ValueError(
+                    f"trajectory.{name} must be finite angles, one per joint, got {values!r}"
+                )
+        if len(self.q0) != len(self.qf):
+            raise ValueError(
+                f"trajectory.q0 has {len(self.q0)} angles and trajectory.qf {len(self.qf)}: "
+                "give one per joint in both"
+            )
         if not (math.isfinite(self.duration) and self.duration > 0.0):
             raise ValueError(f"trajectory.duration must be > 0, got {self.duration!r}")
         if not (math.isfinite(self.t0) and self.t0 >= 0.0):
@@ -86,7 +93,7 @@ def make_trajectory(spec: TrajectorySpec, t_end: float) -> PiecewisePolynomial:
                         ]
                     )
                 ]
-                for j in range(2)
+                for j in range(q0.size)
             ]
         )
     )
@@ -97,14 +104,14 @@ def make_trajectory(spec: TrajectorySpec, t_end: float) -> PiecewisePolynomial:
 
 
 def _constant(q):
-    return np.array([[Polynomial([float(q[j])])] for j in range(2)])
+    return np.array([[Polynomial([float(q[j])])] for j in range(len(q))])
 
 
 def reference_at(spec: TrajectorySpec, t: float) -> np.ndarray:
-    """(5, 2) array: q_d and its derivatives 1 to 4 at time t, in closed form (for tests)."""
+    """(5, n) array: q_d and its derivatives 1 to 4 at time t, in closed form (for tests)."""
     q0, qf = np.asarray(spec.q0, float), np.asarray(spec.qf, float)
     s = (t - spec.t0) / spec.duration
-    out = np.zeros((REFERENCE_DERIVATIVES + 1, 2))
+    out = np.zeros((REFERENCE_DERIVATIVES + 1, q0.size))
     if s <= 0.0:
         out[0] = q0
         return out
@@ -159,16 +166,40 @@ class DisturbanceSpec:
         windowed = self.shape in ("pulse", "sine")
         if windowed and not (math.isfinite(self.duration) and self.duration > 0.0):
             raise ValueError(f"disturbance.duration must be > 0, got {self.duration!r}")
-        if not self.joints or any(j not in (0, 1) for j in self.joints):
-            raise ValueError(f"disturbance.joints must be a subset of [0, 1], got {self.joints!r}")
+        if not self.joints or any(
+            isinstance(j, bool) or not isinstance(j, int) or j < 0 for j in self.joints
+        ):
+            raise ValueError(
+                f"disturbance.joints must be 0-based joint indices (e.g. [0, 1]), got "
+                f"{self.joints!r}"
+            )
+        if len(set(self.joints)) != len(self.joints):
+            raise ValueError(f"disturbance.joints lists a joint twice: {self.joints!r}")
         if self.shape == "sine" and not (math.isfinite(self.frequency) and self.frequency > 0.0):
             raise ValueError(f"disturbance.frequency must be > 0 Hz, got {self.frequency!r}")
         for name in ("weights", "phases"):
             values = list(getattr(self, name))
-            if len(values) not in (0, 2) or not all(math.isfinite(v) for v in values):
+            if not all(math.isfinite(v) for v in values):
                 raise ValueError(
-                    f"disturbance.{name} must be [] or 2 finite numbers (one per joint), "
+                    f"disturbance.{name} must be [] or finite numbers, one per joint, "
                     f"got {values!r}"
+                )
+        if self.weights and self.phases and len(self.weights) != len(self.phases):
+            raise ValueError("disturbance.weights and phases must have one entry per joint each")
+
+    def check_joints(self, n: int) -> None:
+        """Raise ValueError unless the joints, weights and phases fit an arm of n joints."""
+        bad = [j for j in self.joints if not 0 <= j < n]
+        if bad:
+            raise ValueError(
+                f"disturbance.joints {self.joints!r}: the arm has {n} joints (0-based indices "
+                f"0 to {n - 1})"
+            )
+        for name in ("weights", "phases"):
+            values = getattr(self, name)
+            if values and len(values) != n:
+                raise ValueError(
+                    f"disturbance.{name} has {len(values)} entries: give one per joint ({n}) or []"
                 )
 
     @property
@@ -182,22 +213,23 @@ class DisturbanceSpec:
         return self.side in ("motor", "both")
 
     def sides(self, torque) -> np.ndarray:
-        """[tau_ext, tau_m] (4, ...) of a torque (2, ...): the loop layouts' external
+        """[tau_ext, tau_m] (2n, ...) of a torque (n, ...): the loop layouts' external
         torques, each side the torque or zero."""
         torque = np.asarray(torque, float)
         return np.concatenate([float(self.on_link) * torque, float(self.on_motor) * torque])
 
-    def vector(self) -> np.ndarray:
-        """The torque vector while the disturbance is on (a sine's amplitudes)."""
-        tau = np.zeros(2)
+    def vector(self, n: int = 2) -> np.ndarray:
+        """The torque vector (n joints) while the disturbance is on (a sine's amplitudes)."""
+        self.check_joints(n)
+        tau = np.zeros(n)
         if self.shape != "none":
             tau[list(self.joints)] = self.amplitude
             if self.weights:
                 tau = tau * np.asarray(self.weights, float)
         return tau
 
-    def _phases(self) -> np.ndarray:
-        return np.asarray(self.phases, float) if self.phases else np.zeros(2)
+    def _phases(self, n: int = 2) -> np.ndarray:
+        return np.asarray(self.phases, float) if self.phases else np.zeros(n)
 
     def edges(self, t_end: float) -> list[float]:
         """The times in (0, t_end) where the torque jumps (a simulation should stop there)."""
@@ -207,47 +239,47 @@ class DisturbanceSpec:
         times = [self.start, end] if self.shape in ("pulse", "sine") else [self.start]
         return [t for t in times if 0.0 < t < t_end]
 
-    def value_at(self, t: float) -> np.ndarray:
-        """The disturbance torque at time t (closed form, for analysis and tests)."""
+    def value_at(self, t: float, n: int = 2) -> np.ndarray:
+        """The disturbance torque (n joints) at time t (closed form, for analysis and tests)."""
         on = t >= self.start and (self.shape == "step" or t < self.start + self.duration)
         if not on or self.shape == "none":
-            return np.zeros(2)
+            return np.zeros(n)
         if self.shape == "sine":
-            angle = 2 * math.pi * self.frequency * (t - self.start) + self._phases()
-            return self.vector() * np.sin(angle)
-        return self.vector()
+            angle = 2 * math.pi * self.frequency * (t - self.start) + self._phases(n)
+            return self.vector(n) * np.sin(angle)
+        return self.vector(n)
 
 
-def _sine(spec: DisturbanceSpec, t0: float, t1: float) -> PiecewisePolynomial:
+def _sine(spec: DisturbanceSpec, t0: float, t1: float, joints: int) -> PiecewisePolynomial:
     """The sinusoid on [t0, t1] as a cubic Hermite spline with its exact derivative."""
     n = max(2, math.ceil((t1 - t0) * spec.frequency * SINE_KNOTS_PER_PERIOD)) + 1
     times = np.linspace(t0, t1, n)
     w = 2 * math.pi * spec.frequency
-    angle = w * (times - spec.start)[None, :] + spec._phases()[:, None]
-    amplitude = spec.vector()[:, None]
+    angle = w * (times - spec.start)[None, :] + spec._phases(joints)[:, None]
+    amplitude = spec.vector(joints)[:, None]
     return PiecewisePolynomial.CubicHermite(
         times, amplitude * np.sin(angle), amplitude * w * np.cos(angle)
     )
 
 
-def make_disturbance(spec: DisturbanceSpec, t_end: float) -> PiecewisePolynomial:
-    """The disturbance on [0, t_end + 1]: a zero-order hold (pulse, step), or zero and a
-    cubic Hermite spline of the sinusoid (sine)."""
+def make_disturbance(spec: DisturbanceSpec, t_end: float, n: int = 2) -> PiecewisePolynomial:
+    """The disturbance (n joints) on [0, t_end + 1]: a zero-order hold (pulse, step), or zero
+    and a cubic Hermite spline of the sinusoid (sine)."""
     horizon = max(t_end, spec.start + spec.duration) + 1.0
     if spec.shape == "sine":
         end = min(spec.start + spec.duration, horizon - 0.5)
-        off = np.zeros((2, 2))
+        off = np.zeros((n, 2))
         pieces = []
         if spec.start > 0.0:
             pieces.append(PiecewisePolynomial.ZeroOrderHold([0.0, spec.start], off))
-        pieces.append(_sine(spec, spec.start, end))
+        pieces.append(_sine(spec, spec.start, end, n))
         pieces.append(PiecewisePolynomial.ZeroOrderHold([end, horizon], off))
         trajectory = pieces[0]
         for piece in pieces[1:]:
             trajectory.ConcatenateInTime(piece)
         return trajectory
-    on = spec.vector()[:, None]
-    off = np.zeros((2, 1))
+    on = spec.vector(n)[:, None]
+    off = np.zeros((n, 1))
     if spec.shape == "none":
         return PiecewisePolynomial.ZeroOrderHold([0.0, horizon], np.hstack([off, off]))
     breaks, values = [0.0], [off]
