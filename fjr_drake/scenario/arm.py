@@ -9,8 +9,9 @@ Two forms, one dataclass (so that Drake's `yaml_load_typed` reads it as a field 
             I2: 0.03, k1: 1500.0, k2: 1200.0, b1: 0.05, b2: 0.05, J1: 0.1, J2: 0.1,
             g: 9.81}
 
-- a URDF or SDFormat model file plus the values a file cannot give
-  (`systems.arm_file.load_arm_model` reads the rest)::
+- a URDF or SDFormat model file plus the values a file cannot give (a planar two-link
+  arm: `systems.arm_file.load_arm_model` reads the rest; any other serial arm of revolute
+  joints, n of them: `systems.chain_file.load_chain_model`)::
 
       arm:
         model: package://drake/examples/acrobot/Acrobot.urdf   # or a path
@@ -23,6 +24,17 @@ Two forms, one dataclass (so that Drake's `yaml_load_typed` reads it as a field 
         gravity: [0.0, 0.0, -9.81]   # m/s^2 in the file's world; default: Drake's
         tolerance: 1.0e-06           # for parallel axes, gravity, centres of mass
 
+  and for an arm of n joints (a Panda, a UR5, ...), with stiffness, motor_inertia and
+  damping one value per joint or one for all::
+
+        joints: [panda_joint1, ..., panda_joint7]   # base to tip; or tip_frame: panda_hand
+        weld: {panda_finger_joint1: 0.02}  # other movable joints' positions (default 0)
+        packages: {my_robot: /path/to/my_robot}  # package:// folders (installed robot
+                                                 # description packages are known)
+        dynamics: auto               # planar (the paper's closed forms), chain, or auto:
+                                     # planar for two parallel revolute joints whose
+                                     # file passes the planar checks, else chain
+
 An empty `arm:` (or none) is the paper's arm, `ArmParams()`. Nothing here loads
 the file (that needs `pydrake.multibody`, in `systems/`); the checks are the
 values' own. `from_mapping` reads a plain mapping (unknown keys refused) and
@@ -34,13 +46,31 @@ import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
+import numpy as np
+
+from fjr_drake.model.chain import ChainJoint, ChainParams, ChainStructure
 from fjr_drake.model.params import PARAM_FIELDS, ArmParams
 
-__all__ = ["MODEL_KEYS", "ArmSpec"]
+__all__ = [
+    "DYNAMICS",
+    "FRAME_ENTRIES",
+    "MODEL_KEYS",
+    "ArmSpec",
+    "frames_structure",
+    "structure_frames",
+]
 
 #: The keys of the model-file form (besides the shared `l2`).
-MODEL_KEYS = ("model", "stiffness", "motor_inertia", "damping", "tip_frame", "gravity", "tolerance")
+MODEL_KEYS = (
+    "model", "stiffness", "motor_inertia", "damping", "tip_frame", "gravity", "tolerance",
+    "joints", "weld", "packages", "dynamics",
+)  # fmt: skip
 _DEFAULT_TOLERANCE = 1e-6
+#: How a model file's arm is modelled (`ArmSpec.dynamics`).
+DYNAMICS = ("auto", "planar", "chain")
+#: Entries of one joint in `ArmSpec.extracted_frames`: the joint frame's rotation (9, row
+#: by row) and origin (3) on the previous link, and the axis (3).
+FRAME_ENTRIES = 15
 
 
 def _is_number(value) -> bool:
@@ -53,12 +83,21 @@ class ArmSpec:
     fields of ArmParams (m1 ... g); empty: the paper's arm."""
 
     model: str = ""  # URDF/SDFormat path or package:// URL
-    stiffness: list[float] = field(default_factory=list)  # [k1, k2], N m/rad
-    motor_inertia: list[float | None] = field(default_factory=list)  # [J1, J2], kg m^2
-    damping: list[float] = field(default_factory=list)  # [b1, b2], N m s/rad
-    tip_frame: str = ""  # a frame on link 2 at its tip
+    # N m/rad, kg m^2 (reflected through the gearbox), N m s/rad (motor side): one per joint
+    # ([k1, k2] for a planar arm) or one value for all joints
+    stiffness: list[float] | float = field(default_factory=list)
+    motor_inertia: list[float | None] | float = field(default_factory=list)
+    damping: list[float] | float = field(default_factory=list)
+    tip_frame: str = ""  # a frame on link 2 at its tip (a chain: the chain to this frame)
     gravity: list[float] = field(default_factory=list)  # m/s^2, in the file's world
     tolerance: float = _DEFAULT_TOLERANCE
+    # An arm of n joints: its joints, base to tip ([]: the chain to tip_frame, or the
+    # file's revolute joints); the other movable joints' positions (rad or m, default 0);
+    # package:// folders; how it is modelled (DYNAMICS).
+    joints: list[str] = field(default_factory=list)
+    weld: dict[str, float] = field(default_factory=dict)
+    packages: dict[str, str] = field(default_factory=dict)
+    dynamics: str = "auto"
     # The fields of ArmParams (the second form; l2 also serves the first).
     m1: float | None = None
     m2: float | None = None
@@ -75,10 +114,13 @@ class ArmSpec:
     J1: float | None = None
     J2: float | None = None
     g: float | None = None
-    # The ArmParams the file gave (PARAM_FIELDS order), written by the loader
-    # (`sim.arm.resolve_scenario`) so that a dumped scenario carries them to worker
+    # The ArmParams the file gave (PARAM_FIELDS order), or for a chain its parameter vector
+    # (`model.chain.ChainParams.to_vector`) with its skeleton in `extracted_frames`
+    # (FRAME_ENTRIES per joint, then gravity's 3) and its joints in `joints`, written by the
+    # loader (`sim.arm.resolve_scenario`) so that a dumped scenario carries them to worker
     # processes without parsing the file again; empty until then. Not for users.
     extracted: list[float] = field(default_factory=list)
+    extracted_frames: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, str):
@@ -92,15 +134,29 @@ class ArmSpec:
         else:
             self._check_params_form(given)
         if self.extracted:
-            if not self.model or len(self.extracted) != len(PARAM_FIELDS):
+            if not self.model:
                 raise ValueError(
                     "arm.extracted is written by the loader for a model file; remove it"
                 )
-            ArmParams.from_vector(self.extracted)  # each value checked by name
             self.extracted = [float(v) for v in self.extracted]
+            self.extracted_frames = [float(v) for v in self.extracted_frames]
+            if self.extracted_frames:
+                self.params()  # the chain checked, value by value
+            elif len(self.extracted) != len(PARAM_FIELDS):
+                raise ValueError(
+                    "arm.extracted is written by the loader for a model file; remove it"
+                )
+            else:
+                ArmParams.from_vector(self.extracted)  # each value checked by name
+        elif self.extracted_frames:
+            raise ValueError("arm.extracted_frames is written by the loader; remove it")
         # numbers as floats (YAML's 1400 and 1400.0 are the same spec)
         for name in ("stiffness", "motor_inertia", "damping", "gravity"):
-            setattr(self, name, [None if v is None else float(v) for v in getattr(self, name)])
+            value = getattr(self, name)
+            if isinstance(value, list):
+                setattr(self, name, [None if v is None else float(v) for v in value])
+            else:
+                setattr(self, name, float(value))
         for name in (*PARAM_FIELDS, "tolerance"):
             if getattr(self, name) is not None:
                 setattr(self, name, float(getattr(self, name)))
@@ -114,10 +170,20 @@ class ArmSpec:
                 "them (the values a file cannot give are stiffness: [k1, k2], "
                 "motor_inertia: [J1, J2], damping: [b1, b2], l2, tip_frame, gravity)"
             )
-        _check_list("stiffness", self.stiffness, 2, "> 0", "N m/rad", required=True)
-        _check_list("motor_inertia", self.motor_inertia, 2, "> 0", "kg m^2", allow_none=True)
-        _check_list("damping", self.damping, 2, ">= 0", "N m s/rad")
+        _check_list("stiffness", self.stiffness, None, "> 0", "N m/rad", required=True)
+        _check_list("motor_inertia", self.motor_inertia, None, "> 0", "kg m^2", allow_none=True)
+        _check_list("damping", self.damping, None, ">= 0", "N m s/rad")
         _check_list("gravity", self.gravity, 3, "any", "m/s^2")
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"arm.dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if not all(isinstance(j, str) and j for j in self.joints):
+            raise ValueError(f"arm.joints must be joint names, got {self.joints!r}")
+        if len(set(self.joints)) != len(self.joints):
+            raise ValueError(f"arm.joints lists a joint twice: {self.joints!r}")
+        for name, value in self.weld.items():
+            if not (_is_number(value) and math.isfinite(value)):
+                raise ValueError(f"arm.weld.{name} must be a finite position, got {value!r}")
+        self.weld = {str(k): float(v) for k, v in self.weld.items()}
         if self.l2 is not None:
             if not (_is_number(self.l2) and math.isfinite(self.l2) and self.l2 > 0.0):
                 raise ValueError(f"arm.l2 must be a length > 0 (m), got {self.l2!r}")
@@ -132,8 +198,8 @@ class ArmSpec:
 
     # -- the ArmParams form
     def _check_params_form(self, given) -> None:
-        for name in ("stiffness", "motor_inertia", "damping", "gravity"):
-            if getattr(self, name):
+        for name in ("stiffness", "motor_inertia", "damping", "gravity", "joints", "weld"):
+            if getattr(self, name) not in ([], {}):
                 raise ValueError(
                     f"arm.{name} is for a model file (arm.model); without one give the "
                     "ArmParams fields (k1, k2, J1, J2, b1, b2, ...)"
@@ -160,9 +226,19 @@ class ArmSpec:
         """No arm given: the paper's arm."""
         return not self.to_mapping()
 
-    def params(self) -> ArmParams:
-        """The ArmParams of the second form (the paper's arm if the spec is empty)."""
+    @property
+    def is_chain(self) -> bool:
+        """Whether the loader modelled the file's arm as a chain of n joints."""
+        return bool(self.extracted_frames)
+
+    def params(self):
+        """The ArmParams of the second form (the paper's arm if the spec is empty), or the
+        arm the loader extracted from the model file (ArmParams, or ChainParams)."""
         if self.model:
+            if self.extracted_frames:
+                return ChainParams.from_vector(
+                    frames_structure(self.joints, self.extracted_frames), self.extracted
+                )
             if self.extracted:
                 return ArmParams.from_vector(self.extracted)
             raise ValueError(
@@ -178,13 +254,28 @@ class ArmSpec:
         if not self.model:
             raise ValueError("arm.model is empty: there is no file to load")
         return {
-            "stiffness": list(self.stiffness),
-            "motor_inertia": list(self.motor_inertia) or None,
-            "damping": list(self.damping) or None,
+            "stiffness": _listed(self.stiffness),
+            "motor_inertia": _listed(self.motor_inertia) or None,
+            "damping": _listed(self.damping) or None,
             "l2": self.l2,
             "tip_frame": self.tip_frame or None,
             "gravity": list(self.gravity) or None,
             "tolerance": self.tolerance,
+        }
+
+    def chain_options(self) -> dict:
+        """The keyword arguments of `systems.chain_file.load_chain_model` (besides the file)."""
+        if not self.model:
+            raise ValueError("arm.model is empty: there is no file to load")
+        return {
+            "stiffness": self.stiffness,
+            "motor_inertia": (self.motor_inertia if self.motor_inertia != [] else None),
+            "damping": (self.damping if self.damping != [] else None),
+            "joints": list(self.joints) or None,
+            "tip_frame": self.tip_frame or None,
+            "weld": dict(self.weld),
+            "gravity": list(self.gravity) or None,
+            "packages": dict(self.packages),
         }
 
     def to_mapping(self) -> dict:
@@ -193,11 +284,17 @@ class ArmSpec:
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            if value is None or value == "" or value == []:
+            if value is None or value == "" or value == [] or value == {}:
                 continue
             if f.name == "tolerance" and value == _DEFAULT_TOLERANCE:
                 continue
-            out[f.name] = list(value) if isinstance(value, list) else value
+            if f.name == "dynamics" and value == "auto":
+                continue
+            if isinstance(value, list):
+                value = list(value)
+            elif isinstance(value, dict):
+                value = dict(value)
+            out[f.name] = value
         return out
 
     @classmethod
@@ -219,15 +316,46 @@ class ArmSpec:
         return cls(**dict(mapping))
 
 
+def _listed(value) -> list:
+    """A per-joint value as a list ([] stays [], a scalar becomes [x, x] for the planar arm)."""
+    return list(value) if isinstance(value, list) else [value, value]
+
+
+def frames_structure(joints, frames) -> ChainStructure:
+    """The `ChainStructure` of `ArmSpec.extracted_frames` (FRAME_ENTRIES per joint, then
+    gravity) and the joint names."""
+    n = len(joints)
+    if len(frames) != FRAME_ENTRIES * n + 3:
+        raise ValueError(
+            "arm.extracted_frames does not match arm.joints (written by the loader; remove both)"
+        )
+    out = []
+    for i, name in enumerate(joints):
+        f = np.asarray(frames[FRAME_ENTRIES * i : FRAME_ENTRIES * (i + 1)], float)
+        out.append(ChainJoint(name, f[0:9].reshape(3, 3), f[9:12], f[12:15]))
+    return ChainStructure(tuple(out), np.asarray(frames[-3:], float))
+
+
+def structure_frames(structure: ChainStructure) -> list[float]:
+    """Inverse of `frames_structure` (the frames; the names are the structure's joints)."""
+    out: list[float] = []
+    for j in structure.joints:
+        out += [*j.rotation.ravel().tolist(), *j.origin.tolist(), *j.axis.tolist()]
+    return out + structure.gravity.tolist()
+
+
 def _check_list(name, values, size, bound, unit, *, required=False, allow_none=False) -> None:
-    shape = {2: "[joint 1, joint 2]", 3: "[x, y, z]"}[size]
+    shape = {None: "[joint 1, joint 2, ...] (one per joint, or one value for all)", 3: "[x, y, z]"}
+    shape = shape[size]
+    if size is None and _is_number(values):
+        values = [values]
     if not isinstance(values, list):
         raise ValueError(f"arm.{name} must be a list {shape} ({unit}), got {values!r}")
     if not values:
         if required:
             raise ValueError(f"arm.{name} {shape} ({unit}) is required with arm.model")
         return
-    if len(values) != size:
+    if size is not None and len(values) != size:
         raise ValueError(f"arm.{name} must have {size} entries {shape} ({unit}), got {values!r}")
     for k, value in enumerate(values):
         if value is None and allow_none:

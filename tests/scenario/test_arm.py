@@ -79,9 +79,22 @@ MODEL = {"model": ACROBOT, "stiffness": [1400.0, 2000.0]}
     ("mapping", "message"),
     [
         ({"model": 3}, r"arm\.model must be a path or URL \(text\), got 3"),
-        ({"model": ACROBOT}, r"arm\.stiffness \[joint 1, joint 2\] \(N m/rad\) is required"),
-        ({**MODEL, "stiffness": 1400.0}, r"arm\.stiffness must be a list"),
-        ({**MODEL, "stiffness": [1400.0]}, r"arm\.stiffness must have 2 entries"),
+        (
+            {"model": ACROBOT},
+            r"arm\.stiffness \[joint 1, joint 2, \.\.\.\] \(one per joint, or one "
+            r"value for all\) \(N m/rad\) is required",
+        ),
+        ({**MODEL, "stiffness": "stiff"}, r"arm\.stiffness must be a list"),
+        (
+            {**MODEL, "dynamics": "rigid"},
+            r"arm\.dynamics must be one of \('auto', 'planar', 'chain'\)",
+        ),
+        ({**MODEL, "joints": ["a", "a"]}, r"arm\.joints lists a joint twice"),
+        (
+            {**MODEL, "weld": {"finger": float("nan")}},
+            r"arm\.weld\.finger must be a finite position",
+        ),
+        ({"joints": ["a"]}, r"arm\.joints is for a model file"),
         ({**MODEL, "stiffness": [1400.0, -1.0]}, r"arm\.stiffness\[1\] must be a number, finite"),
         ({**MODEL, "stiffness": [1400.0, "stiff"]}, r"arm\.stiffness\[1\] must be a number"),
         ({**MODEL, "stiffness": [True, 2.0]}, r"arm\.stiffness\[0\] must be a number"),
