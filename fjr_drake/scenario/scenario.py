@@ -28,7 +28,7 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.arm import ArmSpec
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
-from fjr_drake.scenario.yamlfile import read_yaml
+from fjr_drake.scenario.yamlfile import read_yaml, unknown_key
 
 __all__ = [
     "CONTROLLERS",
@@ -43,6 +43,7 @@ __all__ = [
     "load_scenario",
     "paper_cases",
     "scenario_from_yaml",
+    "scenario_json",
     "validate",
 ]
 
@@ -235,7 +236,10 @@ def load_scenario(path: str | Path) -> Scenario:
     error with its line, an empty file, a bad key or value (InputFileError, a
     ValueError)."""
     path = Path(path)
-    text, _ = read_yaml(path, "scenario file")
+    text, root = read_yaml(path, "scenario file")
+    unknown = unknown_key(root, Scenario, str(path))
+    if unknown:
+        raise InputFileError(unknown)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as exc:
@@ -299,6 +303,16 @@ def dump_scenario(scenario: Scenario) -> str:
     """The scenario as YAML text (also the way scenarios travel between processes:
     Drake's SimulatorConfig does not pickle)."""
     return yaml_dump_typed(scenario)
+
+
+def scenario_json(scenario: Scenario) -> str:
+    """The scenario as JSON: every key of `dump_scenario` (the simulator's too), so that
+    the file loads back as a scenario (`load_scenario`; JSON is YAML) and repeats the run."""
+    import json
+
+    import yaml
+
+    return json.dumps(yaml.safe_load(dump_scenario(scenario)), indent=2) + "\n"
 
 
 def scenario_from_yaml(text: str) -> Scenario:

@@ -40,7 +40,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.arm import ArmSpec
-from fjr_drake.scenario.yamlfile import node_line, parse_yaml, read_yaml
+from fjr_drake.scenario.yamlfile import node_line, parse_yaml, read_yaml, unknown_key
 
 __all__ = [
     "FACTORS",
@@ -212,6 +212,9 @@ def uncertainty_from_yaml(text: str, name: str | None = None) -> Uncertainty:
     prefix = name or "uncertainty"
     root = parse_yaml(text, prefix)
     _check_fields(root, prefix)
+    unknown = unknown_key(root, Uncertainty, prefix)
+    if unknown:
+        raise InputFileError(unknown)
     try:
         uncertainty = yaml_load_typed(schema=Uncertainty, data=text)
     except (RuntimeError, ValueError, TypeError) as exc:

@@ -12,13 +12,16 @@ file's name: `FILE:LINE:COLUMN: problem`.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import typing
 from pathlib import Path
 
 import yaml
 
 from fjr_drake.errors import InputFileError, one_line
 
-__all__ = ["node_line", "parse_yaml", "read_yaml"]
+__all__ = ["node_line", "parse_yaml", "read_yaml", "unknown_key"]
 
 
 def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
@@ -60,6 +63,41 @@ def parse_yaml(text: str, name: str) -> yaml.MappingNode:
             f"{node_line(name, root)}: expected YAML `key: value` lines, got a {kind}"
         )
     return root
+
+
+def _schema_fields(schema) -> dict[str, object] | None:
+    """{key: type} of a dataclass or of a Drake struct (`SimulatorConfig.__fields__`);
+    None for anything else (a number, a list, a variant)."""
+    if isinstance(schema, type) and dataclasses.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints.get(f.name) for f in dataclasses.fields(schema)}
+    fields = getattr(schema, "__fields__", None)
+    if isinstance(schema, type) and isinstance(fields, tuple):
+        return {f.name: f.type for f in fields}
+    return None
+
+
+def unknown_key(root: yaml.MappingNode, schema, name: str, prefix: str = "") -> str | None:
+    """The first key under `root` that `schema` (a dataclass, or a Drake struct) does
+    not have, looked for in nested mappings too, as one line: `FILE:LINE: unknown key
+    'a.b'; did you mean 'c'?` (or the keys there, when none is close); None when every
+    key is known. `prefix` is the dotted path of `root`."""
+    fields = _schema_fields(schema)
+    if fields is None or not isinstance(root, yaml.MappingNode):
+        return None
+    for key_node, value in root.value:
+        key = key_node.value
+        path = f"{prefix}{key}"
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = (
+                f"did you mean {close[0]!r}?" if close else f"the keys there: {', '.join(fields)}"
+            )
+            return f"{node_line(name, key_node)}: unknown key {path!r}; {hint}"
+        found = unknown_key(value, fields[key], name, f"{path}.")
+        if found:
+            return found
+    return None
 
 
 def node_line(name: str, node: yaml.Node) -> str:
