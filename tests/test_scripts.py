@@ -28,10 +28,14 @@ def test_open_loop_hold_script(tmp_path, run_python):
 
 
 def test_closed_loop_script(tmp_path, run_python):
-    run_python("diagrams/closed_loop.py", "--t-end", "0.2", "--out", tmp_path)
+    """One run, its diagram and its figure, with no warning (it used to draw the paper's
+    five-case figures from one run: empty panels, and matplotlib's legend warning)."""
+    proc = run_python("diagrams/closed_loop.py", "--t-end", "0.2", "--out", tmp_path)
     assert (tmp_path / "runs" / "proposed_nominal.npz").exists()
-    assert (tmp_path / "fig1_angles.png").stat().st_size > 10_000
+    assert (tmp_path / "run.png").stat().st_size > 10_000
     assert any(tmp_path.glob("block_diagram.*"))
+    assert not list(tmp_path.glob("fig*.png"))
+    assert "Warning" not in proc.stderr, proc.stderr
 
 
 @pytest.mark.parametrize("path", ["auto", "fused", "scipy-LSODA"])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["COLUMNS", "fmt", "metrics_markdown"]
+__all__ = ["COLUMNS", "CONTROLLER_TEXT", "METRIC_TEXT", "fmt", "metrics_markdown", "run_summary"]
 
 COLUMNS = (
     ("rms_error", "RMS err [rad]"),
@@ -19,6 +19,30 @@ COLUMNS = (
     ("gamma", "gamma"),
     ("in_certified_box", "in box"),
 )
+
+
+#: Each metric in words and its unit (`fjr run`'s summary; `analysis.metrics` defines them).
+METRIC_TEXT = {
+    "rms_error": ("RMS tracking error", "rad"),
+    "max_error_motion": ("max error during the motion", "rad"),
+    "peak_error_disturbance": ("peak error after the disturbance", "rad"),
+    "final_error": ("final error", "rad"),
+    "recovery_time": ("recovery to within 1e-3 rad", "s"),
+    "oscillations": ("oscillations beyond 1e-3 rad", ""),
+    "peak_torque": ("peak torque", "N m"),
+    "torque_variation": ("torque variation", "N m/s"),
+}
+
+#: What each controller is, for the tables' text (only the rows' controllers are described).
+CONTROLLER_TEXT = {
+    "proposed": "`proposed` is the combined backstepping H-infinity law (Theorem 1 + the "
+    "robust terms of III.C);",
+    "ce": "`ce` is Theorem 1 alone (certainty equivalence, no robust terms);",
+    "paper_robust": "`paper_robust` is III.C as written;",
+    "baseline": "`baseline` is PID + flexible-joint feedforward;",
+    "improved": "`improved` is the same recursive design with disturbance observers, "
+    "designed for a 1 kHz controller (docs/improved.md);",
+}
 
 
 def fmt(value) -> str:
@@ -62,17 +86,21 @@ def _paper_robust_paragraph(robust: list[dict]) -> list[str]:
     return lines
 
 
-def metrics_markdown(rows: list[dict]) -> str:
-    """Proposed against baseline, case by case, with the targets' verdict."""
+def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -> str:
+    """The rows case by case, with the targets' verdict; the text describes the rows'
+    controllers only, and `left_out` ({controller: why}) says why others are absent."""
+    present = list(dict.fromkeys(row["controller"] for row in rows))
+    described = " ".join(CONTROLLER_TEXT.get(c, f"`{c}`;") for c in present).rstrip(";")
     lines = [
         "# The paper's experiment: metrics",
         "",
-        "Metrics as defined in docs/paper.md, on a 1 ms log over [0, 4] s. `proposed` is the",
-        "combined backstepping H-infinity law (Theorem 1 + the robust terms of III.C);",
-        "`paper_robust` is III.C as written; `baseline` is PID + flexible-joint feedforward;",
-        "`improved` is the same recursive design with disturbance observers, designed for a",
-        "1 kHz controller (docs/improved.md). The L2 gain is sqrt(int |z|^2 / int |w|^2) along",
-        "the run, beside the certified gamma (the improved law's compressed s-loop has none).",
+        f"Metrics as defined in docs/paper.md, on each run's uniform log. {described}.",
+        "The L2 gain is sqrt(int |z|^2 / int |w|^2) along the run, beside the certified gamma"
+        + (" (the improved law's compressed s-loop has none)." if "improved" in present else "."),
+    ]
+    for controller, why in (left_out or {}).items():
+        lines.append(f"`{controller}` is not in the table: {why}.")
+    lines += [
         "",
         "| case | controller | " + " | ".join(title for _, title in COLUMNS) + " | targets |",
         "|---|---|" + "---|" * len(COLUMNS) + "---|",
@@ -101,9 +129,63 @@ def metrics_markdown(rows: list[dict]) -> str:
     ]
     lines += [
         "",
-        "Targets (proposed, improved): nominal: oscillations 0, recovery <= 0.3 s, final error",
+        f"Targets ({', '.join(c for c in present if c != 'baseline')}): nominal: "
+        "oscillations 0, recovery <= 0.3 s, final error",
         "<= 1e-4 rad, max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery",
         "<= 0.6 s, final error <= 0.01 rad; all: peak torque <= 300 N m.",
         "",
     ]
+    return "\n".join(lines)
+
+
+def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> str:
+    """One run's metrics as a table with units and each target (`fjr run`), and the
+    verdict on the last line.
+
+    `row` is `analysis.evaluate`'s; `targets` the bounds it is judged by (metric ->
+    upper bound: `analysis.targets.targets_for` its plant); `judged`: whether they are
+    the controller's own targets (the paper sets none for the baseline: its verdict is
+    then given as a comparison). A metric that is not finite (a run that ends before
+    the disturbance has none after it) is "not judged", never "met"."""
+    lines = [f"  {'metric':36s} {'value':>10s}  {'unit':6s} target"]
+    missed, unjudged = [], []
+    for key, (text, unit) in METRIC_TEXT.items():
+        value = row.get(key)
+        finite = isinstance(value, int | float) and math.isfinite(value)
+        target = ""
+        if key in targets:
+            bound = targets[key]
+            if not finite:
+                target = f"<= {bound:g}: not judged"
+                unjudged.append(key)
+            elif value > bound:
+                target = f"<= {bound:g}: MISSED"
+                missed.append(f"{key} = {value:.4g} > {bound:g}")
+            else:
+                target = f"<= {bound:g}: met"
+        lines.append(f"  {text:36s} {fmt(value):>10s}  {unit:6s} {target}".rstrip())
+    gamma = row.get("gamma")
+    if isinstance(gamma, float) and math.isfinite(gamma):
+        lines.append(
+            f"  {'L2 gain along the run (a lower bound)':36s} {fmt(row.get('l2_gain')):>10s}"
+            f"  {'':6s} certified gamma {gamma:g} (the link subsystem, e1 = 0)"
+        )
+    if "in_certified_box" in row:
+        lines.append(f"  {'stayed in the certified box':36s} {fmt(row['in_certified_box']):>10s}")
+    if not row.get("ok", True):
+        verdict = f"the run FAILED: {row.get('error', '')}"
+    else:
+        parts = ["MISSED: " + "; ".join(missed)] if missed else []
+        if unjudged:
+            parts.append(
+                ("" if missed else "met where judged; ")
+                + f"not judged (no finite value): {', '.join(unjudged)}"
+            )
+        verdict = "; ".join(parts) if parts else "met"
+        verdict = (
+            f"targets {verdict}"
+            if judged
+            else f"no targets of its own (the paper's are for its law); by them: {verdict}"
+        )
+    lines.append(f"verdict: {verdict}")
     return "\n".join(lines)

@@ -47,7 +47,7 @@ import numpy as np
 from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures
 from fjr_drake.output.jsonio import jsonable
-from fjr_drake.output.plotting import STYLES
+from fjr_drake.output.plotting import rates_figure
 from fjr_drake.output.report import fmt
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, Scenario
@@ -283,50 +283,5 @@ def rates_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_rates(summary: dict, path: str | Path) -> Path:
-    """RMS tracking error and torque variation against the rate, per controller and
-    plant; an unstable run is a cross on the bottom axis."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    markers = dict(zip(summary["cases"], "osv^D", strict=False))
-    for ax, key, ylabel in (
-        (axes[0], "rms_error", "RMS tracking error [rad]"),
-        (axes[1], "torque_variation", "torque variation [N m/s]"),
-    ):
-        for controller, by_rate in summary["results"].items():
-            colour = STYLES.get(controller, {}).get("color")
-            for case in summary["cases"]:
-                rates = [float(r) for r in by_rate]
-                values = [
-                    runs[case][key] if runs[case]["stable"] else np.nan for runs in by_rate.values()
-                ]
-                values = [np.nan if v is None else v for v in values]
-                ax.plot(
-                    rates, values, color=colour, marker=markers.get(case, "o"), ms=4, lw=0.9,
-                    alpha=0.8, label=f"{controller}, {case}",
-                )  # fmt: skip
-                bad = [r for r, runs in by_rate.items() if not runs[case]["stable"]]
-                ax.plot(
-                    [float(r) for r in bad], [0.0] * len(bad), "x", color=colour, ms=7,
-                    transform=ax.get_xaxis_transform(), clip_on=False,
-                )  # fmt: skip
-        ax.set_xscale("log")
-        # log scale needs a positive value: a study in which no run is stable has none
-        if any(np.isfinite(v) and v > 0 for line in ax.get_lines() for v in line.get_ydata()):
-            ax.set_yscale("log")
-        else:
-            ax.text(0.5, 0.5, "no stable run", transform=ax.transAxes, ha="center")
-        ax.set_xlabel("control rate [Hz]")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_title("sampled-data control, realistic sensors (x: unstable)")
-    axes[1].legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+#: The study's figure (`output.plotting.rates_figure`), by its earlier name.
+plot_rates = rates_figure
