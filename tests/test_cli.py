@@ -125,3 +125,188 @@ def test_every_command_is_one_module_of_the_cli_package():
         assert command_parser.get_default("func").__module__ == module.__name__
     args = parser.parse_args(["sweep", "replay", "--db", "x.db", "--sample", "1", "--out", "o"])
     assert args.func.__module__ == "fjr_drake.cli.sweep"
+
+
+def _same_row(a: dict, b: dict) -> dict:
+    """Where two metric rows differ, but for the wall-clock time (empty: the same run)."""
+    return {
+        k: (a.get(k), b.get(k))
+        for k in a.keys() | b.keys()
+        if k != "wall_s" and a.get(k) != b.get(k)
+    }
+
+
+def test_fjr_papers_scenario_json_reads_back_and_repeats_the_run(paper_runs, tmp_path):
+    """out/scenario.json (its `simulator` was a Python repr) loads as a scenario: as the
+    base of `fjr paper` it gives the experiment's runs, `fjr run` with it repeats the
+    nominal run of the paper's law bit for bit, and `fjr sweep` takes it as its base."""
+    from fjr_drake.scenario.scenario import (
+        PAPER_CONTROLLERS,
+        Scenario,
+        dump_scenario,
+        load_scenario,
+        paper_cases,
+    )
+
+    rows, out = paper_runs
+    path = out / "scenario.json"
+    json.loads(path.read_text())  # still JSON
+    base = load_scenario(path)
+    assert [dump_scenario(s) for s in paper_cases(base, PAPER_CONTROLLERS)] == [
+        dump_scenario(s) for s in paper_cases(Scenario(), PAPER_CONTROLLERS)
+    ]
+    assert cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "run")]) == 0
+    row = json.loads((tmp_path / "run" / "metrics.json").read_text())[0]
+    assert row["label"] == "proposed_nominal"
+    assert _same_row(row, json.loads(json.dumps(rows["proposed_nominal"]))) == {}
+    db = tmp_path / "s.db"
+    sweep = ["sweep", "--scenario", str(path), "--samples", "1", "--workers", "0"]
+    assert cli.main([*sweep, "--db", str(db), "--no-progress"]) == 0
+
+
+def test_fjr_run_shows_the_run_and_takes_the_common_overrides(tmp_path, capsys):
+    """`fjr run` prints each metric with its unit and target and the verdict, writes a
+    figure of the run, takes --controller, --t-end and --engine, and its scenario.yaml
+    is the scenario as run: given back to `fjr run`, the same metrics."""
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\ncontroller: baseline\nt_end: 0.2\n")
+    out = tmp_path / "o"
+    argv = ["run", "--scenario", str(scenario), "--out", str(out)]
+    assert cli.main([*argv, "--controller", "improved", "--t-end", "0.3", "--engine", "fused"]) == 0
+    text = capsys.readouterr().out
+    assert "improved_short: ok; 0.3 s simulated" in text and "(engine fused)" in text
+    assert "  RMS tracking error" in text and "N m/s" in text
+    assert "  final error " in text and "<= 0.0001: met" in text
+    # the run ends before the pulse: the metrics after it are not judged, never "met"
+    assert "<= 0.3: not judged" in text and "before the disturbance" in text
+    assert text.splitlines()[-2].startswith("verdict: targets met where judged; not judged")
+    assert (out / "run.png").stat().st_size > 20_000
+    row = json.loads((out / "metrics.json").read_text())[0]
+    assert row["label"] == "improved_short" and row["controller"] == "improved"
+    from fjr_drake.scenario.scenario import load_scenario
+
+    again = load_scenario(out / "scenario.yaml")
+    assert (again.controller, again.t_end, again.engine) == ("improved", 0.3, "fused")
+    back = tmp_path / "back"
+    assert cli.main(["run", "--scenario", str(out / "scenario.yaml"), "--out", str(back)]) == 0
+    assert _same_row(json.loads((back / "metrics.json").read_text())[0], row) == {}
+    # an override the scenario's checks refuse is one line naming the option
+    assert cli.main([*argv, "--t-end", "-1"]) == 2
+    assert "fjr run: error: --t-end -1.0: t_end must be > 0" in capsys.readouterr().err
+
+
+def test_fjr_run_verdict_names_what_is_missed(tmp_path, capsys):
+    """The paper's nominal case: III.C as written (`--controller paper_robust`, its
+    bounding constants as `fjr paper` takes them) misses the peak torque, the paper's
+    law meets every target."""
+    paper = ROOT / "scenarios" / "nominal.yaml"
+    argv = ["run", "--scenario", str(paper), "--out", str(tmp_path / "o")]
+    assert cli.main([*argv, "--controller", "paper_robust"]) == 0
+    verdict = [line for line in capsys.readouterr().out.splitlines() if line.startswith("verdict")]
+    assert verdict[0].startswith("verdict: targets MISSED: ") and "peak_torque = 519" in verdict[0]
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "verdict: targets met\n" in text
+    assert (
+        "(replaced the previous run's files in" in text and "runs/paper_robust_nominal.npz" in text
+    )
+
+
+def test_fjr_run_into_an_earlier_runs_out_leaves_none_of_its_files(tmp_path):
+    short = tmp_path / "short.yaml"
+    short.write_text("name: short\nt_end: 0.2\n")
+    out = tmp_path / "o"
+    (out / "runs").mkdir(parents=True)
+    mine = out / "runs" / "my_own.npz"  # not a file of fjr run: kept
+    mine.write_bytes(b"")
+    for controller in ("baseline", "proposed"):
+        argv = ["run", "--scenario", str(short), "--out", str(out), "--controller", controller]
+        assert cli.main(argv) == 0
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["my_own.npz", "proposed_short.npz"]
+    assert [r["label"] for r in json.loads((out / "metrics.json").read_text())] == [
+        "proposed_short"
+    ]
+
+
+def test_fjr_paper_lists_every_row_and_file_and_describes_its_own_controllers(tmp_path, capsys):
+    """On another arm (the Acrobot, a short run): every row on the console (the
+    baseline's too), every file written on the last line; metrics.md describes only
+    the controllers of its table and says why the others are absent; scenario.json
+    repeats the nominal run of the paper's law on that arm."""
+    import yaml
+
+    data = yaml.safe_load((ROOT / "scenarios" / "acrobot_flexible.yaml").read_text())
+    data.update(t_end=2.6)  # the pulse at 2.3 s and 0.3 s after it (the design as the file's)
+    scenario = tmp_path / "acrobot_short.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    out = tmp_path / "paper"
+    assert cli.main(["paper", "--scenario", str(scenario), "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = json.loads((out / "metrics.json").read_text())
+    assert len(rows) == 10
+    for row in rows:
+        assert any(line.startswith(f"  {row['label']} ") for line in lines), row["label"]
+    last = lines[-1]
+    assert last.startswith(f"wrote {out}/: ")
+    for path in out.iterdir():
+        assert f" {path.name}" in last, path.name
+    text = (out / "metrics.md").read_text()
+    assert (
+        "`paper_robust` is not in the table: " in text and "`improved` is not in the table" in text
+    )
+    assert "III.C as written;" not in text and "disturbance observers" not in text
+    assert "Targets (proposed): " in text
+    again = tmp_path / "again"
+    assert cli.main(["run", "--scenario", str(out / "scenario.json"), "--out", str(again)]) == 0
+    row = json.loads((again / "metrics.json").read_text())[0]
+    assert _same_row(row, next(r for r in rows if r["label"] == "proposed_nominal")) == {}
+
+
+def test_a_conventional_command_line(capsys):
+    """`fjr --version`; a bare `fjr` prints the help; `--debug` after the command too;
+    every command and subcommand has a description, shows its options' defaults, prints
+    no `%%`, and explains the controller names where it offers them."""
+    with pytest.raises(SystemExit) as done:
+        cli.main(["--version"])
+    assert done.value.code == 0
+    from fjr_drake import __version__
+
+    assert capsys.readouterr().out.startswith(f"fjr_drake {__version__} (drake ")
+    assert cli.main([]) == 0
+    assert "COMMAND" in capsys.readouterr().out
+    parser = cli.build_parser()
+    assert parser.parse_args(["run", "--scenario", "s", "--out", "o", "--debug"]).debug is True
+    assert parser.parse_args(["--debug", "run", "--scenario", "s", "--out", "o"]).debug is True
+    assert parser.parse_args(["run", "--scenario", "s", "--out", "o"]).debug is False
+    with pytest.raises(FileNotFoundError):  # --debug: the traceback, not the one line
+        cli.main(["run", "--scenario", "missing.yaml", "--out", "o", "--debug"])
+
+    def commands(p, name="fjr"):
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for verb, child in action.choices.items():
+                    yield f"{name} {verb}", child
+                    yield from commands(child, f"{name} {verb}")
+
+    for name, command in commands(parser):
+        text = command.format_help()
+        assert command.description, name
+        assert "%%" not in text, name
+        for action in command._actions:
+            shown = action.default not in (None, False, argparse.SUPPRESS)
+            if action.option_strings and shown and action.dest not in ("help", "func"):
+                assert "default" in (action.help or "") or "%(default)" in command.formatter_class(
+                    name
+                )._get_help_string(action), (name, action.dest)
+        if "--controller" in text:
+            assert "ce: Theorem 1 alone" in " ".join(text.split()), name
+
+
+def test_an_unknown_key_names_the_closest_one(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("t_end: 0.2\nbackstepping:\n  alpah1: 3.0\n")
+    assert cli.main(["run", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        f"fjr run: error: {bad}:3: unknown key 'backstepping.alpah1'; did you mean 'alpha1'?\n"
+    )

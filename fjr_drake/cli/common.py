@@ -1,13 +1,65 @@
-"""What every `fjr` command shares: the error kinds `main` reports in one line, the
-output paths, and loading a scenario with its arm resolved."""
+"""What every `fjr` command shares: the parser class and help format of the commands,
+the error kinds `main` reports in one line, the output paths, and loading a scenario
+with its arm resolved."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from fjr_drake.errors import FjrError
 
-__all__ = ["ERRORS", "arm_controllers", "load_scenario", "out_dir", "out_file"]
+__all__ = [
+    "CONTROLLER_HELP",
+    "ERRORS",
+    "CommandParser",
+    "HelpFormatter",
+    "arm_controllers",
+    "load_scenario",
+    "out_dir",
+    "out_file",
+]
+
+#: What each controller name means, for every option that offers them (the names are
+#: `scenario.scenario.CONTROLLERS`).
+CONTROLLER_HELP = (
+    "proposed: the paper's law (Theorem 1 with the robust terms of III.C); "
+    "paper_robust: III.C as written; ce: Theorem 1 alone (certainty equivalence, no "
+    "robust terms); baseline: PID + flexible-joint feedforward; improved: the paper's "
+    "design with disturbance observers, designed for a control period (the one to deploy)"
+)
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help with each option's default shown, `(default: X)`, unless its help
+    already says it or there is none to show (no value, a flag, a subcommand's option
+    whose default comes from before the subcommand)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if (
+            "default" in text
+            or not action.option_strings
+            or action.default in (None, False, argparse.SUPPRESS)
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class CommandParser(argparse.ArgumentParser):
+    """The parser of a command (`fjr COMMAND`) and of its subcommands: the help format
+    above, and `--debug` accepted after the command too (`fjr run ... --debug`)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+        # SUPPRESS: not given here keeps the value `fjr --debug COMMAND` set (or False)
+        self.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="show the traceback of an error",
+        )
 
 
 def _errors() -> tuple[type[BaseException], ...]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fjr_drake.cli.common import arm_controllers, load_scenario
+from fjr_drake.cli.common import CONTROLLER_HELP, arm_controllers, load_scenario
 
 __all__ = ["add_parser", "command"]
 
@@ -22,9 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--controllers",
         default=",".join(CONTROLLERS),
-        help="comma-separated controllers (default %(default)s)",
+        help=f"comma-separated controllers, of: {CONTROLLER_HELP}",
     )
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--scenario", help="optional base scenario YAML (its constants and design)")
     p.add_argument("--quick", action="store_true", help="a small grid (for a smoke test)")
     p.set_defaults(func=command)

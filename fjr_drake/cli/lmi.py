@@ -9,7 +9,13 @@ __all__ = ["add_parser", "command", "polytope_table"]
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
-        "lmi", help="solve the vertex LMIs (19) and write the certified design as JSON"
+        "lmi",
+        help="solve the vertex LMIs (19) and write the certified design as JSON",
+        description="Solve the 8 vertex LMIs (19) of the H-infinity design (the largest "
+        "lambda_min(Q) at the fixed gamma), certify it (at the vertices, at 10,000 random "
+        "states of the box and by a local search for the worst state) and write it as JSON, "
+        "the file a scenario's `design:` names; beside it the same design on the tighter "
+        "sector polytopes. A few seconds.",
     )
     p.add_argument("--scenario", help="YAML file with a `design:` section (optional)")
     p.add_argument(
@@ -24,7 +30,7 @@ def add_parser(sub) -> None:
         "--backend",
         choices=["drake", "cvxpy"],
         default="drake",
-        help="formulate the SDPs in Drake's MathematicalProgram (default) or in cvxpy",
+        help="formulate the SDPs in Drake's MathematicalProgram or in cvxpy",
     )
     p.add_argument(
         "--period",
@@ -37,9 +43,9 @@ def add_parser(sub) -> None:
         "--rule",
         choices=["compress", "rate_bound"],
         default="compress",
-        help="with --period: compress (default: the state weight h that makes the slow "
-        "s-loop mode fast enough, the fast one capped in the law) or rate_bound (the "
-        "design whose fastest s-loop mode is <= beta / T)",
+        help="with --period: compress (the state weight h that makes the slow s-loop mode "
+        "fast enough, the fast one capped in the law) or rate_bound (the design whose "
+        "fastest s-loop mode is <= beta / T)",
     )
     p.add_argument(
         "--no-compare",

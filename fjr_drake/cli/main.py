@@ -7,7 +7,8 @@ one place; the functions below raise. The rule: an error of the input or of
 the environment (`ERRORS`: a ValueError, an OSError, a YAML error, or one of
 the package's own, `fjr_drake.errors`) prints `fjr COMMAND: error: ONE LINE`
 and exits 2; any other exception is a bug, printed on one line too, exit 1;
-`fjr --debug ...` shows the traceback instead. Ctrl-C (or SIGTERM) exits 130.
+`fjr --debug ...` (or `fjr COMMAND ... --debug`) shows the traceback instead. Ctrl-C
+(or SIGTERM) exits 130. A bare `fjr` prints the help; `fjr --version` the versions.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import argparse
 import sys
 
 from fjr_drake.cli import bench, l2gain, lmi, paper, rates, run, sweep
-from fjr_drake.cli.common import ERRORS
+from fjr_drake.cli.common import ERRORS, CommandParser, HelpFormatter
 from fjr_drake.errors import one_line
 
 __all__ = ["build_parser", "main"]
@@ -25,14 +26,36 @@ __all__ = ["build_parser", "main"]
 COMMANDS = (run, paper, rates, l2gain, lmi, sweep, bench)
 
 
+def _version() -> str:
+    """`fjr_drake X (drake Y, Python Z)`, from the installed distributions' metadata (no
+    import of pydrake: `fjr --version` stays fast)."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    from fjr_drake import __version__
+
+    try:
+        drake = version("drake")
+    except PackageNotFoundError:  # a source build of Drake has no distribution metadata
+        drake = "unknown"
+    return f"fjr_drake {__version__} (drake {drake}, Python {platform.python_version()})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="fjr", description="Robust backstepping H-infinity control of a flexible-joint arm."
+        prog="fjr",
+        description="Robust backstepping H-infinity control of a flexible-joint arm: design, "
+        "simulate and verify the paper's controller against a baseline.",
+        epilog="`fjr COMMAND --help` describes a command. Start with `fjr paper --out out`.",
+        formatter_class=HelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=_version())
     parser.add_argument(
-        "--debug", action="store_true", help="show the traceback of an error (before COMMAND)"
+        "--debug",
+        action="store_true",
+        help="show the traceback of an error (also accepted after COMMAND)",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     for command in COMMANDS:
         command.add_parser(sub)
     return parser
@@ -59,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     """The `fjr` command; returns its exit status (see the module docstring for the rule)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:  # a bare `fjr`: what it can do, not a usage error
+        parser.print_help()
+        return 0
     if argv is None:  # the real command line, not a test calling main([...])
         _sigterm_is_interrupt()
     name = _command(args)

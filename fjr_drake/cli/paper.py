@@ -14,10 +14,17 @@ def add_parser(sub) -> None:
         "paper",
         help="the paper's experiment on 5 plants: the paper's law, III.C as written, the "
         "baseline and the improved law; tables and figures",
+        description="The paper's experiment (section IV): each controller on the nominal "
+        "plant and with the link masses and the joint stiffnesses at +-20 %, the 100 N m "
+        "pulse at 2.3 s. Writes OUT/metrics.md and metrics.json (the table, with each "
+        "target's verdict), the figures fig1..fig4, tracking_errors.png and torques.png, "
+        "the logs runs/*.npz, scenario.json (the base scenario as run: `--scenario` with it "
+        "repeats the experiment) and the block diagram. On another arm (--scenario with an "
+        "`arm:`) the paper's law and the baseline only, and OUT/arm.json.",
     )
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--scenario", help="optional base scenario YAML (default: the paper's)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--scenario", help="base scenario YAML (default: the paper's)")
     p.add_argument(
         "--html",
         action="store_true",
@@ -36,21 +43,28 @@ def command(args) -> int:
         raise ValueError("--workers must be >= 1")
     start = time.perf_counter()
     base, record = load_scenario(args.scenario) if args.scenario else (None, {})
-    out_dir(args.out)
-    rows = run_paper(args.out, base=base, workers=args.workers, arm_record=record)
-    elapsed = time.perf_counter() - start
-    print(f"wrote {args.out}/metrics.md, metrics.json, fig1..fig4, runs/ in {elapsed:.0f} s")
+    out = out_dir(args.out)
+    written: list[Path] = []
+    rows = run_paper(out, base=base, workers=args.workers, arm_record=record, written=written)
     if args.html:
         from fjr_drake.output.animation import write_animation
 
-        out = Path(args.out)
         arm = arm_model(base) if base is not None else None
-        html = write_animation(
-            out / "runs" / "proposed_nominal.npz", out / "animation.html", arm=arm
+        written.append(
+            write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html", arm=arm)
         )
-        print(f"wrote {html} (the nominal proposed run)")
+    elapsed = time.perf_counter() - start
     for row in rows:
-        if "targets_met" in row:
+        if not row.get("ok", True):
+            verdict = f"run failed: {row.get('error', '')}"
+        elif "targets_met" in row:
             verdict = "targets met" if row["targets_met"] else "; ".join(row["target_failures"])
-            print(f"  {row['label']:28s} {verdict}")
+        else:
+            verdict = (
+                f"(the comparison, no targets) recovery {row['recovery_time']:.3g} s, "
+                f"{row['oscillations']} oscillations, peak torque {row['peak_torque']:.3g} N m"
+            )
+        print(f"  {row['label']:28s} {verdict}")
+    names = [f"{p.name}/ ({len(rows)} logs)" if p.is_dir() else p.name for p in written]
+    print(f"wrote {out}/: {', '.join(names)} in {elapsed:.0f} s")
     return 0

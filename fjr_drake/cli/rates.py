@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fjr_drake.cli.common import arm_controllers, load_scenario, out_dir
+from fjr_drake.cli.common import CONTROLLER_HELP, arm_controllers, load_scenario, out_dir
 
 __all__ = ["add_parser", "command"]
 
@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
         "rates",
         help="control-rate study: sampled-data controllers with realistic sensors, 5 plants",
         description="The controllers as sampled-data controllers with a realistic encoder and "
-        "sensor noise, on the nominal and +-20 %% plants, at several control rates (the "
+        "sensor noise, on the nominal and +-20 % plants, at several control rates (the "
         "improved law designed by its period rule for each). Writes OUT/rates.json, "
         "rates.md, rates.png and runs/; prints the slowest stable rate.",
     )
@@ -22,15 +22,15 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--rates",
         default=",".join(f"{r:g}" for r in RATES_HZ),
-        help="comma-separated control rates in Hz (default %(default)s)",
+        help="comma-separated control rates in Hz",
     )
     p.add_argument("--cases", help="comma-separated plants (default: all five paper cases)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--scenario", help="optional base scenario YAML (e.g. a torque limit)")
     p.add_argument(
         "--controllers",
         default=",".join(RATE_CONTROLLERS),
-        help="comma-separated controllers (default %(default)s)",
+        help=f"comma-separated controllers, of: {CONTROLLER_HELP}",
     )
     p.set_defaults(func=command)
 

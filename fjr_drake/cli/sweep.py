@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fjr_drake.cli.common import load_scenario, out_dir
+from fjr_drake.cli.common import CONTROLLER_HELP, load_scenario, out_dir
 from fjr_drake.cli.run import command as run_command
 
 __all__ = [
@@ -31,10 +31,10 @@ def _add_sweep_source(p, curve: bool = False) -> None:
     p.add_argument(
         "--samples",
         type=int,
-        help="samples N per level (default 50)" if curve else "number of samples N",
+        help="samples N per level (default: 50)" if curve else "number of samples N (0 to N-1)",
         **keep,
     )
-    p.add_argument("--seed", type=int, help="master seed (default 0)", **(keep or {"default": 0}))
+    p.add_argument("--seed", type=int, help="master seed (default: 0)", **(keep or {"default": 0}))
     p.add_argument(
         "--scenario", help="base scenario YAML (nominal plant; e.g. a short horizon)", **keep
     )
@@ -50,7 +50,7 @@ def _add_sweep_source(p, curve: bool = False) -> None:
         "--worker-timeout",
         type=float,
         help=f"end with an error when the cluster has had no worker for S seconds "
-        f"(default {WORKER_TIMEOUT_S:g})",
+        f"(default: {WORKER_TIMEOUT_S:g})",
         metavar="S",
         **(keep or {"default": WORKER_TIMEOUT_S}),
     )
@@ -81,14 +81,14 @@ def add_parser(sub) -> None:
         "--controller",
         choices=["proposed", "paper_robust", "ce", "baseline", "improved"],
         default="proposed",
-        help="the controller of every sample (default proposed)",
+        help=f"the controller of every sample: {CONTROLLER_HELP}",
     )
     model = p.add_mutually_exclusive_group()
     model.add_argument(
         "--uncertainty", help="uncertainty model YAML (scenarios/uncertainty_20.yaml)"
     )
     model.add_argument(
-        "--level", type=float, help="every factor uniform within +-LEVEL (default 0.2)"
+        "--level", type=float, help="every factor uniform within +-LEVEL (default: 0.2)"
     )
     p.add_argument(
         "--chunk-size",
@@ -120,7 +120,13 @@ def add_parser(sub) -> None:
     # --db may come before the subcommand (`fjr sweep --db X replay ...`): SUPPRESS keeps it.
     db = {"default": argparse.SUPPRESS, "help": "sweep DB (before or after the subcommand)"}
 
-    r = verbs.add_parser("report", help="markdown summary, quantiles, worst samples, plots")
+    r = verbs.add_parser(
+        "report",
+        help="markdown summary, quantiles, worst samples, plots",
+        description="Summarise a sweep DB: OUT/summary.md and summary.json (the success rate "
+        "with its 95 % Wilson interval, why samples failed, metric quantiles, the worst "
+        "samples), metrics_hist.png and metrics_vs_params.png.",
+    )
     r.add_argument("--db", **db)
     r.add_argument("--out", required=True, help="output directory")
     r.set_defaults(func=report)
@@ -129,13 +135,24 @@ def add_parser(sub) -> None:
         "curve",
         help="success rate against the uncertainty level: the paper's law, the baseline and "
         "the improved law",
+        description="One sweep per controller (the paper's law, the baseline, the improved "
+        "law) and level (every factor uniform within +-level), each its own resumable DB "
+        "in OUT; writes OUT/robustness_curve.png, curve.md and curve.json (success rates "
+        "with 95 % Wilson intervals).",
     )
     _add_sweep_source(c, curve=True)
     c.add_argument("--levels", default="0.1,0.2,0.3,0.4,0.5", help="comma-separated +-levels")
     c.add_argument("--out", required=True, help="directory of the per-level DBs and the plot")
     c.set_defaults(func=curve)
 
-    k = verbs.add_parser("replay", help="re-run one sample; writes the same files as `fjr run`")
+    k = verbs.add_parser(
+        "replay",
+        help="re-run one sample; writes the same files as `fjr run`",
+        description="Re-run sample K of a sweep DB as an ordinary scenario (its plant drawn "
+        "again from its seed), write the files of `fjr run` (OUT/scenario.yaml runs it "
+        "again) and compare the metrics with the stored row. Exit status 1 if they differ, "
+        "2 if the DB has no such sample.",
+    )
     k.add_argument("--db", **db)
     k.add_argument("--sample", type=int, required=True, help="sample id K")
     k.add_argument("--out", required=True, help="output directory")
@@ -227,16 +244,24 @@ def command(args) -> int:
         )
     where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
     others = f", {done.by_others} by other drivers" if done.by_others else ""
+    _, _, rows = sweep_report.load_sweep(args.db)
+    # this command's samples, 0..N-1: the DB may hold more (an earlier, larger --samples)
+    asked = [row for row in rows if row["sample_id"] < args.samples]
+    more = len(rows) - len(asked)
+    held = f" (the DB holds {len(rows)}: `fjr sweep report` summarises them all)" if more else ""
     if done.ran or done.lost or done.by_others:
         print(
             f"{args.db}: {done.ran} samples run ({done.failed} failed runs) in {done.wall_s:.1f} s,"
             f" {done.rate:.3f} samples/s on {where}{others}; {done.skipped} were already done"
         )
     else:
-        print(f"{args.db}: all {done.samples} samples were already done")
-    _, _, rows = sweep_report.load_sweep(args.db)
-    summary = sweep_report.summarize(rows)
-    print(f"success: {sweep_report.rate_text(summary)}  [{config.uncertainty.describe()}]")
+        print(f"{args.db}: all {args.samples} samples were already done{held}")
+        held = ""
+    summary = sweep_report.summarize(asked)
+    print(
+        f"success of samples 0 to {args.samples - 1}: {sweep_report.rate_text(summary)}  "
+        f"[{config.uncertainty.describe()}]{held}"
+    )
     if done.lost:
         raise SweepClusterError(
             f"{done.lost} samples were lost: their Dask workers kept dying under them (killed "
@@ -312,15 +337,14 @@ def replay(args) -> int:
     from fjr_drake.studies.sweep.replay import replay_differences, replay_scenario
 
     db = _sweep_db(args)
-    scenario, stored, engine = replay_scenario(db, args.sample)
+    scenario, stored, engine = replay_scenario(db, args.sample)  # refuses a sample not in db
     out = out_dir(args.out)
     path = out / "scenario.yaml"
     path.write_text(dump_scenario(scenario))
     # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
     run_command(argparse.Namespace(scenario=str(path), out=str(out), html=False))
-    if stored is None or stored["status"] == "lost":
-        what = "not in" if stored is None else "lost in"
-        print(f"sample {args.sample} is {what} {db}: nothing to compare")
+    if stored["status"] == "lost":
+        print(f"sample {args.sample} is lost in {db} (no stored result): nothing to compare")
         return 0
     row = json.loads((out / "metrics.json").read_text())[0]
     from fjr_drake.studies.sweep.config import REPLAY_TOLERANCE

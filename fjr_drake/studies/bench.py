@@ -143,13 +143,19 @@ def _drake_default(scenario, gain):
     return run
 
 
+def _quiet(message: str) -> None:
+    """The default `say` of the bench: no progress."""
+
+
 def _single_runs(
-    scenario: Scenario, gain, repeats: int, include_python: bool, e_ref, improved=None
-) -> dict:
+    scenario: Scenario, gain, repeats: int, include_python: bool, e_ref, improved=None,
+    say=_quiet,
+) -> dict:  # fmt: skip
     """Every path on the reference run, interleaved rounds, medians and errors.
 
     `improved`: (gain, e_ref) of the improved law, whose default path and fused engine
-    are timed in the same rounds (keys `improved_*`, errors against its own reference)."""
+    are timed in the same rounds (keys `improved_*`, errors against its own reference).
+    `say(message)` reports the progress."""
     paths: dict = {}
     paths["drake_run_s"] = _drake_default(scenario, gain)
     if improved is not None:
@@ -176,11 +182,13 @@ def _single_runs(
             continue
         loops[key] = casadi_peer.CasadiLoop(scenario, mode, *tol, gain=gain)
         paths[key] = loops[key].run
+    say(f"warm-up: one run of each of {len(paths)} paths (compiles and caches the C code)")
     for fn in paths.values():  # warm-up: compile and cache the C code, load libraries
         fn()
     times: dict = {key: [] for key in paths}
     last: dict = {}
-    for _ in range(repeats):
+    for k in range(repeats):
+        say(f"round {k + 1} of {repeats}: one run of each of {len(paths)} paths")
         for key, fn in paths.items():
             start = time.perf_counter()
             last[key] = fn()
@@ -371,7 +379,10 @@ def run_bench(
     scipy: bool = True,
     workers: int = 2,
     before: bool = False,
+    say=_quiet,
 ) -> dict:
+    """Everything of the module docstring, as one dict of results; `say(message)`
+    reports each stage as it starts."""
     scenario = Scenario()
     gain = load_gain(scenario)
     results: dict = {
@@ -381,6 +392,7 @@ def run_bench(
         "cpus": os.cpu_count(),
     }
 
+    say("reference runs: Drake RK5 at accuracy 1e-10, the paper's law and the improved law")
     tight = Scenario(engine="compiled" if compiler() else "python")
     tight.simulator.integration_scheme = "runge_kutta5"
     tight.simulator.accuracy = 1e-10
@@ -392,7 +404,7 @@ def run_bench(
     reference_improved = simulate(tight_improved, gain=improved_gain)
     improved = (improved_gain, reference_improved.q - reference_improved.q_desired)
 
-    runs = _single_runs(scenario, gain, repeats, include_python, e_ref, improved)
+    runs = _single_runs(scenario, gain, repeats, include_python, e_ref, improved, say)
     base = runs["casadi_run_s"]["median_s"]
     for key, run in runs.items():
         results[key] = run["median_s"]
@@ -421,10 +433,12 @@ def run_bench(
     results["improved_fused_counters"] = _fused_counters(
         Scenario(engine="fused", controller="improved"), improved_gain
     )
+    say(f"CasADi tolerance ladder: {len(CASADI_LADDER)} runs")
     results["casadi_tolerance_ladder"] = _casadi_ladder(scenario, gain, e_ref)
     results["load_after_single_runs"] = _load()
 
     if scipy:
+        say("scipy solve_ivp: RK45 and LSODA down a tolerance ladder")
         q_d = np.array([reference_at(scenario.trajectory, ti)[0] for ti in reference.t]).T
         sp = _scipy(scenario, min(repeats, 3), q_d, e_ref)
         results["scipy_methods"] = sp["methods"]
@@ -434,7 +448,12 @@ def run_bench(
         results["speedup_fused_vs_scipy"] = results["scipy_run_s"] / results["fused_run_s"]
 
     if sweep_samples:
+        say(
+            f"sweeps of {sweep_samples} samples on {workers} workers: fjr sweep, the CasADi "
+            f"sweep{', --engine batched' if before else ''}"
+        )
         sweep = sweep_comparison(sweep_samples, workers=workers, before=before)
+        say("fused engine: throughput by block size")
         results["sweep"] = sweep
         results["sweep_samples_per_s"] = sweep["fjr_sweep"]["samples_per_s"]
         results["casadi_sweep_samples_per_s"] = sweep["casadi"]["samples_per_s"]

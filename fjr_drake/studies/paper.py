@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 from fjr_drake.analysis.evaluate import evaluate
@@ -23,13 +23,14 @@ from fjr_drake.scenario.scenario import (
     dump_scenario,
     paper_cases,
     scenario_from_yaml,
+    scenario_json,
 )
 from fjr_drake.sim.arm import resolve_scenario
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.pool import map_in_pool
 
-__all__ = ["ARM_CONTROLLERS", "run_cases", "run_paper", "write_block_diagram"]
+__all__ = ["ARM_CONTROLLERS", "ARM_LEFT_OUT", "run_cases", "run_paper", "write_block_diagram"]
 
 
 def _run_one(scenario_yaml: str, runs_dir: str) -> dict:
@@ -61,11 +62,26 @@ def write_block_diagram(scenario: Scenario, out: Path) -> Path:
     return dot_path
 
 
+def _with_dot(path: Path) -> list[Path]:
+    """The block diagram's files: the .dot, and the .png `write_block_diagram` returns
+    when Graphviz made one."""
+    dot = path.with_suffix(".dot")
+    return [dot] if path == dot else [dot, path]
+
+
 #: The controllers of the experiment on an arm that is not the paper's: the paper's law
 #: and the baseline, both with constants by the tuning rules. III.C as written takes its
 #: bounding constants from runs on the paper's arm (docs/paper_robust.md) and the
 #: improved law its gain from the paper arm's period rule (design.period): left out.
 ARM_CONTROLLERS = ("proposed", "baseline")
+#: Why the controllers of PAPER_CONTROLLERS that are not in ARM_CONTROLLERS are left out
+#: on another arm (said in its metrics.md).
+ARM_LEFT_OUT = {
+    "paper_robust": "on an arm other than the paper's it is left out, because its bounding "
+    "constants were measured along runs on the paper's arm (docs/paper_robust.md)",
+    "improved": "on an arm other than the paper's it is left out, because its gain comes "
+    "from the period rule of the paper's arm (docs/improved.md)",
+}
 
 
 def run_paper(
@@ -74,25 +90,39 @@ def run_paper(
     workers: int = 2,
     progress=True,
     arm_record: dict | None = None,
+    written: list | None = None,
 ):
     """The whole experiment; returns the metric rows. With an arm other than the paper's
     (`base.arm`) the controllers are ARM_CONTROLLERS, and `out/arm.json` records the arm,
-    its tuned constants and its design (`arm_record`, from `sim.arm.resolve_scenario`)."""
+    its tuned constants and its design (`arm_record`, from `sim.arm.resolve_scenario`).
+
+    `out/scenario.json` is the base scenario as run (arm resolved): `fjr paper
+    --scenario` with it repeats the experiment, `fjr run --scenario` its nominal run of
+    the paper's law. `written`, a list, receives the path of every file and of the
+    runs/ directory, in the order written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    files = [] if written is None else written
     base = Scenario() if base is None else base
     record = dict(arm_record or {})
     base = resolve_scenario(base, record=record)
     controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
     if not base.is_paper_arm:
         (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
+        files.append(out / "arm.json")
+    elif (out / "arm.json").is_file():  # an earlier run on another arm in the same `out`
+        (out / "arm.json").unlink()
     scenarios = paper_cases(base, controllers=controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
+    files.append(out / "runs")
     order = {sc.label: i for i, sc in enumerate(scenarios)}
     rows.sort(key=lambda r: order[r["label"]])
     (out / "metrics.json").write_text(json.dumps(jsonable(rows), indent=2))
-    (out / "metrics.md").write_text(report.metrics_markdown(rows))
-    plotting.paper_figures(out / "runs", out)
-    write_block_diagram(replace(base, name="nominal"), out)
-    (out / "scenario.json").write_text(json.dumps(jsonable(asdict(base)), indent=2, default=str))
+    left_out = {c: ARM_LEFT_OUT[c] for c in PAPER_CONTROLLERS if c not in controllers}
+    (out / "metrics.md").write_text(report.metrics_markdown(rows, left_out=left_out))
+    files += [out / "metrics.json", out / "metrics.md"]
+    files += plotting.paper_figures(out / "runs", out)
+    files += _with_dot(write_block_diagram(replace(base, name="nominal"), out))
+    (out / "scenario.json").write_text(scenario_json(replace(base, name="nominal")))
+    files.append(out / "scenario.json")
     return rows

@@ -345,6 +345,31 @@ def test_replay_writes_the_run_files_and_repeats_the_sample(tmp_path, local_db, 
     assert {f: getattr(plant, f) for f in FACTORS} == stored["params"]["factors"]
 
 
+def test_replay_of_a_sample_the_db_does_not_hold_is_an_error(tmp_path, local_db, capsys):
+    """`--sample 999` of an N-sample DB: one line saying that it has no such sample, exit
+    2, and nothing run or written (it used to run it and exit 0, "nothing to compare")."""
+    out = tmp_path / "replay"
+    argv = ["sweep", "replay", "--db", str(local_db), "--sample", "999", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"has no sample 999: its sweep has {N} samples, 0 to {N - 1}" in err
+    assert not out.exists()
+
+
+def test_fewer_samples_than_the_db_holds_are_reported_as_those(short_yaml, local_db, capsys):
+    """`fjr sweep --samples 2` on an N-sample DB: the success of samples 0 and 1 (of 2),
+    and that the DB holds N, not the N rows as if this command had run them."""
+    successes = sum(not sweep_report.judge(r) for r in _db_rows(local_db) if r["sample_id"] < 2)
+    argv = [
+        "sweep", "--db", str(local_db), "--samples", "2", "--seed", str(SEED),
+        "--level", str(LEVEL), "--scenario", str(short_yaml), "--workers", "0", "--no-progress",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert f"all 2 samples were already done (the DB holds {N}" in text
+    assert f"success of samples 0 to 1: {100 * successes / 2:.1f} % ({successes}/2)" in text
+
+
 def test_wilson_interval_known_values():
     assert sweep_report.wilson_interval(0, 10) == pytest.approx((0.0, 0.27753), abs=1e-5)
     assert sweep_report.wilson_interval(10, 10) == pytest.approx((0.72247, 1.0), abs=1e-5)

@@ -54,7 +54,7 @@ def run_curve(
     (`store.resume_options`).
     """
     scenario = Scenario() if scenario is None else scenario
-    configs = []
+    configs, levels_of = [], []
     for ctrl in controllers:
         for level in levels:
             db = curve_db(out, ctrl, level)
@@ -63,13 +63,21 @@ def run_curve(
                 seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
             )
             configs.append((db, config))
+            levels_of.append(level)
     summaries = []
+    # each point's bar says which it is: `proposed +-20 % (2 of 15)`
+    labels = [
+        f"{config.controller} +-{100 * level:g} % ({k} of {len(configs)})"
+        for k, ((_, config), level) in enumerate(zip(configs, levels_of, strict=True), start=1)
+    ]
     if workers == 0 and not scheduler:
-        for db, config in configs:
-            summaries.append(run_sweep(db, samples, config, workers=0, progress=progress))
+        for (db, config), desc in zip(configs, labels, strict=True):
+            summaries.append(
+                run_sweep(db, samples, config, workers=0, progress=progress, desc=desc)
+            )
         return summaries
     with dask_client(workers, scheduler) as client:
-        for db, config in configs:
+        for (db, config), desc in zip(configs, labels, strict=True):
             summaries.append(
                 run_sweep(
                     db,
@@ -78,6 +86,7 @@ def run_curve(
                     client=client,
                     progress=progress,
                     worker_timeout=worker_timeout,
+                    desc=desc,
                 )
             )
     return summaries

@@ -220,6 +220,7 @@ def run_sweep(
     progress: bool = True,
     retry_failed: bool = False,
     worker_timeout: float = WORKER_TIMEOUT_S,
+    desc: str = "",
 ) -> SweepSummary:
     """Run the samples 0..samples-1 of `config` that `db` does not hold yet.
 
@@ -229,6 +230,7 @@ def run_sweep(
     (default: sized from the measured cost, see the module docstring); it never
     changes the results. `retry_failed` also runs again the samples stored as
     `failed`. Other drivers may work on the same DB at the same time (leases).
+    `desc` labels the progress bar (default: `sweep CONTROLLER`).
     """
     from tqdm import tqdm
 
@@ -261,7 +263,7 @@ def run_sweep(
             bar = tqdm(
                 total=samples,
                 initial=skipped,
-                desc=f"sweep {config.controller}",
+                desc=desc or f"sweep {config.controller}",
                 unit="sample",
                 disable=not progress,
                 dynamic_ncols=True,

@@ -25,13 +25,27 @@ def replay_scenario(db: str | Path, k: int) -> tuple[Scenario, dict | None, str]
     The factors are redrawn from the sample's seed and checked against the
     stored ones, so `simulate(scenario)` (or `fjr run`) repeats a sample of the
     "drake" engine exactly, and one of the "batched" engine within its
-    tolerance (`REPLAY_TOLERANCE`).
+    tolerance (`REPLAY_TOLERANCE`). A sample the DB does not hold is refused (a
+    ValueError saying which samples it has): beyond the sweep's N it does not exist,
+    below it it has not been run yet.
     """
     if not (isinstance(k, int) and k >= 0):
         raise ValueError(f"--sample must be an integer >= 0, got {k!r}")
     with SweepStore(db, create=False) as store:
         config = store.config()
-        stored = next((r for r in store.rows() if r["sample_id"] == k), None)
+        requested = int(store.meta().get("samples", 0))
+        rows = store.rows()
+    stored = next((r for r in rows if r["sample_id"] == k), None)
+    if stored is None:
+        if k >= requested:
+            raise ValueError(
+                f"--sample {k}: {db} has no sample {k}: its sweep has {requested} samples, "
+                f"0 to {requested - 1}"
+            )
+        raise ValueError(
+            f"--sample {k}: sample {k} of {db} has not been run yet ({len(rows)} of its "
+            f"{requested} samples have); re-run the sweep to run it"
+        )
     factors = draw_factors(config, k)
     drawn = stored["params"]["factors"] if stored is not None else None
     if drawn and drawn != factors:
