@@ -447,7 +447,13 @@ _WORKER: dict = {}
 
 
 def _init_worker(config_json: str, mode: str, rtol: float, atol: float) -> None:
+    import signal
+
     from fjr_drake.sim.diagram import load_gain
+
+    # The pool ends its workers with SIGTERM; a forked worker inherits the handler by which
+    # `fjr` turns SIGTERM into an interrupt, and would print a KeyboardInterrupt traceback.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     from fjr_drake.studies.sweep.config import SweepConfig
 
     config = SweepConfig.from_json(config_json)
