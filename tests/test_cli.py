@@ -240,7 +240,8 @@ def test_fjr_paper_lists_every_row_and_file_and_describes_its_own_controllers(tm
     scenario = tmp_path / "acrobot_short.yaml"
     scenario.write_text(yaml.safe_dump(data))
     out = tmp_path / "paper"
-    assert cli.main(["paper", "--scenario", str(scenario), "--out", str(out)]) == 0
+    argv = ["paper", "--scenario", str(scenario), "--out", str(out), "--workers", "1"]
+    assert cli.main(argv) == 0  # one worker: in this process, no interpreters to start
     lines = capsys.readouterr().out.splitlines()
     rows = json.loads((out / "metrics.json").read_text())
     assert len(rows) == 10
@@ -292,12 +293,11 @@ def test_a_conventional_command_line(capsys):
         text = command.format_help()
         assert command.description, name
         assert "%%" not in text, name
+        formatter = command.formatter_class(prog=name)
         for action in command._actions:
             shown = action.default not in (None, False, argparse.SUPPRESS)
-            if action.option_strings and shown and action.dest not in ("help", "func"):
-                assert "default" in (action.help or "") or "%(default)" in command.formatter_class(
-                    name
-                )._get_help_string(action), (name, action.dest)
+            if action.option_strings and shown and action.dest != "help":
+                assert "default" in formatter._expand_help(action), (name, action.dest)
         if "--controller" in text:
             assert "ce: Theorem 1 alone" in " ".join(text.split()), name
 
