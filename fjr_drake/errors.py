@@ -10,8 +10,10 @@ The command line (`fjr_drake.cli`) turns each into a one-line message
 from __future__ import annotations
 
 __all__ = [
+    "CacheError",
     "CompilerNotFound",
     "DesignError",
+    "EnvironmentFault",
     "FjrError",
     "InfeasibleDesign",
     "InputFileError",
@@ -58,7 +60,14 @@ class VerificationError(DesignError):
     """A design does not pass the independent checks of `design.certificate.verify`."""
 
 
-class CompilerNotFound(FjrError, RuntimeError):  # noqa: N818
+class EnvironmentFault(FjrError, RuntimeError):  # noqa: N818
+    """The machine, not the input, keeps a computation from running: no C compiler, an
+    unusable or untrusted cache, a library that does not load, memory, a wall-clock budget
+    spent by a whole batch. A sweep stops on it and stores nothing for the samples it
+    concerns (they are no results); the message says what to fix."""
+
+
+class CompilerNotFound(EnvironmentFault):
     """The compiled engines need a C compiler and none was found."""
 
     def __init__(self, what: str = "the compiled paths"):
@@ -66,6 +75,12 @@ class CompilerNotFound(FjrError, RuntimeError):  # noqa: N818
             f"no C compiler found (set CC, or install gcc): {what} need one; "
             "use engine: python for the pure-Python evaluation"
         )
+
+
+class CacheError(EnvironmentFault):
+    """The cache directory (`FJR_CACHE_DIR`) cannot be used or trusted: not writable,
+    owned by another user, writable by others, or a file in it that cannot be written or
+    removed. The message names the path and the fix."""
 
 
 class SweepClusterError(FjrError, RuntimeError):

@@ -54,7 +54,7 @@ import ctypes
 import numpy as np
 
 from fjr_drake.codegen.functions import N_DISTURBANCE, controller_state_size, loop_tape
-from fjr_drake.codegen.tape import _c, build_library
+from fjr_drake.codegen.tape import _c, build_library, load_library
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
 from fjr_drake.model.params import ArmParams
@@ -416,7 +416,7 @@ class Stepper:
         self.width = width  # w: entries of the loop's state per arm
         self.state_size = state_size(width)
         self.index = s_index(width)
-        self._lib = ctypes.CDLL(str(lib_path))
+        self._lib = load_library(lib_path)
         dp = ctypes.POINTER(ctypes.c_double)
         self._dp = dp
         self._advance = self._lib[name]

@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.errors import CompilerNotFound
+from fjr_drake.codegen import cache
+from fjr_drake.codegen.cache import cache_dir
+from fjr_drake.errors import CompilerNotFound, EnvironmentFault, one_line
 
 __all__ = [
     "Compiled",
@@ -36,6 +38,7 @@ __all__ = [
     "cache_dir",
     "compile_tape",
     "compiler",
+    "load_library",
     "source_digest",
 ]
 
@@ -145,7 +148,7 @@ class Compiled:
 
     def __init__(self, lib_path: Path, n_in: int, n_out: int, name: str) -> None:
         self.path = Path(lib_path)  # the cached library; its name holds the source digest
-        self._lib = ctypes.CDLL(str(lib_path))
+        self._lib = load_library(self.path)
         self.n_in, self.n_out, self.name = n_in, n_out, name
         self._one = self._lib[name]
         self._many = self._lib[name + "_batch"]
@@ -191,15 +194,6 @@ class Compiled:
         return out
 
 
-def cache_dir() -> Path:
-    root = os.environ.get("FJR_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "fjr_drake"
-    )
-    path = Path(root)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def compiler() -> str | None:
     """The C compiler, or None (then the fast paths are unavailable)."""
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
@@ -210,29 +204,64 @@ def source_digest(src: str) -> str:
     return hashlib.sha256(src.encode()).hexdigest()[:20]
 
 
-def build_library(src: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
-    """Build the C source `src` into `cache_dir()/{name}_{digest}.so` (once; cached by the
-    hash of the source) and return the library's path."""
-    lib = cache_dir() / f"{name}_{source_digest(src)}.so"
-    if not lib.exists():
-        cc = compiler()
-        if cc is None:
-            raise CompilerNotFound()
-        # Build next to the cache and rename into place: os.replace is atomic on
-        # one filesystem, so a concurrent process never loads a half-written file.
-        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
-            c_file = Path(tmp) / f"{name}.c"
-            c_file.write_text(src)
-            tmp_lib = Path(tmp) / lib.name
-            # -O2 without -ffast-math: the result must match Python's IEEE arithmetic.
-            command = [cc, *flags, "-shared", "-fPIC", "-std=c99", str(c_file), "-o"]
-            subprocess.run(
-                [*command, str(tmp_lib), "-lm"],
-                check=True,
-                capture_output=True,
-            )
-            os.replace(tmp_lib, lib)
+def _inputs_digest(src: str, flags: tuple[str, ...]) -> str:
+    """What a library is built from (its manifest's inputs): the source and the flags."""
+    return hashlib.sha256("\0".join([src, *flags]).encode()).hexdigest()
+
+
+def build_library(
+    src: str,
+    name: str,
+    flags: tuple[str, ...] = ("-O2", "-shared", "-fPIC", "-std=c99"),
+    subdir: str = "",
+    digest: str | None = None,
+) -> Path:
+    """Build the C source `src` into `cache_dir()/[subdir/]{name}_{digest}.so` (once;
+    `digest` defaults to `source_digest(src)`) and return the library's path.
+
+    A cached library is used only after `codegen.cache.verified` has checked it (owner,
+    mode, manifest, content digest); a bad one is removed and rebuilt, with one line."""
+    folder = cache.cache_subdir(subdir) if subdir else cache.cache_dir()
+    lib = folder / f"{name}_{source_digest(src) if digest is None else digest}.so"
+    inputs = _inputs_digest(src, flags)
+    if cache.verified(lib, inputs) is not None:
+        return lib
+    cc = compiler()
+    if cc is None:
+        raise CompilerNotFound()
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        # A relative file name: the library then holds no temporary path, so that two
+        # processes building it write the same bytes.
+        (Path(tmp) / f"{name}.c").write_text(src)
+        # -O2 without -ffast-math: the result must match Python's IEEE arithmetic.
+        command = [cc, *flags, f"{name}.c", "-o", "lib.so", "-lm"]
+        try:
+            subprocess.run(command, check=True, capture_output=True, cwd=tmp)
+        except subprocess.CalledProcessError as exc:
+            tail = exc.stderr.decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
+            raise EnvironmentFault(
+                f"the C compiler {cc} failed on the generated {name}.c (exit "
+                f"{exc.returncode}: {tail[0]}); check CC and the compiler's installation"
+            ) from None
+        except OSError as exc:
+            raise EnvironmentFault(
+                f"cannot run the C compiler {cc} ({exc.strerror}); set CC, or install gcc"
+            ) from None
+        data = (Path(tmp) / "lib.so").read_bytes()
+    cache.publish(lib, data, inputs, {"source": f"{name}.c", "flags": list(flags), "cc": cc})
     return lib
+
+
+def load_library(path: Path) -> ctypes.CDLL:
+    """`dlopen` a library that `build_library` returned; a failure is an EnvironmentFault
+    that names the library (and says how to rebuild it)."""
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise EnvironmentFault(
+            f"cannot load the compiled library {path} ({one_line(exc)}); remove it to "
+            "have it rebuilt"
+        ) from None
 
 
 def compile_tape(tape: Tape, outputs, name: str = "f") -> Compiled:

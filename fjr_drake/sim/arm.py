@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.codegen.tape import cache_dir
+from fjr_drake.codegen import cache
+from fjr_drake.codegen.cache import cache_dir, cache_subdir
 from fjr_drake.design import tuning as rules
-from fjr_drake.design.result import LmiDesign, load_design
+from fjr_drake.design.result import LmiDesign
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
@@ -209,10 +210,13 @@ def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict
     arm = scenario.nominal
     bounds = design_bounds(scenario, arm)
     base = _base_spec(scenario, arm, bounds)
-    path = cache_dir() / "designs" / f"arm_{_design_key(base)}.json"
-    if path.exists():
-        record = json.loads(path.read_text()).get("arm_design", {})
-        return load_design(path), path, {**record, "computed": False, "path": str(path)}
+    key = _design_key(base)
+    path = cache_subdir("designs") / f"arm_{key}.json"
+    text = cache.verified(path, key)  # None: absent, or bad (then removed, with one line)
+    if text is not None:
+        record = json.loads(text).get("arm_design", {})
+        design = LmiDesign.from_json(text.decode())
+        return design, path, {**record, "computed": False, "path": str(path)}
     say = progress or (lambda _msg: None)
     say(f"designing the arm's H-infinity gain (cached as {path})")
     start = time.perf_counter()
@@ -234,10 +238,8 @@ def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict
         "rules": {"h": h_record, "gamma": g_record},
         "seconds": time.perf_counter() - start,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{time.time_ns()}.tmp")
-    tmp.write_text(design.to_json({"arm_design": record}))
-    tmp.replace(path)  # atomic: a concurrent run reads the old or the whole new file
+    # atomic, with its manifest: a concurrent run reads the old or the whole new file
+    cache.publish(path, design.to_json({"arm_design": record}).encode(), key)
     say(f"design done in {record['seconds']:.1f} s")
     return design, path, {**record, "computed": True, "path": str(path)}
 

@@ -26,10 +26,11 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
 
+from fjr_drake.codegen import cache
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.design.period import improved_gain, improved_gains
 from fjr_drake.design.result import LmiDesign, default_design, load_design
-from fjr_drake.errors import CompilerNotFound
+from fjr_drake.errors import CompilerNotFound, EnvironmentFault
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedGains
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
@@ -81,6 +82,18 @@ class DiagramParts:
 
 @functools.cache
 def _design_file(path: str) -> LmiDesign:
+    """A design file; one in the cache (an arm's design, `sim.arm.arm_design`) is read only
+    after its manifest has been checked (`codegen.cache.verified`)."""
+    file = Path(path)
+    designs = cache.cache_dir() / "designs"
+    if file.parent == designs.resolve() and file.name.startswith("arm_"):
+        text = cache.verified(file, file.stem.removeprefix("arm_"))
+        if text is None:
+            raise EnvironmentFault(
+                f"the cached design {file} is gone or was bad (removed); run the command "
+                "again to compute it anew"
+            )
+        return LmiDesign.from_json(text.decode())
     return load_design(path)
 
 

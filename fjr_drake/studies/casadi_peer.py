@@ -35,15 +35,13 @@ from __future__ import annotations
 
 import itertools
 import os
-import subprocess
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.codegen.tape import cache_dir, compiler, source_digest
+from fjr_drake.codegen.tape import build_library, compiler, source_digest
 from fjr_drake.errors import CompilerNotFound
 from fjr_drake.laws.backstepping import LAWS, HinfGain, backstepping_torque
 from fjr_drake.laws.baseline import baseline_torque
@@ -242,22 +240,7 @@ def compile_functions(functions: list, stem: str) -> Path:
         gen.add(f)
     src = gen.dump()
     digest = source_digest("\n".join([src, " ".join(CFLAGS), ca.__version__]))
-    folder = cache_dir() / "casadi"
-    folder.mkdir(parents=True, exist_ok=True)
-    lib = folder / f"{stem}_{digest}.so"
-    if not lib.exists():
-        # build next to the cache and rename into place (atomic on one filesystem)
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
-            c_file = Path(tmp) / f"{stem}.c"
-            c_file.write_text(src)
-            tmp_lib = Path(tmp) / lib.name
-            subprocess.run(
-                [cc, *CFLAGS, str(c_file), "-o", str(tmp_lib), "-lm"],
-                check=True,
-                capture_output=True,
-            )
-            os.replace(tmp_lib, lib)
-    return lib
+    return build_library(src, stem, flags=CFLAGS, subdir="casadi", digest=digest)
 
 
 # --------------------------------------------------------------------------- #

@@ -6,6 +6,7 @@ Drake's Acrobot; the design cache is a fresh directory per test (FJR_CACHE_DIR).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -15,6 +16,7 @@ import yaml
 
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.analysis.targets import PERTURBED_TARGETS, target_failures
+from fjr_drake.design.result import load_design
 from fjr_drake.design.tuning import lambda_rule
 from fjr_drake.errors import InputFileError
 from fjr_drake.model.params import ArmParams
@@ -172,6 +174,14 @@ def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
     other = load_scenario(_write(tmp_path, {"arm": stiffer.to_mapping()}))
     with pytest.raises(AssertionError, match="recomputed"):
         resolve_scenario(other)
+    # the cached file changed after it was written (P x 10, still valid JSON): not used
+    path = Path(resolved.design)
+    data = json.loads(path.read_text())
+    data["P"] = [[10.0 * v for v in row] for row in data["P"]]
+    path.write_text(json.dumps(data))
+    with pytest.raises(AssertionError, match="recomputed"):
+        resolve_scenario(sc)
+    assert not path.exists()  # removed, to be computed again
     longer = replace(sc, trajectory=replace(sc.trajectory, duration=1.0))
     assert sim_arm.design_cache_path(longer) != Path(resolved.design)
 
@@ -250,10 +260,10 @@ def test_fjr_lmi_designs_for_the_arm(tmp_path, cache, capsys):
     assert cli.main(["lmi", "--arm", str(path), "--no-compare", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "bounds |dq| <=" in text and "certificate: max vertex eigenvalue" in text
-    design = sim_arm.load_design(out)
+    design = load_design(out)
     assert design.spec.params == OTHER
     # the same design as the one the arm's runs use (cached by the first call)
-    cached = sim_arm.load_design(resolve_scenario(load_scenario(path)).design)
+    cached = load_design(resolve_scenario(load_scenario(path)).design)
     assert design.gamma == cached.gamma and design.spec.dq_max == cached.spec.dq_max
     paper = _write(tmp_path, {"name": "no arm"})
     assert cli.main(["lmi", "--arm", str(paper), "--no-compare", "--out", str(out)]) == 2
