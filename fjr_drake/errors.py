@@ -70,11 +70,18 @@ class EnvironmentFault(FjrError, RuntimeError):  # noqa: N818
 class CompilerNotFound(EnvironmentFault):
     """The compiled engines need a C compiler and none was found."""
 
-    def __init__(self, what: str = "the compiled paths"):
+    def __init__(
+        self,
+        what: str = "the compiled paths",
+        instead: str = "use engine: python for the pure-Python evaluation",
+    ):
+        self.what, self.instead = what, instead
         super().__init__(
-            f"no C compiler found (set CC, or install gcc): {what} need one; "
-            "use engine: python for the pure-Python evaluation"
+            f"no C compiler found (set CC, or install gcc): {what} need one; {instead}"
         )
+
+    def __reduce__(self):  # rebuilt from its parts (a Dask task's error travels pickled)
+        return (type(self), (self.what, self.instead))
 
 
 class CacheError(EnvironmentFault):

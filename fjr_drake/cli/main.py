@@ -5,7 +5,7 @@ parser) and a `command` (what it runs and prints); `common` holds what they shar
 Errors are turned into one line and an exit status in `main`, in
 one place; the functions below raise. The rule: an error of the input or of
 the environment (`ERRORS`: a ValueError, an OSError, a YAML error, or one of
-the package's own, `fjr_drake.errors`) prints `fjr COMMAND: error: ONE LINE`
+the package's own, `fjr_drake.errors`; and a MemoryError) prints `fjr COMMAND: error: ONE LINE`
 and exits 2; any other exception is a bug, printed on one line too, exit 1;
 `fjr --debug ...` shows the traceback instead. Ctrl-C (or SIGTERM) exits 130.
 """
@@ -74,6 +74,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"fjr {name}: error: {_message(exc)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if args.debug:
+            raise
+        print(
+            f"fjr {name}: error: out of memory; free memory, or run less at once "
+            "(fewer --workers, a smaller --block)",
+            file=sys.stderr,
+        )
         return 2
     except Exception as exc:
         if args.debug:

@@ -21,7 +21,11 @@ from fjr_drake.design.polytope import (
 from fjr_drake.design.spec import DEFAULT_DESIGN_PATH, FORMAT, DesignSpec, design_spec_from_dict
 from fjr_drake.errors import VerificationError
 
-__all__ = ["LmiDesign", "default_design", "load_design"]
+__all__ = ["MAX_DESIGN_BYTES", "LmiDesign", "default_design", "load_design"]
+
+#: The largest design file read (bytes): the package's is 5 kB (a 2-joint design); an
+#: n-joint one grows as n^2, far below this. A larger file is refused before it is parsed.
+MAX_DESIGN_BYTES = 1 << 22
 
 _INNER_LIST = re.compile(r"\[\s*([^\[\]{}\"]*?)\s*\]")
 
@@ -208,6 +212,12 @@ def load_design(path: str | Path) -> LmiDesign:
         raise ValueError(f"design file {path} is a directory; give the JSON file `fjr lmi` wrote")
     if not path.is_file():
         raise FileNotFoundError(f"design file not found: {path} (write one with `fjr lmi --out`)")
+    size = path.stat().st_size
+    if size > MAX_DESIGN_BYTES:
+        raise ValueError(
+            f"{path}: the design file is {size:,} bytes, more than the {MAX_DESIGN_BYTES:,} a "
+            "design may have; is it the file `fjr lmi` wrote?"
+        )
     try:
         return LmiDesign.from_json(path.read_text())
     except (ValueError, KeyError, TypeError) as exc:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
-from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from fjr_drake.errors import InputFileError, one_line
 from fjr_drake.laws.backstepping import LAWS, VARIANT_ALIASES, BacksteppingConstants
@@ -38,6 +38,7 @@ __all__ = [
     "TUNED_CONSTANTS",
     "PlantSpec",
     "Scenario",
+    "check_simulator",
     "default_simulator_config",
     "dump_scenario",
     "load_scenario",
@@ -107,6 +108,27 @@ def default_simulator_config() -> SimulatorConfig:
     )
 
 
+def check_simulator(config: SimulatorConfig) -> None:
+    """Raise ValueError (naming the `simulator:` key) unless Drake's SimulatorConfig can run:
+    a scheme of Drake's list (`GetIntegrationSchemes`), a finite step > 0, a finite accuracy
+    > 0. (Drake itself checks the scheme only when a simulator is made, and not the rest.)"""
+    schemes = GetIntegrationSchemes()
+    if config.integration_scheme not in schemes:
+        raise ValueError(
+            f"simulator.integration_scheme must be one of Drake's {', '.join(schemes)}; "
+            f"got {config.integration_scheme!r}"
+        )
+    for key in ("max_step_size", "accuracy"):
+        value = getattr(config, key)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"simulator.{key} must be finite and > 0, got {value!r}")
+    if not (math.isfinite(config.target_realtime_rate) and config.target_realtime_rate >= 0.0):
+        raise ValueError(
+            "simulator.target_realtime_rate must be finite and >= 0 (0: as fast as possible), "
+            f"got {config.target_realtime_rate!r}"
+        )
+
+
 @dataclass
 class Scenario:
     """One closed-loop run."""
@@ -171,6 +193,17 @@ class Scenario:
                 f"realism.control_period must be <= t_end = {self.t_end:g} s, "
                 f"got {self.realism.control_period!r}"
             )
+        if not (math.isfinite(self.divergence_bound) and self.divergence_bound > 0.0):
+            raise ValueError(
+                f"divergence_bound must be a finite bound > 0 (rad, rad/s), got "
+                f"{self.divergence_bound!r}"
+            )
+        if not (math.isfinite(self.max_wall_s) and self.max_wall_s > 0.0):
+            raise ValueError(
+                f"max_wall_s must be a finite budget > 0 s, got {self.max_wall_s!r} "
+                "(a large value, e.g. 1e6, to allow any run)"
+            )
+        check_simulator(self.simulator)
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         unknown = [name for name in self.by_rule if name not in TUNED_CONSTANTS]

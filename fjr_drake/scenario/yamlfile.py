@@ -18,7 +18,23 @@ import yaml
 
 from fjr_drake.errors import InputFileError, one_line
 
-__all__ = ["node_line", "parse_yaml", "read_yaml"]
+__all__ = ["MAX_INPUT_BYTES", "check_size", "node_line", "parse_yaml", "read_yaml"]
+
+#: The largest input file read (bytes). The largest file the package ships is a few kB;
+#: a scenario or uncertainty model of 1 MiB would be thousands of lines. Parsing grows
+#: with the file (a 50 MB scenario took over 400 s and 4 GB, measured), so a larger one
+#: is refused before it is read.
+MAX_INPUT_BYTES = 1 << 20
+
+
+def check_size(path: Path, what: str, limit: int = MAX_INPUT_BYTES) -> None:
+    """Raise InputFileError (one line) if the file at `path` is larger than `limit`."""
+    size = path.stat().st_size
+    if size > limit:
+        raise InputFileError(
+            f"{path}: the {what} is {size:,} bytes, more than the {limit:,} an input file may "
+            "have; is it the right file?"
+        )
 
 
 def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
@@ -33,6 +49,7 @@ def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
         raise IsADirectoryError(f"{what} {path} is a directory, not a YAML file")
     if not path.exists():
         raise FileNotFoundError(f"{what} not found: {path}")
+    check_size(path, what)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 
+from fjr_drake.errors import InputFileError
 from fjr_drake.scenario.scenario import Scenario, dump_scenario, load_scenario
+from fjr_drake.scenario.yamlfile import MAX_INPUT_BYTES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -31,9 +36,81 @@ def test_scenario_yaml_round_trip_and_validation(tmp_path):
         load_scenario(path)
 
 
+def _leaves(data: dict, prefix: tuple = ()):
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, (*prefix, key))
+        else:
+            yield (*prefix, key), value
+
+
 @pytest.mark.parametrize("name", SCENARIO_FILES)
-def test_shipped_scenarios_load(name):
-    load_scenario(ROOT / "scenarios" / name)
+def test_shipped_scenarios_load_as_written(name, tmp_path):
+    """Every value a shipped file gives is the loaded scenario's (a key the loader dropped
+    or misread fails here), and the loaded scenario survives its own YAML."""
+    path = ROOT / "scenarios" / name
+    scenario = load_scenario(path)
+    data = yaml.safe_load(path.read_text())
+    checked = 0
+    for keys, value in _leaves(data):
+        if keys == ("backstepping", "variant"):
+            assert scenario.backstepping.variant == ""  # folded into controller
+            continue
+        loaded = scenario
+        for key in keys:
+            loaded = getattr(loaded, key)
+        if isinstance(value, list):
+            loaded = np.asarray(loaded, dtype=float).tolist()
+        assert loaded == value, f"{name}: {'.'.join(keys)} is {loaded!r}, the file says {value!r}"
+        checked += 1
+    assert checked >= 2  # every shipped file gives at least two values
+    again = tmp_path / name
+    again.write_text(dump_scenario(scenario))
+    assert dump_scenario(load_scenario(again)) == dump_scenario(scenario)
+
+
+BAD_FIELDS = {
+    "divergence_bound: .nan\n": r"divergence_bound must be a finite bound > 0",
+    "divergence_bound: -1\n": r"divergence_bound must be a finite bound > 0",
+    "max_wall_s: -1\n": r"max_wall_s must be a finite budget > 0 s",
+    "max_wall_s: .nan\n": r"max_wall_s must be a finite budget > 0 s",
+    "max_wall_s: .inf\n": r"max_wall_s must be a finite budget > 0 s",
+    "simulator: {accuracy: .nan}\n": r"simulator\.accuracy must be finite and > 0",
+    "simulator: {accuracy: 0.0}\n": r"simulator\.accuracy must be finite and > 0",
+    "simulator: {max_step_size: -0.001}\n": r"simulator\.max_step_size must be finite and > 0",
+    "simulator: {integration_scheme: bogus}\n": (
+        r"simulator\.integration_scheme must be one of Drake's .*runge_kutta3.*; got 'bogus'"
+    ),
+    "simulator: {target_realtime_rate: -1.0}\n": r"simulator\.target_realtime_rate",
+}
+
+
+@pytest.mark.parametrize("text", sorted(BAD_FIELDS))
+def test_every_field_is_validated_with_its_key(tmp_path, text):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    with pytest.raises(InputFileError, match=BAD_FIELDS[text]) as err:
+        load_scenario(path)
+    assert str(err.value).startswith(f"{path}: ") and "\n" not in str(err.value)
+
+
+def test_every_drake_scheme_is_accepted(tmp_path):
+    from pydrake.systems.analysis import GetIntegrationSchemes
+
+    path = tmp_path / "s.yaml"
+    for scheme in GetIntegrationSchemes():
+        path.write_text(f"simulator: {{integration_scheme: {scheme}}}\n")
+        assert load_scenario(path).simulator.integration_scheme == scheme
+
+
+def test_an_input_file_larger_than_the_limit_is_refused_before_it_is_read(tmp_path):
+    path = tmp_path / "huge.yaml"
+    entries = ", ".join(["0.1"] * (MAX_INPUT_BYTES // 4))
+    path.write_text(f"trajectory:\n  qf: [{entries}]\n")
+    start = time.perf_counter()
+    with pytest.raises(InputFileError, match=r"huge\.yaml: the scenario file is [\d,]+ bytes"):
+        load_scenario(path)
+    assert time.perf_counter() - start < 1.0  # refused, not parsed (parsing takes seconds)
 
 
 def test_the_improved_section_round_trips_and_is_checked(tmp_path):

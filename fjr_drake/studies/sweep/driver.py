@@ -41,11 +41,18 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from fjr_drake.errors import SweepClusterError, one_line
+from fjr_drake.errors import EnvironmentFault, SweepClusterError, one_line
 from fjr_drake.sim.results import failure_text
 from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, SweepConfig, check_judgeable
 from fjr_drake.studies.sweep.store import Heartbeat, SweepStore, check_writable
-from fjr_drake.studies.sweep.worker import block_of, lost_row, run_chunk
+from fjr_drake.studies.sweep.worker import (
+    ENVIRONMENT_ERRORS,
+    block_of,
+    lost_row,
+    prepare,
+    run_chunk,
+    run_task,
+)
 
 __all__ = ["SweepSummary", "dask_client", "default_workers", "run_sweep"]
 
@@ -242,6 +249,8 @@ def run_sweep(
         raise ValueError(f"--worker-timeout must be > 0 s, got {worker_timeout!r}")
     check_judgeable(config.scenario)
     start = time.perf_counter()
+    # the design file, the compiler, the cache: refused before a DB is made
+    prepare(config, build=client is None and not scheduler)
     db = Path(db)
     todo, retry = _todo(db, config, samples, retry_failed)
     skipped = samples - len(todo)
@@ -288,7 +297,11 @@ def run_sweep(
                 while work.pending:
                     ids = work.claim(1)
                     if ids:
-                        commit(run_chunk(config_json, ids))
+                        try:
+                            rows = run_chunk(config_json, ids)
+                        except ENVIRONMENT_ERRORS as exc:
+                            raise environment_stop(exc) from None
+                        commit(rows)
                     elif work.pending:
                         idle()
             else:
@@ -308,6 +321,17 @@ def run_sweep(
         n_workers,
         lost=counts["lost"],
         by_others=max(0, others),
+    )
+
+
+def environment_stop(exc: BaseException) -> EnvironmentFault:
+    """The one-line error that ends a sweep whose samples the machine cannot run (`exc`, one
+    of worker.ENVIRONMENT_ERRORS): nothing was stored for them, a re-run after the fix runs
+    them."""
+    cause = "out of memory" if isinstance(exc, MemoryError) else failure_text(exc)
+    return EnvironmentFault(
+        f"the sweep stopped, the machine cannot run its samples: {cause}. No row was stored "
+        "for them (they are no results): re-run the same command after the fix"
     )
 
 
@@ -387,7 +411,7 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
         key = f"fjr-sweep-{tag}-{next(serial)}-{ids[0]}-{len(ids)}"
         try:
             future = client.submit(
-                run_chunk, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
+                run_task, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
             )
         except Exception as exc:
             raise SweepClusterError(
@@ -413,11 +437,15 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
             except Exception:  # forgotten between its end and now
                 status = "cancelled"
             else:
+                if isinstance(rows, BaseException):  # `run_task`: the machine, not the samples
+                    raise environment_stop(rows)
                 commit(rows)
                 chunker.observe(rows)
                 return
         if status == "error":
             exc = future.exception()
+            if isinstance(exc, ENVIRONMENT_ERRORS):
+                raise environment_stop(exc) from None
             if not isinstance(exc, KilledWorker):
                 raise SweepClusterError(
                     f"a sweep task failed on the cluster ({failure_text(exc)}); "

@@ -28,6 +28,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import RandomSimulation
 
 from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.errors import CompilerNotFound, EnvironmentFault
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.scenario import PlantSpec
 from fjr_drake.sim.batched import simulate_batch
@@ -43,15 +44,19 @@ from fjr_drake.studies.sweep.config import (
     draw_factors,
     sample_seed,
 )
+from fjr_drake.systems.fused import SteppedArmLoop
 
 __all__ = [
+    "ENVIRONMENT_ERRORS",
     "block_of",
     "box_fields",
     "lost_row",
+    "prepare",
     "run_blocks",
     "run_chunk",
     "run_fused",
     "run_sample",
+    "run_task",
     "sample_row",
 ]
 
@@ -106,6 +111,8 @@ def run_sample(config: SweepConfig, k: int, gain=None) -> dict:
         ev = box["evaluation"]
         status = STATUS_OK if ev["ok"] else STATUS_FAILED
         error, metrics = ev["error"], ev
+    except ENVIRONMENT_ERRORS:
+        raise  # the machine, not the sample: no result (`environment_fault`)
     except Exception as exc:  # a crashing sample is a result, not the end of the sweep
         status, error, metrics = STATUS_FAILED, failure_text(exc), {}
     factors = box.get("factors")
@@ -115,6 +122,12 @@ def run_sample(config: SweepConfig, k: int, gain=None) -> dict:
         except Exception:
             factors = {}
     return sample_row(config, k, seed, factors, status, error, metrics, time.perf_counter() - start)
+
+
+#: Exceptions that say the machine cannot run samples, not how a sample behaves: no
+#: compiler, an unusable or untrusted cache, a library that does not load (EnvironmentFault,
+#: OSError), a missing module, memory. A task re-raises them: they are never a `failed` row.
+ENVIRONMENT_ERRORS = (EnvironmentFault, MemoryError, OSError, ImportError)
 
 
 def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
@@ -130,6 +143,35 @@ def run_chunk(config_json: str, sample_ids: list[int]) -> list[dict]:
     if config.engine == "fused":
         return [jsonable(row) for row in run_fused(config, sample_ids, gain)]
     return [jsonable(run_sample(config, k, gain)) for k in sample_ids]
+
+
+def prepare(config: SweepConfig, build: bool = True):
+    """What every task of the sweep needs, made once before any DB is written: the gain
+    (reads and checks the design file) and, for the fused engine, the compiled stepper
+    (needs a C compiler and a usable cache). Raises what a task would raise, so that a
+    sweep that cannot run is refused with one line; forked local workers inherit it.
+    `build=False` (the workers are another machine's) only reads the design."""
+    gain = load_gain(config.scenario) if config.controller != "baseline" else None
+    if build and config.engine == "fused":
+        try:
+            SteppedArmLoop(config.scenario, [config.scenario.nominal], gain)
+        except CompilerNotFound:
+            raise CompilerNotFound(
+                "the fused sweep engine",
+                "or sweep with --engine drake (and a --scenario with engine: python) into a "
+                "new --db",
+            ) from None
+    return gain
+
+
+def run_task(config_json: str, sample_ids: list[int]):
+    """The Dask task: `run_chunk`'s rows, or the environment fault that kept them from
+    running (returned, not raised: Dask would retry it and log a traceback per attempt;
+    the driver stops the sweep on it)."""
+    try:
+        return run_chunk(config_json, sample_ids)
+    except ENVIRONMENT_ERRORS as exc:
+        return exc
 
 
 def block_of(config: SweepConfig, k: int) -> int:
@@ -180,6 +222,8 @@ def _row_of(config: SweepConfig, k: int, factors, result, sim_wall: float) -> di
         ev = evaluate(result)
         status = STATUS_OK if ev["ok"] else STATUS_FAILED
         error, metrics = ev["error"], ev
+    except ENVIRONMENT_ERRORS:
+        raise
     except Exception as exc:
         status, error, metrics = STATUS_FAILED, failure_text(exc), {}
     wall = sim_wall + time.perf_counter() - start
@@ -202,6 +246,8 @@ def run_fused(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dic
         start = time.perf_counter()
         try:
             batch = simulate_batch(config.scenario, [sc.plant_params() for sc in scenarios], gain)
+        except ENVIRONMENT_ERRORS:
+            raise  # no compiler, a bad cache, memory: no result for any of these samples
         except Exception as exc:  # a batch that cannot run at all: every sample says why
             error = failure_text(exc)
             wall = (time.perf_counter() - start) / len(ids)
@@ -209,6 +255,13 @@ def run_fused(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dic
                 seed = sample_seed(config.seed, k)
                 rows.append(sample_row(config, k, seed, f, STATUS_FAILED, error, {}, wall))
             continue
+        if "wall-clock budget" in batch.stopped:  # the whole batch halted: not the arms' doing
+            raise EnvironmentFault(
+                f"a fused batch of {len(ids)} samples (from sample {ids[0]}) was halted: "
+                f"{batch.stopped} (max_wall_s {config.scenario.max_wall_s:g} s per arm): the "
+                "machine is slower or busier than that budget allows; run on a less loaded "
+                "machine, or raise max_wall_s in the --scenario (into a new --db)"
+            )
         per_sample = (time.perf_counter() - start) / len(ids)
         for i, k in enumerate(ids):
             result = batch.result(i)
