@@ -45,7 +45,12 @@ def _add_sweep_source(p, curve: bool = False) -> None:
         help="local Dask cluster of W worker processes (default: one per CPU); 0: this process",
         **keep,
     )
-    where.add_argument("--scheduler", help="existing Dask scheduler, e.g. tcp://HOST:8786", **keep)
+    where.add_argument(
+        "--scheduler",
+        help="existing Dask scheduler, e.g. tls://HOST:8786 (with --tls-ca-file, --tls-cert, "
+        "--tls-key)",
+        **keep,
+    )
     p.add_argument(
         "--worker-timeout",
         type=float,
@@ -55,6 +60,19 @@ def _add_sweep_source(p, curve: bool = False) -> None:
         **(keep or {"default": WORKER_TIMEOUT_S}),
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar", **keep)
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="no TLS: the local cluster on plain TCP, and allow a plain tcp:// --scheduler "
+        "off this machine (anyone who reaches a plain cluster can run code in it)",
+        **keep,
+    )
+    for flag, what in (
+        ("--tls-ca-file", "CA certificate of a tls:// --scheduler's cluster"),
+        ("--tls-cert", "this client's certificate for a tls:// --scheduler"),
+        ("--tls-key", "this client's private key for a tls:// --scheduler"),
+    ):
+        p.add_argument(flag, metavar="FILE", help=f"{what} (default: Dask's configuration)", **keep)
 
 
 CURVE_SAMPLES = 50
@@ -185,6 +203,19 @@ def _uncertainty_arm(scenario, arm, path):
     return resolved
 
 
+def _access(args):
+    """The cluster's authentication from --insecure and --tls-* (given before or after
+    `curve`)."""
+    from fjr_drake.studies.sweep.driver import ClusterAccess
+
+    return ClusterAccess(
+        insecure=bool(getattr(args, "insecure", False)),
+        ca_file=getattr(args, "tls_ca_file", None),
+        cert=getattr(args, "tls_cert", None),
+        key=getattr(args, "tls_key", None),
+    )
+
+
 def command(args) -> int:
     from fjr_drake.errors import SweepClusterError
     from fjr_drake.scenario.uncertainty import Uncertainty, load_uncertainty
@@ -224,6 +255,7 @@ def command(args) -> int:
             progress=not args.no_progress,
             retry_failed=args.retry_failed,
             worker_timeout=args.worker_timeout,
+            access=_access(args),
         )
     where = args.scheduler or (f"{done.workers} workers" if done.workers else "this process")
     others = f", {done.by_others} by other drivers" if done.by_others else ""
@@ -280,6 +312,7 @@ def curve(args) -> int:
             progress=not args.no_progress,
             worker_timeout=args.worker_timeout,
             engine=getattr(args, "engine", None),  # `fjr sweep --engine E curve ...`
+            access=_access(args),
         )
     ran = sum(s.ran for s in summaries)
     wall = sum(s.wall_s for s in summaries)

@@ -7,7 +7,13 @@ from pathlib import Path
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
 from fjr_drake.studies.sweep.config import SweepConfig
-from fjr_drake.studies.sweep.driver import WORKER_TIMEOUT_S, SweepSummary, dask_client, run_sweep
+from fjr_drake.studies.sweep.driver import (
+    WORKER_TIMEOUT_S,
+    ClusterAccess,
+    SweepSummary,
+    dask_client,
+    run_sweep,
+)
 from fjr_drake.studies.sweep.store import resume_options
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
@@ -46,6 +52,7 @@ def run_curve(
     progress: bool = True,
     worker_timeout: float = WORKER_TIMEOUT_S,
     engine: str | None = None,
+    access: ClusterAccess | None = None,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
@@ -68,7 +75,7 @@ def run_curve(
         for db, config in configs:
             summaries.append(run_sweep(db, samples, config, workers=0, progress=progress))
         return summaries
-    with dask_client(workers, scheduler) as client:
+    with dask_client(workers, scheduler, access) as client:
         for db, config in configs:
             summaries.append(
                 run_sweep(

@@ -54,7 +54,7 @@ from fjr_drake.studies.sweep.worker import (
     run_task,
 )
 
-__all__ = ["SweepSummary", "dask_client", "default_workers", "run_sweep"]
+__all__ = ["ClusterAccess", "SweepSummary", "dask_client", "default_workers", "run_sweep"]
 
 #: A task aims at about this much work (s): per-task overhead is then negligible,
 #: and a killed driver loses little.
@@ -117,20 +117,111 @@ def default_workers() -> int:
 _WORKER_IGNORES_SIGINT = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
 
 
+@dataclass(frozen=True)
+class ClusterAccess:
+    """How the driver authenticates to its Dask cluster (README, "Several machines").
+
+    The local cluster `fjr sweep` starts uses TLS with a certificate authority and
+    certificates made for that run (`Security.temporary()`): its scheduler and workers
+    accept only peers holding them, so another process (or user) that reaches their
+    loopback ports can run nothing there. A remote `tls://` scheduler is reached with the
+    user's certificates: `ca_file`, `cert`, `key` (`--tls-ca-file`, `--tls-cert`,
+    `--tls-key`), or else Dask's own configuration (`distributed.comm.tls.ca-file`,
+    `distributed.comm.tls.client.cert`, `...client.key`). `insecure` (`--insecure`): a
+    local cluster on plain TCP, and a plain `tcp://` scheduler that is not on loopback is
+    allowed (else refused: a Dask cluster runs whatever code it is sent)."""
+
+    insecure: bool = False
+    ca_file: str | None = None
+    cert: str | None = None
+    key: str | None = None
+
+    def remote_security(self, scheduler: str):
+        """The `Security` of a client to `scheduler`; refuses (one line) a plain address
+        off loopback without `insecure`, and a tls:// one without certificates."""
+        from distributed.comm import parse_address, parse_host_port
+        from distributed.security import Security
+
+        try:
+            scheme, location = parse_address(scheduler)
+            host = parse_host_port(location)[0] if scheme in ("tcp", "tls") else ""
+        except (ValueError, TypeError) as exc:
+            raise SweepClusterError(
+                f"--scheduler {scheduler!r} is not a Dask address ({one_line(exc)}); "
+                "e.g. tls://HOST:8786"
+            ) from None
+        given = [v for v in (self.ca_file, self.cert, self.key) if v]
+        if scheme == "tls":
+            for path in given:
+                if not Path(path).is_file():
+                    raise FileNotFoundError(f"TLS file not found: {path}")
+            if given and len(given) < 3:
+                raise ValueError(
+                    "--tls-ca-file, --tls-cert and --tls-key go together: give all three"
+                )
+            security = (
+                Security(
+                    tls_ca_file=self.ca_file,
+                    tls_client_cert=self.cert,
+                    tls_client_key=self.key,
+                    require_encryption=True,
+                )
+                if given
+                else Security(require_encryption=True)
+            )
+            if not (security.tls_ca_file and security.tls_client_cert):
+                raise ValueError(
+                    f"--scheduler {scheduler} needs the cluster's CA certificate and a client "
+                    "certificate and key: --tls-ca-file, --tls-cert and --tls-key (or Dask's "
+                    'distributed.comm.tls configuration); README, "Several machines"'
+                )
+            return security
+        if given:
+            raise ValueError(
+                f"--tls-ca-file/--tls-cert/--tls-key need a tls:// --scheduler, got {scheduler}"
+            )
+        if not self.insecure and not (scheme == "tcp" and _loopback(host)):
+            raise SweepClusterError(
+                f"refusing --scheduler {scheduler}: a Dask cluster runs any code it is sent, "
+                "and a plain connection off this machine lets anyone who reaches it in; use "
+                'tls:// with certificates (README, "Several machines"), or --insecure on a '
+                "network you trust"
+            )
+        return Security()
+
+
+def _loopback(host: str) -> bool:
+    """Whether `host` names this machine's loopback interface (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None):
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None, access: ClusterAccess | None = None
+):
     """A Dask client: on the scheduler at `scheduler`, or on a new local cluster of
-    `workers` single-threaded worker processes (closed on exit). A scheduler that
-    cannot be reached within `CONNECT_TIMEOUT_S`, or a local cluster that does not
-    start, raises SweepClusterError."""
+    `workers` single-threaded worker processes (closed on exit), authenticated as
+    `access` says (`ClusterAccess`; default: TLS with the run's own certificates). A
+    scheduler that cannot be reached within `CONNECT_TIMEOUT_S`, or a local cluster that
+    does not start, raises SweepClusterError."""
     import logging
 
     from distributed import Client, LocalCluster
+    from distributed.security import Security
 
+    access = ClusterAccess() if access is None else access
     if scheduler:
+        security = access.remote_security(scheduler)
         _reachable(scheduler)
         try:
-            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s", security=security)
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepClusterError(
                 f"cannot reach the Dask scheduler at {scheduler}: {one_line(exc)}"
@@ -146,17 +237,23 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise ValueError(f"a local Dask cluster needs --workers >= 1, got {workers}")
+    if access.insecure:
+        secure: dict = {"protocol": "tcp://"}
+    else:  # a CA and certificates of this run only, in memory (needs `cryptography`)
+        secure = {"protocol": "tls://", "security": Security.temporary()}
     try:
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
+            host="127.0.0.1",
             dashboard_address=None,
             # No dashboard, and the scheduler's HTTP routes on a free loopback port:
             # its default, 8787, is taken by the first cluster on a machine.
             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
             preload=[_WORKER_IGNORES_SIGINT],
+            **secure,
         )
     except Exception as exc:
         raise SweepClusterError(
@@ -181,7 +278,7 @@ def _reachable(scheduler: str) -> None:
     except (ValueError, TypeError) as exc:
         raise SweepClusterError(
             f"--scheduler {scheduler!r} is not a Dask address ({one_line(exc)}); "
-            "e.g. tcp://HOST:8786"
+            "e.g. tls://HOST:8786"
         ) from None
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
@@ -227,12 +324,14 @@ def run_sweep(
     progress: bool = True,
     retry_failed: bool = False,
     worker_timeout: float = WORKER_TIMEOUT_S,
+    access: ClusterAccess | None = None,
 ) -> SweepSummary:
     """Run the samples 0..samples-1 of `config` that `db` does not hold yet.
 
     `workers=0` runs them in this process; otherwise they run on `client`, on
     the Dask scheduler at `scheduler`, or on a new local cluster of `workers`
-    processes (default: one per CPU). `chunk_size` fixes the samples per task
+    processes (default: one per CPU), authenticated as `access` says (`ClusterAccess`).
+    `chunk_size` fixes the samples per task
     (default: sized from the measured cost, see the module docstring); it never
     changes the results. `retry_failed` also runs again the samples stored as
     `failed`. Other drivers may work on the same DB at the same time (leases).
@@ -261,7 +360,7 @@ def run_sweep(
         in_process = client is None and not scheduler and workers == 0
         with contextlib.ExitStack() as stack:
             if not in_process and client is None:
-                client = stack.enter_context(dask_client(workers, scheduler))
+                client = stack.enter_context(dask_client(workers, scheduler, access))
             store = stack.enter_context(SweepStore(db))
             store.open_sweep(config, samples)
             me = store.register_driver()
