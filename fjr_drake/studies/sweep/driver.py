@@ -36,6 +36,7 @@ import contextlib
 import itertools
 import math
 import queue
+import sys
 import time
 import uuid
 from dataclasses import dataclass
@@ -81,6 +82,22 @@ POLL_S = 1.0
 #: Tasks that the cluster forgot (cancelled: e.g. a restarted scheduler) are submitted
 #: again; this many in one run end the sweep.
 MAX_RESUBMITS = 50
+#: A task's deadline: DEADLINE_FACTOR times its expected time (its samples times the mean
+#: cost per sample so far, times the tasks a worker holds) plus DEADLINE_SLACK_S. A
+#: sample's cost varies by about 2x across plants (measured), a loaded machine adds as
+#: much: 10x leaves room for both. Before the first result the cost is unknown: each sample
+#: is expected to take the scenario's `max_wall_s`, by which any run stops by itself. A
+#: task past its deadline (a stopped or hung worker) is cancelled and submitted again;
+#: after LOST_AFTER submissions its sample is stored `lost`.
+DEADLINE_FACTOR = 10.0
+DEADLINE_SLACK_S = 30.0
+#: With no row committed for this long (s), the driver prints what it waits for.
+STALL_REPORT_S = 60.0
+#: The heartbeat TTL of the local cluster's workers: a worker that has not been heard from
+#: for this long (stopped with SIGSTOP, frozen) is removed and its tasks run elsewhere.
+#: Dask's default is 5 min, checked every 5 min (so about 10 min); its heartbeats come
+#: every 0.5 s on a small cluster, and Dask keeps the TTL at least 10 of them.
+LOCAL_WORKER_TTL_S = 15.0
 
 
 @dataclass
@@ -250,7 +267,10 @@ def dask_client(
             dashboard_address=None,
             # No dashboard, and the scheduler's HTTP routes on a free loopback port:
             # its default, 8787, is taken by the first cluster on a machine.
-            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            scheduler_kwargs={
+                "dashboard_address": "127.0.0.1:0",
+                "worker_ttl": f"{LOCAL_WORKER_TTL_S:g}s",
+            },
             silence_logs=logging.ERROR,
             preload=[_WORKER_IGNORES_SIGINT],
             **secure,
@@ -376,6 +396,10 @@ def run_sweep(
             )
             stack.callback(bar.close)
 
+            def say(message: str) -> None:
+                """A line on stderr that does not break the progress bar."""
+                tqdm.write(f"fjr sweep: {message}", file=sys.stderr)
+
             def commit(rows):
                 stored = store.put(rows, me, retry)
                 results = [r for r in stored if r["status"] != STATUS_LOST]
@@ -393,19 +417,22 @@ def run_sweep(
             work = _Work(store, me, config, todo, retry)
             if in_process:
                 config_json = config.to_json()
+                rows_seen: list[dict] = []
                 while work.pending:
                     ids = work.claim(1)
+                    store.report_progress(me, _in_process_patience(config, rows_seen))
                     if ids:
                         try:
                             rows = run_chunk(config_json, ids)
                         except ENVIRONMENT_ERRORS as exc:
                             raise environment_stop(exc) from None
                         commit(rows)
+                        rows_seen.extend(rows)
                     elif work.pending:
                         idle()
             else:
                 n_workers = _run_on_dask(
-                    client, config, work, commit, idle, chunk_size, worker_timeout
+                    client, config, work, commit, idle, chunk_size, worker_timeout, say
                 )
             others = store.result_count(samples) - skipped - counts["ran"]
     else:
@@ -421,6 +448,13 @@ def run_sweep(
         lost=counts["lost"],
         by_others=max(0, others),
     )
+
+
+def _in_process_patience(config: SweepConfig, rows: list[dict]) -> float:
+    """How long (s) peers wait for a sample of this (in-process) driver before taking it
+    over: as a Dask task's deadline, for one sample."""
+    per_sample = sum(r["wall_s"] for r in rows) / len(rows) if rows else config.scenario.max_wall_s
+    return DEADLINE_FACTOR * per_sample + DEADLINE_SLACK_S
 
 
 def environment_stop(exc: BaseException) -> EnvironmentFault:
@@ -474,6 +508,10 @@ class _Chunker:
         self.rows += len(rows)
         self.seconds += sum(r["wall_s"] for r in rows)
 
+    def per_sample(self) -> float | None:
+        """The mean cost of a sample so far (s); None before the first."""
+        return max(self.seconds / self.rows, 1e-6) if self.rows else None
+
     def size(self, remaining: int, workers: int) -> int:
         if self.fixed is not None:
             return self.fixed
@@ -485,7 +523,7 @@ class _Chunker:
         return max(1, min(size, fair))
 
 
-def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout) -> int:
+def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout, say) -> int:
     """Feed chunks of `work` to the cluster, committing rows as chunks complete.
 
     Returns the largest number of workers seen. Failing samples never fail a
@@ -502,7 +540,7 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
     chunker = _Chunker(chunk_size)
     tag = uuid.uuid4().hex[:8]
     serial = itertools.count()
-    live: dict = {}  # key -> (future, sample ids, submissions so far)
+    live: dict = {}  # key -> (future, sample ids, submissions so far, submitted at)
     finished: queue.Queue = queue.Queue()  # futures, put by Dask's callback thread
     resubmits = 0
 
@@ -517,7 +555,7 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
                 f"cannot submit sweep tasks to the cluster ({one_line(exc)}); "
                 "finished samples are kept, re-run the command to resume"
             ) from None
-        live[future.key] = (future, ids, attempt)
+        live[future.key] = (future, ids, attempt, time.monotonic())
         future.add_done_callback(finished.put)
 
     def top_up() -> None:
@@ -572,6 +610,39 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
             )
         submit(ids, attempt)
 
+    def deadline(ids: list[int]) -> float:
+        per_sample = chunker.per_sample() or config.scenario.max_wall_s
+        expected = per_sample * len(ids) * IN_FLIGHT_PER_WORKER
+        return DEADLINE_FACTOR * expected + DEADLINE_SLACK_S
+
+    def max_deadline() -> float:
+        return max((deadline(e[1]) for e in live.values()), default=deadline([0]))
+
+    def overdue() -> None:
+        """Cancel and resubmit the tasks past their deadline (then `lost`, as for deaths)."""
+        now = time.monotonic()
+        for key, (future, ids, attempt, submitted) in list(live.items()):
+            limit = deadline(ids)
+            if now - submitted <= limit:
+                continue
+            live.pop(key)
+            with contextlib.suppress(Exception):
+                client.cancel([future])
+            say(
+                f"a task of {len(ids)} samples (from {ids[0]}) has run {now - submitted:.0f} s, "
+                f"past its deadline of {limit:.0f} s (a stopped or hung worker?): cancelled, "
+                + ("submitted again" if attempt + 1 < LOST_AFTER else "its samples stored lost")
+            )
+            if attempt + 1 < LOST_AFTER:
+                submit(ids, attempt + 1)
+            else:
+                reason = (
+                    f"lost: its task passed its deadline ({limit:.0f} s) {LOST_AFTER} times "
+                    "(a stopped or hung worker); re-run the sweep to run it again"
+                )
+                commit([lost_row(config, k, reason) for k in ids])
+
+    last_row, next_report = time.monotonic(), 0.0
     try:
         while True:
             top_up()
@@ -595,11 +666,21 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
                     continue
                 outcome(future, entry[1], entry[2])
                 future.release()
+                last_row = time.monotonic()
+            overdue()
             health.check()
+            work.store.report_progress(work.driver, max_deadline())
+            if time.monotonic() - last_row > STALL_REPORT_S and time.monotonic() > next_report:
+                next_report = time.monotonic() + STALL_REPORT_S
+                say(
+                    f"no task has returned for {time.monotonic() - last_row:.0f} s: "
+                    f"{len(live)} in flight on {health.workers} workers; each is cancelled "
+                    f"and resubmitted past its deadline (now {max_deadline():.0f} s)"
+                )
     finally:
         if live:  # interrupted: leave no work running on a shared cluster
             with contextlib.suppress(Exception):
-                client.cancel([f for f, _, _ in live.values()])
+                client.cancel([entry[0] for entry in live.values()])
     return health.seen
 
 

@@ -38,6 +38,7 @@ import math
 import os
 import socket
 import sqlite3
+import sys
 import threading
 import time
 from datetime import UTC, datetime
@@ -75,6 +76,12 @@ HEARTBEAT_S = 5.0
 LEASE_TIMEOUT_S = 60.0
 #: How long a statement waits for another connection's write lock (s).
 BUSY_TIMEOUT_S = 30.0
+#: A driver's write waits for another process's lock LOCK_POLL_S at a time, saying after
+#: the first wait which process holds it, and gives up after LOCK_WAIT_S with one line
+#: naming it (a process stopped with SIGSTOP holds its lock for ever). A commit holds the
+#: lock for milliseconds; 2 minutes is far beyond any healthy holder.
+LOCK_POLL_S = 5.0
+LOCK_WAIT_S = 120.0
 
 _SCHEMA = (
     """CREATE TABLE IF NOT EXISTS config (
@@ -105,6 +112,14 @@ _SCHEMA = (
     driver_id INTEGER NOT NULL
 )""",
 )
+#: Added without a format change (a reader of format 2 ignores it; a driver creates it):
+#: when each driver last committed rows, and how long its peers wait before they take
+#: over its leased samples without progress (`claim`).
+_PROGRESS = """CREATE TABLE IF NOT EXISTS progress (
+    driver_id INTEGER PRIMARY KEY,
+    last_rows REAL NOT NULL,
+    patience REAL NOT NULL
+)"""
 _TABLES = {"config", "samples", "drivers", "leases"}
 #: Statuses that are a sample's result (`lost` is not).
 _RESULTS = (STATUS_OK, STATUS_FAILED)
@@ -265,7 +280,7 @@ class SweepStore:
         new = not check_writable(self.path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            self._conn = sqlite3.connect(self.path, timeout=LOCK_POLL_S, isolation_level=None)
         except (OSError, sqlite3.Error) as exc:
             raise SweepDBError(f"cannot open {self.path} for writing: {one_line(exc)}") from None
         try:
@@ -275,6 +290,10 @@ class SweepStore:
             self._conn.execute("PRAGMA synchronous=NORMAL")
             if new:
                 self._initialise()
+            if self._conn.execute("PRAGMA application_id").fetchone()[0] == APPLICATION_ID:
+                with self._transaction():
+                    self._conn.execute(_PROGRESS)
+            self._file = _identity(self.path)
         except sqlite3.Error as exc:
             self._conn.close()
             raise SweepStoreError(f"cannot initialise {self.path}: {one_line(exc)}") from None
@@ -397,6 +416,7 @@ class SweepStore:
         another `lost` row. Returns the rows stored.
         """
         now = _now()
+        self._check_same_file()
         with self._transaction():
             ids = [r["sample_id"] for r in rows]
             old = {}
@@ -448,7 +468,32 @@ class SweepStore:
                 "DELETE FROM leases WHERE sample_id = ? AND driver_id = ?",
                 [(k, driver) for k in ids],
             )
+            self._conn.execute(
+                "UPDATE progress SET last_rows = ? WHERE driver_id = ?", (time.time(), driver)
+            )
         return stored
+
+    def _check_same_file(self) -> None:
+        """Raise SweepStoreError if the DB file was removed or replaced since it was opened
+        (its directory deleted mid-sweep): rows written now would go to a file nobody sees."""
+        if getattr(self, "_file", None) is not None and _identity(self.path) != self._file:
+            raise SweepStoreError(
+                f"{self.path} was removed or replaced while the sweep ran (its directory "
+                "deleted?); rows would be written to a file that no longer has a name. The "
+                "sweep stopped: restore the directory and re-run the command"
+            )
+
+    def report_progress(self, driver: int, patience: float) -> None:
+        """How long (s) peers should wait for this driver's leased samples without rows
+        before they take them over (written when it changes by more than 10 %)."""
+        old = getattr(self, "_patience", None)
+        if old is not None and abs(patience - old) <= 0.1 * old:
+            return
+        self._patience = patience
+        with self._transaction():
+            self._conn.execute(
+                "UPDATE progress SET patience = ? WHERE driver_id = ?", (patience, driver)
+            )
 
     def rows(self) -> list[dict]:
         """All rows, by sample_id; JSON nulls (non-finite metrics) read back as nan."""
@@ -484,13 +529,31 @@ class SweepStore:
                 "INSERT INTO drivers (host, pid, started_utc, heartbeat) VALUES (?, ?, ?, ?)",
                 (socket.gethostname(), os.getpid(), _now(), time.time()),
             )
-            return int(cur.lastrowid)
+            driver = int(cur.lastrowid)
+            self._conn.execute(
+                "INSERT OR REPLACE INTO progress (driver_id, last_rows, patience) VALUES (?, ?, ?)",
+                (driver, time.time(), LEASE_TIMEOUT_S),
+            )
+            return driver
 
     def unregister_driver(self, driver: int) -> None:
         """Release the driver's leases and remove it (a clean exit)."""
         with self._transaction():
             self._conn.execute("DELETE FROM leases WHERE driver_id = ?", (driver,))
             self._conn.execute("DELETE FROM drivers WHERE driver_id = ?", (driver,))
+            self._conn.execute("DELETE FROM progress WHERE driver_id = ?", (driver,))
+
+    def _stalled(self, me: int) -> set[int]:
+        """Drivers (alive or not) that hold leases but have committed no row for longer
+        than the patience they reported: their leased samples may be taken over."""
+        now = time.time()
+        return {
+            did
+            for did, last, patience in self._conn.execute(
+                "SELECT driver_id, last_rows, patience FROM progress"
+            )
+            if did != me and now - last > patience
+        }
 
     def _live_drivers(self, me: int) -> set[int]:
         host, now = socket.gethostname(), time.time()
@@ -528,6 +591,8 @@ class SweepStore:
                 d for (d,) in self._conn.execute("SELECT driver_id FROM drivers") if d not in live
             ]
             self._conn.executemany("DELETE FROM drivers WHERE driver_id = ?", [(d,) for d in dead])
+            self._conn.executemany("DELETE FROM progress WHERE driver_id = ?", [(d,) for d in dead])
+            live -= self._stalled(driver)  # alive, but without rows: its leases lapse
             held = {
                 sid: did
                 for sid, did in self._conn.execute("SELECT sample_id, driver_id FROM leases")
@@ -581,10 +646,39 @@ class SweepStore:
         except sqlite3.Error as exc:
             raise SweepStoreError(f"cannot {what} {self.path}: {one_line(exc)}") from None
 
+    def _begin(self) -> None:
+        """BEGIN IMMEDIATE, waiting for another process's lock at most LOCK_WAIT_S."""
+        start = time.monotonic()
+        said = False
+        while True:
+            try:
+                self._conn.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) and "busy" not in str(exc):
+                    raise
+            waited = time.monotonic() - start
+            holders = lock_holders(self.path)
+            if waited >= LOCK_WAIT_S:
+                who = holders or "another process"
+                raise SweepStoreError(
+                    f"{self.path} has been locked for {waited:.0f} s by {who}"
+                    "; resume or end that process (a stopped one: kill -CONT PID), then re-run "
+                    "the command: the committed rows are kept"
+                )
+            if not said:
+                said = True
+                print(
+                    f"fjr sweep: waiting for the lock on {self.path}, held by "
+                    f"{holders or 'another process'} (at most {LOCK_WAIT_S:g} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+
     @contextlib.contextmanager
     def _transaction(self):
         with self._errors("write"):
-            self._conn.execute("BEGIN IMMEDIATE")
+            self._begin()
             try:
                 yield
             except BaseException:
@@ -631,6 +725,51 @@ class Heartbeat:
                     )
         finally:
             conn.close()
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of the file at `path`; None if it has gone."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino)
+
+
+def lock_holders(path: Path) -> str:
+    """The processes that hold POSIX locks on the DB at `path` or its `-shm` file (Linux's
+    /proc/locks), as "process PID (COMMAND, stopped)"; "" if none is known."""
+    inodes = set()
+    for p in (path, path.with_name(path.name + "-shm")):
+        with contextlib.suppress(OSError):
+            inodes.add(os.stat(p).st_ino)
+    pids: set[int] = set()
+    try:
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return ""
+    for line in lines:
+        parts = line.split()
+        if "->" in parts:  # a waiter, not a holder
+            continue
+        try:
+            pid, where = int(parts[4]), parts[5]
+            inode = int(where.split(":")[2])
+        except (IndexError, ValueError):
+            continue
+        if inode in inodes and pid != os.getpid():
+            pids.add(pid)
+    return ", ".join(_describe(pid) for pid in sorted(pids))
+
+
+def _describe(pid: int) -> str:
+    try:
+        command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+    except OSError:
+        return f"process {pid}"
+    stopped = ", stopped" if state in ("T", "t") else ""
+    return f"process {pid} ({command[:60]}{stopped})"
 
 
 def _chunks(ids: list[int], size: int = 500):
