@@ -10,6 +10,7 @@ samples stored as failed, and every row identical to an undisturbed run.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -805,3 +806,267 @@ def test_a_remote_cluster_that_loses_its_workers_ends_with_an_error(
         _assert_complete_and_identical(db, n, reference)
     finally:
         cluster.close()
+
+
+# --------------------------------------------------------------------------- #
+# Faults of the machine on the default (fused) engine: environment faults are no results,
+# a bad cache heals, every wait is bounded (issue 21)
+# --------------------------------------------------------------------------- #
+
+
+@pytest.fixture(scope="module")
+def fused_config(short_yaml) -> SweepConfig:
+    """The configuration `fjr sweep` makes for a new DB with `_sweep_args` (fused engine)."""
+    from fjr_drake.studies.sweep.config import DEFAULT_ENGINE, default_block
+
+    assert DEFAULT_ENGINE == "fused"
+    scenario, uncertainty = load_scenario(short_yaml), Uncertainty.uniform(LEVEL)
+    return SweepConfig(
+        SEED, "proposed", scenario, uncertainty, engine="fused", block=default_block("fused")
+    )
+
+
+@pytest.fixture(scope="module")
+def fused_reference(fused_config) -> Reference:
+    return Reference(fused_config)
+
+
+def _no_compiler_env(tmp_path: Path) -> dict:
+    """A PATH with this interpreter and no C compiler, CC pointing nowhere, a fresh cache."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir(exist_ok=True)
+    if not (bin_dir / "python").exists():
+        (bin_dir / "python").symlink_to(sys.executable)
+    return {
+        "PATH": str(bin_dir),
+        "CC": str(tmp_path / "no-cc"),
+        "FJR_CACHE_DIR": str(tmp_path / "c"),
+    }
+
+
+def test_no_compiler_stops_the_sweep_with_one_line_and_the_rerun_runs_it(
+    tmp_path, short_yaml, drivers, fused_reference
+):
+    n, db = 20, tmp_path / "nocc.db"
+    args = _sweep_args(db, n, short_yaml, "--workers", "2")
+    d = Driver(args, tmp_path / "nocc.log", env=_no_compiler_env(tmp_path))
+    drivers.append(d)
+    rc, _, err = d.finish(timeout=120)
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "no C compiler found (set CC, or install gcc): the fused sweep engine" in err
+    assert "--engine drake" in err and not db.exists()  # refused before a DB was made
+    out = _resume(args, tmp_path / "fixed.log", drivers)  # the compiler is back
+    assert f"{n} samples run" in out
+    _assert_complete_and_identical(db, n, fused_reference)
+
+
+def test_a_worker_that_cannot_compile_stores_nothing_failed(
+    tmp_path, fused_config, fused_reference
+):
+    """A worker (e.g. a remote machine) without a compiler: the sweep stops with one line,
+    no row is `failed`, and the rerun on a healthy worker runs every sample."""
+    from fjr_drake.codegen import stepper
+    from fjr_drake.errors import EnvironmentFault
+
+    db, n = tmp_path / "worker.db", 12
+    fresh = str(tmp_path / "worker-cache")
+
+    def break_compiler():
+        os.environ.update(CC="/nonexistent/cc", PATH="/nonexistent", FJR_CACHE_DIR=fresh)
+        stepper._CACHE.clear()
+
+    def mend(path):
+        os.environ.update(PATH=path)
+        os.environ.pop("CC", None)
+
+    with driver.dask_client(workers=1) as client:
+        client.run(break_compiler)
+        with pytest.raises(EnvironmentFault, match=r"the sweep stopped.*no C compiler found"):
+            driver.run_sweep(db, n, fused_config, client=client, progress=False)
+        assert _statuses(db).get("failed", 0) == 0 and _count(db) == 0
+        client.run(mend, os.environ["PATH"])
+        done = driver.run_sweep(db, n, fused_config, client=client, progress=False)
+    assert done.ran == n
+    _assert_complete_and_identical(db, n, fused_reference)
+
+
+def test_a_truncated_library_in_the_cache_is_rebuilt_by_the_sweep(
+    tmp_path, short_yaml, drivers, fused_reference
+):
+    """The issue's case: the stepper cut to half crashed `fjr run` (SIGBUS) and hung a sweep."""
+    cache = tmp_path / "cache"
+    env = {"FJR_CACHE_DIR": str(cache)}
+    first = Driver(
+        _sweep_args(tmp_path / "a.db", 2, short_yaml, "--workers", "0"), tmp_path / "a.log", env
+    )
+    drivers.append(first)
+    assert first.finish(timeout=120)[0] == 0
+    (lib,) = cache.glob("fjr_stepper_*.so")
+    lib.write_bytes(lib.read_bytes()[: lib.stat().st_size // 2])
+    n, db = 40, tmp_path / "b.db"
+    d = Driver(_sweep_args(db, n, short_yaml, "--workers", "2"), tmp_path / "b.log", env)
+    drivers.append(d)
+    rc, _, err = d.finish(timeout=120)
+    assert rc == 0, err
+    notices = [line for line in err.splitlines() if "fjr_drake: cache:" in line]
+    assert len(notices) == 1 and "truncated" in notices[0] and "rebuilding" in notices[0]
+    _assert_complete_and_identical(db, n, fused_reference)
+
+
+def test_a_batch_halted_by_its_budget_stores_nothing(tmp_path, capsys):
+    scenario = tmp_path / "slow.yaml"
+    scenario.write_text(SHORT_YAML + "max_wall_s: 1.0e-6\n")  # spent before the first step
+    db = tmp_path / "budget.db"
+    assert main(_sweep_args(db, 4, scenario, "--workers", "0")) == 2
+    err = _one_line_error(capsys, "sweep")
+    assert "was halted: wall-clock budget of" in err and "No row was stored" in err
+    assert _count(db) == 0
+
+
+def test_a_memory_error_is_no_result(tmp_path, capsys, short_yaml, monkeypatch):
+    def out_of_memory(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(worker, "simulate_batch", out_of_memory)
+    db = tmp_path / "oom.db"
+    assert main(_sweep_args(db, 3, short_yaml, "--workers", "0")) == 2
+    assert "the machine cannot run its samples: out of memory" in _one_line_error(capsys, "sweep")
+    assert _count(db) == 0
+
+
+def test_a_lock_held_by_a_stopped_process_is_waited_out_then_named(
+    tmp_path, fused_config, monkeypatch, capsys
+):
+    """A driver stopped (SIGSTOP) while it holds SQLite's write lock: the next write waits a
+    bounded time, says which process holds the lock, then ends with one line naming it."""
+    db = tmp_path / "locked.db"
+    driver.run_sweep(db, 1, fused_config, workers=0, progress=False)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", (
+            "import os, signal, sqlite3, sys\n"
+            f"c = sqlite3.connect({str(db)!r}, isolation_level=None)\n"
+            "c.execute('BEGIN IMMEDIATE')\n"
+            "print('locked', flush=True)\n"
+            "os.kill(os.getpid(), signal.SIGSTOP)\n"
+        )],
+        stdout=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == b"locked"
+        monkeypatch.setattr(sweep_store, "LOCK_POLL_S", 0.5)
+        monkeypatch.setattr(sweep_store, "LOCK_WAIT_S", 3.0)
+        start = time.monotonic()
+        with pytest.raises(sweep_store.SweepStoreError) as err:
+            driver.run_sweep(db, 3, fused_config, workers=0, progress=False)
+        assert time.monotonic() - start < 30
+        message = str(err.value)
+        assert "locked for" in message and f"process {holder.pid} (" in message
+        assert ", stopped)" in message and "kill -CONT" in message
+        assert f"held by process {holder.pid}" in capsys.readouterr().err
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+        holder.stdout.close()
+    done = driver.run_sweep(db, 3, fused_config, workers=0, progress=False)
+    assert done.ran == 2
+
+
+def test_the_db_removed_mid_sweep_stops_the_driver(tmp_path, fused_config):
+    folder = tmp_path / "gone"
+    folder.mkdir()
+    db = folder / "s.db"
+
+    def remove():
+        deadline = time.monotonic() + 60
+        while _count(db) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        shutil.rmtree(folder)
+
+    thread = threading.Thread(target=remove, daemon=True)
+    thread.start()
+    with pytest.raises(
+        sweep_store.SweepStoreError, match=r"was removed or replaced while the sweep"
+    ):
+        driver.run_sweep(db, 5000, fused_config, workers=0, progress=False)
+    thread.join(timeout=60)
+
+
+def test_leases_of_a_driver_without_progress_are_taken_over(
+    tmp_path, fused_config, fused_reference
+):
+    """A peer that is alive (fresh heartbeat, its process exists) but commits nothing: once
+    its reported patience is spent its leased samples are run by another driver, well
+    before its lease would lapse (LEASE_TIMEOUT_S)."""
+    n, db = 8, tmp_path / "stalled.db"
+    driver.run_sweep(db, 1, fused_config, workers=0, progress=False)
+    with sweep_store.SweepStore(db) as store:
+        stalled = store.register_driver()  # this process: alive, heartbeat fresh
+        claimed, _ = store.claim(stalled, list(range(1, n)), n)
+        assert claimed == list(range(1, n))
+        store.report_progress(stalled, 0.5)
+    time.sleep(1.0)
+    start = time.monotonic()
+    done = driver.run_sweep(db, n, fused_config, workers=0, progress=False)
+    assert time.monotonic() - start < sweep_store.LEASE_TIMEOUT_S / 2
+    assert done.ran == n - 1
+    rows = _rows(db)
+    assert rows == fused_reference(range(n))
+
+
+@pytest.mark.slow
+def test_a_stopped_worker_does_not_stall_the_fused_sweep(tmp_path, drivers, fused_config):
+    """The issue's case: one local worker stopped (SIGSTOP) mid-sweep and left stopped stalled
+    the sweep ~10 min (Dask's worker TTL). Now its heartbeat lapses in LOCAL_WORKER_TTL_S,
+    its tasks run elsewhere, and the rows are those of an undisturbed run."""
+    n, db = 2000, tmp_path / "stopped.db"
+    scenario = tmp_path / "full.yaml"
+    scenario.write_text("name: full\n")  # the default 4 s run: about 10 ms a sample
+    args = _sweep_args(db, n, scenario, "--workers", "2")
+    d = Driver(args, tmp_path / "driver.log")
+    drivers.append(d)
+    _wait_for_rows(db, 100, [d], timeout=120)
+    (victim, *_) = d.workers()
+    victim.suspend()
+    start = time.monotonic()
+    try:
+        rc, _, err = d.finish(timeout=300)
+    finally:
+        with contextlib.suppress(psutil.Error):
+            victim.kill()
+    assert rc == 0, err[-3000:]
+    assert time.monotonic() - start < 120
+    assert _count(db) == n and "lost" not in _statuses(db)
+    undisturbed = tmp_path / "undisturbed.db"
+    calm = Driver(_sweep_args(undisturbed, n, scenario, "--workers", "2"), tmp_path / "calm.log")
+    drivers.append(calm)
+    assert calm.finish(timeout=300)[0] == 0
+    assert _rows(db) == _rows(undisturbed)
+
+
+@pytest.mark.slow
+def test_fused_workers_killed_at_random_times(tmp_path, drivers):
+    n, db = 3000, tmp_path / "killed.db"
+    scenario = tmp_path / "full.yaml"
+    scenario.write_text("name: full\n")
+    args = _sweep_args(db, n, scenario, "--workers", "2", "--worker-timeout", "60")
+    d = Driver(args, tmp_path / "driver.log")
+    drivers.append(d)
+    _wait_for_rows(db, 50, [d], timeout=120)
+    rng, kills = random.Random(21), 0
+    while d.proc.poll() is None and kills < 4:
+        time.sleep(rng.uniform(0.5, 2.0))
+        workers = d.workers()
+        if workers:
+            kills += _kill(rng.sample(workers, 1))
+    rc, _, err = d.finish(timeout=300)
+    assert kills >= 2, f"the sweep ended after {kills} kills"
+    if rc == 2:
+        assert "samples were lost" in err, err
+        _resume(args, tmp_path / "resume.log", drivers)
+    else:
+        assert rc == 0, err[-3000:]
+    undisturbed = tmp_path / "undisturbed.db"
+    calm = Driver(_sweep_args(undisturbed, n, scenario, "--workers", "2"), tmp_path / "calm.log")
+    drivers.append(calm)
+    assert calm.finish(timeout=300)[0] == 0
+    assert _rows(db) == _rows(undisturbed) and len(_rows(db)) == n
