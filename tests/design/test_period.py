@@ -48,8 +48,18 @@ def test_the_state_weight_gives_the_slow_mode_and_the_cap_holds(period):
     slow = s_loop_modes(design.P, c.operating_q2, design.spec, g.compression)[0]
     assert slow >= c.rho * g.lam[0] * (1 - 1e-9)
     assert slow <= c.rho * g.lam[0] * 1.01  # the smallest such h: not far above the target
-    rates = s_loop_rates(design.P, design.spec)
-    assert np.max(rates / (1 + g.compression * rates)) < 1.0 / g.compression
+    # The compressed s-loop (the law's own `s_loop_modes`), over the whole q2 range, lies
+    # inside the zero-order hold's stability region (a mode w held for T_d: z = 1 - w T_d,
+    # stable for w T_d < 2), 8x inside it; the design's own rates do not: the compression is
+    # what keeps the sampled loop stable.
+    td = g.design_period
+    compressed = max(
+        s_loop_modes(design.P, q2, design.spec, g.compression).max()
+        for q2 in np.linspace(-np.pi, np.pi, 73)
+    )
+    assert compressed * td <= PERIOD_MARGIN * c.s_loop_ratio * (1 + 1e-9)
+    assert PERIOD_MARGIN * c.s_loop_ratio <= 2.0 / 8
+    assert s_loop_rates(design.P, design.spec).max() * td > 2.0
     assert design.gamma == 2.0 and design.certificate.max_vertex_eig < 0
 
 

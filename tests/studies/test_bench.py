@@ -14,8 +14,16 @@ def test_bench_reports_every_path_and_ratio():
     for key in ("casadi_run_s", "fused_run_s", "drake_run_s"):
         assert results[key] > 0.0
         assert results["ratios_to_casadi_interpreted"][key] > 0.0
-    assert results["ratios_to_casadi_interpreted"]["casadi_run_s"] == 1.0
+    # each ratio is that path's median over the interpreted CasADi peer's, in the same rounds
+    base = results["runs"]["casadi_run_s"]["median_s"]
+    assert base == results["casadi_run_s"] > 0.0
+    for key, run in results["runs"].items():
+        assert results[key] == run["median_s"]
+        assert results["ratios_to_casadi_interpreted"][key] == pytest.approx(run["median_s"] / base)
     assert set(results["targets"]) == {"drake_run_s", "fused_run_s"}
+    for key, target in results["targets"].items():
+        assert target["ratio"] == results["ratios_to_casadi_interpreted"][key]
+        assert target["met"] == (target["ratio"] <= target["target_ratio"])
     assert results["accuracy_met"], results["errors_vs_reference_rad"]
     assert results["fused_counters"]["evals"] > 0
     # the improved law, timed in the same rounds (issue 12)
