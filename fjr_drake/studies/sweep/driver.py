@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import os
 import queue
 import sys
 import time
@@ -91,6 +92,8 @@ MAX_RESUBMITS = 50
 #: after LOST_AFTER submissions its sample is stored `lost`.
 DEADLINE_FACTOR = 10.0
 DEADLINE_SLACK_S = 30.0
+#: Closing the local cluster waits at most this long (s), then kills its workers.
+CLOSE_TIMEOUT_S = 30.0
 #: With no row committed for this long (s), the driver prints what it waits for.
 STALL_REPORT_S = 60.0
 #: The heartbeat TTL of the local cluster's workers: a worker that has not been heard from
@@ -121,8 +124,6 @@ class SweepSummary:
 
 
 def default_workers() -> int:
-    import os
-
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
@@ -279,8 +280,35 @@ def dask_client(
         raise SweepClusterError(
             f"could not start a local Dask cluster of {workers} workers: {one_line(exc)}"
         ) from None
-    with cluster, Client(cluster) as client:
-        yield client
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        _close_local_cluster(cluster)
+
+
+def _close_local_cluster(cluster) -> None:
+    """Close a local cluster within CLOSE_TIMEOUT_S; a worker that does not end by then
+    (e.g. hung at start-up) is killed, with one line saying so."""
+    import signal
+
+    try:
+        cluster.close(timeout=CLOSE_TIMEOUT_S)
+        return
+    except Exception:  # TimeoutError, or a worker that would not close
+        pass
+    killed = []
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        with contextlib.suppress(Exception):
+            pid = nanny.process.process.pid
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+    print(
+        f"fjr sweep: the local Dask cluster did not close within {CLOSE_TIMEOUT_S:g} s; "
+        f"its worker processes {killed or ''} were killed",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _reachable(scheduler: str) -> None:
@@ -408,8 +436,23 @@ def run_sweep(
                 counts["lost"] += len(stored) - len(results)
                 bar.update(len(results))
 
+            waiting = {"since": None, "said": 0.0}
+
             def idle():
-                """Other drivers hold the remaining samples: wait for them."""
+                """Other drivers hold the remaining samples: wait for them (saying so every
+                STALL_REPORT_S)."""
+                now = time.monotonic()
+                waiting["since"] = waiting["since"] or now
+                if (
+                    now - waiting["since"] > STALL_REPORT_S
+                    and now - waiting["said"] > STALL_REPORT_S
+                ):
+                    waiting["said"] = now
+                    say(
+                        f"waiting for {len(work.pending)} samples that other drivers on {db} hold "
+                        f"({now - waiting['since']:.0f} s so far; taken over if they make no "
+                        "progress for their patience, or their heartbeat lapses)"
+                    )
                 time.sleep(POLL_S)
                 bar.n = store.result_count(samples)
                 bar.refresh()
@@ -626,12 +669,15 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout,
             if now - submitted <= limit:
                 continue
             live.pop(key)
+            where = _processing_on(client, key)
             with contextlib.suppress(Exception):
                 client.cancel([future])
+            restarted = where is not None and _restart_worker(client, where)
             say(
                 f"a task of {len(ids)} samples (from {ids[0]}) has run {now - submitted:.0f} s, "
                 f"past its deadline of {limit:.0f} s (a stopped or hung worker?): cancelled, "
                 + ("submitted again" if attempt + 1 < LOST_AFTER else "its samples stored lost")
+                + (f"; its worker {where} restarted" if restarted else "")
             )
             if attempt + 1 < LOST_AFTER:
                 submit(ids, attempt + 1)
@@ -682,6 +728,27 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout,
             with contextlib.suppress(Exception):
                 client.cancel([entry[0] for entry in live.values()])
     return health.seen
+
+
+def _processing_on(client, key: str) -> str | None:
+    """The address of the worker the scheduler has `key` on, if any."""
+    try:
+        for address, keys in client.processing().items():
+            if key in keys:
+                return address
+    except Exception:
+        return None
+    return None
+
+
+def _restart_worker(client, address: str) -> bool:
+    """Restart a worker whose task hung (through its nanny: the process is killed, even if
+    stopped, and a new one started), so that no other task queues behind it."""
+    try:
+        client.restart_workers([address], timeout=CLOSE_TIMEOUT_S, raise_for_error=False)
+    except Exception:
+        return False
+    return True
 
 
 class _ClusterHealth:
