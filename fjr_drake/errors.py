@@ -77,7 +77,7 @@ class CompilerNotFound(EnvironmentFault):
     ):
         self.what, self.instead = what, instead
         super().__init__(
-            f"no C compiler found (set CC, or install gcc): {what} need one; {instead}"
+            f"no C compiler found (set CC, or install gcc), needed by {what}; {instead}"
         )
 
     def __reduce__(self):  # rebuilt from its parts (a Dask task's error travels pickled)

@@ -853,7 +853,7 @@ def test_no_compiler_stops_the_sweep_with_one_line_and_the_rerun_runs_it(
     drivers.append(d)
     rc, _, err = d.finish(timeout=120)
     assert rc == 2 and err.count("\n") == 1, err
-    assert "no C compiler found (set CC, or install gcc): the fused sweep engine" in err
+    assert "no C compiler found (set CC, or install gcc), needed by the fused sweep engine" in err
     assert "--engine drake" in err and not db.exists()  # refused before a DB was made
     out = _resume(args, tmp_path / "fixed.log", drivers)  # the compiler is back
     assert f"{n} samples run" in out
