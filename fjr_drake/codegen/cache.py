@@ -179,7 +179,7 @@ def remove(path: Path, why: str) -> None:
             raise CacheError(
                 f"cannot remove the bad cache file {p} ({why}): {exc.strerror}; remove it by hand"
             ) from None
-    _say(f"{path} {why}: removed, rebuilding it")
+    _say(f"{path} {why}: removed, making it again")
 
 
 def _problem(path: Path, inputs: str) -> tuple[str | None, bytes | None]:
@@ -202,8 +202,14 @@ def _problem(path: Path, inputs: str) -> tuple[str | None, bytes | None]:
         return "has a manifest of another format", None
     if manifest.get("inputs") != inputs:
         return "was made from other inputs than its name says (a foreign file)", None
-    if manifest.get("bytes") != len(data):
-        return f"is {len(data)} bytes, but {manifest.get('bytes')} were written (truncated)", None
+    written = manifest.get("bytes")
+    if written != len(data):
+        how = (
+            "cut short or changed"
+            if isinstance(written, int) and len(data) < written
+            else "changed"
+        )
+        return f"is {len(data)} bytes, but {written} were written ({how})", None
     if manifest.get("sha256") != content_digest(data):
         return "was changed after it was written (its SHA-256 differs)", None
     return None, data

@@ -56,7 +56,7 @@ def _corrupt(kind: str, lib: Path) -> str:
     data = lib.read_bytes()
     if kind == "truncated":
         lib.write_bytes(data[: len(data) // 2])
-        return "truncated"
+        return "cut short"
     if kind == "empty":
         lib.write_bytes(b"")
         return "is empty"
@@ -98,7 +98,7 @@ def test_a_bad_library_is_removed_and_rebuilt_before_it_is_loaded(own_cache, cap
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "11.0"
     notice = [line for line in done.stderr.splitlines() if "fjr_drake: cache:" in line]
-    assert len(notice) == 1 and words in notice[0] and "removed, rebuilding it" in notice[0]
+    assert len(notice) == 1 and words in notice[0] and "removed, making it again" in notice[0]
     assert lib.read_bytes() == good  # rebuilt: the same bytes (a reproducible build)
 
 

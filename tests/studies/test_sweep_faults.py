@@ -909,7 +909,7 @@ def test_a_truncated_library_in_the_cache_is_rebuilt_by_the_sweep(
     rc, _, err = d.finish(timeout=120)
     assert rc == 0, err
     notices = [line for line in err.splitlines() if "fjr_drake: cache:" in line]
-    assert len(notices) == 1 and "truncated" in notices[0] and "rebuilding" in notices[0]
+    assert len(notices) == 1 and "cut short" in notices[0] and "making it again" in notices[0]
     _assert_complete_and_identical(db, n, fused_reference)
 
 
