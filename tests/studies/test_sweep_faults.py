@@ -1091,23 +1091,23 @@ def _hang_first_task(seconds: float) -> None:
 def test_a_task_past_its_deadline_is_cancelled_and_resubmitted(
     tmp_path, fused_config, fused_reference, monkeypatch, capsys
 ):
-    """A worker that hangs in its first task: past the task's deadline (here 1 s: no cost
+    """A worker that hangs in its first task: past the task's deadline (here 4 s: no cost
     measured yet, max_wall_s 0.05 s a sample) the driver says so, cancels the task, restarts
     that worker and submits the task again; every row is the undisturbed one."""
     from dataclasses import replace
 
     config = replace(fused_config, scenario=replace(fused_config.scenario, max_wall_s=0.05))
     monkeypatch.setattr(driver, "DEADLINE_FACTOR", 1.0)
-    monkeypatch.setattr(driver, "DEADLINE_SLACK_S", 0.9)
+    monkeypatch.setattr(driver, "DEADLINE_SLACK_S", 4.0)
     db, n = tmp_path / "deadline.db", 6
     with driver.dask_client(workers=2) as client:
         hung = sorted(client.nthreads())[0]
-        client.run(_hang_first_task, 8.0, workers=[hung])
+        client.run(_hang_first_task, 600.0, workers=[hung])  # until it is restarted
         start = time.monotonic()
         done = driver.run_sweep(db, n, config, client=client, chunk_size=1, progress=False)
     assert time.monotonic() - start < 60
     err = capsys.readouterr().err
-    assert "past its deadline of 1 s (a stopped or hung worker?): cancelled, submitted again" in err
+    assert "past its deadline of 4 s (a stopped or hung worker?): cancelled, submitted again" in err
     assert f"its worker {hung} restarted" in err
     assert done.ran == n and done.lost == 0
     reference = Reference(config)

@@ -577,7 +577,7 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout,
     """
     from distributed import KilledWorker
 
-    health = _ClusterHealth(client, worker_timeout)
+    health = _ClusterHealth(client, worker_timeout, say)
     health.wait_for_a_worker()
     config_json = config.to_json()
     chunker = _Chunker(chunk_size)
@@ -687,6 +687,8 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout,
                     "(a stopped or hung worker); re-run the sweep to run it again"
                 )
                 commit([lost_row(config, k, reason) for k in ids])
+            if restarted:  # that took a while: collect what finished meanwhile first
+                return
 
     last_row, next_report = time.monotonic(), 0.0
     try:
@@ -755,10 +757,10 @@ class _ClusterHealth:
     """Counts the cluster's workers every `CHECK_S`: scales a local cluster back up, and
     raises SweepClusterError after `worker_timeout` s without any worker."""
 
-    def __init__(self, client, worker_timeout: float):
+    def __init__(self, client, worker_timeout: float, say=None):
         from distributed.deploy.spec import SpecCluster
 
-        self.client = client
+        self.client, self.say = client, say
         cluster = getattr(client, "cluster", None)
         self.cluster = cluster if isinstance(cluster, SpecCluster) else None
         self.wanted = len(self.cluster.worker_spec) if self.cluster is not None else 0
@@ -768,6 +770,7 @@ class _ClusterHealth:
         self.restarts = 0
         self._checked = self._restored = -math.inf
         self._none_since: float | None = None
+        self._last_n = 0
 
     def _count(self) -> int:
         try:
@@ -799,6 +802,12 @@ class _ClusterHealth:
         self._checked = now
         n = self._count()
         self.seen = max(self.seen, n)
+        if n < self._last_n and self.say is not None:
+            self.say(
+                f"the cluster has {n} of its {self.seen} workers now (one died, or stopped "
+                "answering its heartbeat); its tasks run on the others"
+                + (", and it is restarted" if self.cluster is not None else "")
+            )
         if self.cluster is not None and n < self.wanted and now - self._restored > RESTORE_EVERY_S:
             self._restored = now
             self.restarts += 1
@@ -816,6 +825,7 @@ class _ClusterHealth:
                 "command to resume"
             )
         self.workers = max(1, n)
+        self._last_n = n
         return n
 
 

@@ -737,8 +737,9 @@ def _identity(path: Path) -> tuple[int, int] | None:
 
 
 def lock_holders(path: Path) -> str:
-    """The processes that hold POSIX locks on the DB at `path` or its `-shm` file (Linux's
-    /proc/locks), as "process PID (COMMAND, stopped)"; "" if none is known."""
+    """The processes that hold exclusive POSIX locks on the DB at `path` or its `-shm` file
+    (Linux's /proc/locks: a writer's; readers hold shared ones), as "process PID (COMMAND,
+    stopped)"; "" if none is known."""
     inodes = set()
     for p in (path, path.with_name(path.name + "-shm")):
         with contextlib.suppress(OSError):
@@ -750,7 +751,7 @@ def lock_holders(path: Path) -> str:
         return ""
     for line in lines:
         parts = line.split()
-        if "->" in parts:  # a waiter, not a holder
+        if "->" in parts or "WRITE" not in parts:  # a waiter, or a reader's shared lock
             continue
         try:
             pid, where = int(parts[4]), parts[5]
@@ -769,7 +770,7 @@ def _describe(pid: int) -> str:
     except OSError:
         return f"process {pid}"
     stopped = ", stopped" if state in ("T", "t") else ""
-    return f"process {pid} ({command[:60]}{stopped})"
+    return f"process {pid} ({command[:100]}{stopped})"
 
 
 def _chunks(ids: list[int], size: int = 500):
