@@ -51,17 +51,25 @@ def test_the_cache_is_created_private(own_cache):
     assert manifest["bytes"] == lib.stat().st_size
 
 
+def _replace(path: Path, data: bytes) -> None:
+    """Give `path` new content as a new file: this process has the old one mapped (it loaded
+    it), and cutting a mapped file in place would crash it (SIGBUS) when it touches it."""
+    tmp = path.with_name(path.name + ".new")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
 def _corrupt(kind: str, lib: Path) -> str:
     """Damage the cached library `lib` one way; the words the one-line notice must hold."""
     data = lib.read_bytes()
     if kind == "truncated":
-        lib.write_bytes(data[: len(data) // 2])
+        _replace(lib, data[: len(data) // 2])
         return "cut short"
     if kind == "empty":
-        lib.write_bytes(b"")
+        _replace(lib, b"")
         return "is empty"
     if kind == "tampered":  # same size, one byte changed
-        lib.write_bytes(data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
+        _replace(lib, data[:100] + bytes([data[100] ^ 0xFF]) + data[101:])
         return "was changed after it was written"
     if kind == "foreign":  # another library under this name, with a manifest that fits it
         other = json.loads(cache.manifest_path(lib).read_text())
