@@ -179,3 +179,26 @@ def test_a_sweep_through_a_tls_cluster_on_loopback(tmp_path, short_yaml):
         assert sum(rows.values()) == 20 and "lost" not in rows
     finally:
         stop_processes(procs)
+
+
+def test_bad_tls_files_are_one_line_before_any_connection(tmp_path, capsys, monkeypatch):
+    def no_connection(scheduler):
+        raise AssertionError(f"tried to reach {scheduler}")
+
+    monkeypatch.setattr(driver, "_reachable", no_connection)
+    for name in ("ca.pem", "node.pem", "node.key"):
+        (tmp_path / name).write_text("not a PEM file\n")
+    db = tmp_path / "s.db"
+    base = ["sweep", "--samples", "2", "--db", str(db), "--scheduler", "tls://127.0.0.1:8786"]
+    files = [str(tmp_path / n) for n in ("ca.pem", "node.pem", "node.key")]
+    cases = {
+        "cannot use the TLS files": files,
+        "TLS file not found": [*files[:2], str(tmp_path / "missing.key")],
+        "go together: give all three": files[:2],
+    }
+    for words, (ca, cert, *key) in cases.items():
+        args = [*base, "--tls-ca-file", ca, "--tls-cert", cert]
+        assert main([*args, *(["--tls-key", key[0]] if key else [])]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and words in err, err
+    assert not db.exists()

@@ -193,6 +193,21 @@ class ClusterAccess:
                     "certificate and key: --tls-ca-file, --tls-cert and --tls-key (or Dask's "
                     'distributed.comm.tls configuration); README, "Several machines"'
                 )
+            try:  # read the files now: ssl's own words for a bad one are "PEM lib"
+                security.get_connection_args("client")
+            except (OSError, ValueError) as exc:
+                files = ", ".join(
+                    f"{flag} {path}"
+                    for flag, path in (
+                        ("--tls-ca-file", security.tls_ca_file),
+                        ("--tls-cert", security.tls_client_cert),
+                        ("--tls-key", security.tls_client_key or security.tls_client_cert),
+                    )
+                )
+                raise ValueError(
+                    f"cannot use the TLS files ({files}): {one_line(exc)}; they must be PEM "
+                    'files, the key the certificate\'s (README, "Several machines")'
+                ) from None
             return security
         if given:
             raise ValueError(
