@@ -197,3 +197,18 @@ def test_concurrent_builds_of_one_library_are_safe(own_cache):
     lib = _library(own_cache)
     assert cache.verified(lib, json.loads(cache.manifest_path(lib).read_text())["inputs"])
     assert not list(own_cache.glob("*.tmp")) and not list(own_cache.glob("tmp*"))
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(own_cache, monkeypatch):
+    import errno
+
+    def full(path, data):
+        Path(path).write_bytes(data[:10])  # a partial temporary file, as a full disk leaves
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cache, "_write_private", full)
+    with pytest.raises(
+        CacheError, match=r"cannot write the cache file .*No space left.*free space"
+    ):
+        _square_plus(7.0)
+    assert [p.name for p in own_cache.iterdir()] == []  # nothing half-written stays
