@@ -15,6 +15,7 @@ from fjr_drake.studies.sweep.driver import (
     run_sweep,
 )
 from fjr_drake.studies.sweep.store import resume_options
+from fjr_drake.studies.sweep.worker import prepare
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
@@ -75,6 +76,9 @@ def run_curve(
         for db, config in configs:
             summaries.append(run_sweep(db, samples, config, workers=0, progress=progress))
         return summaries
+    if not scheduler:  # no compiler, a bad cache: refused before a cluster or a DB is made
+        for _, config in configs:
+            prepare(config)
     with dask_client(workers, scheduler, access) as client:
         for db, config in configs:
             summaries.append(
