@@ -246,9 +246,11 @@ def publish(path: Path, data: bytes, inputs: str, extra: dict | None = None) -> 
         _write_private(tmp_data, data)
         os.replace(tmp_man, man)
         os.replace(tmp_data, path)
-    except OSError as exc:
+    except BaseException as exc:  # a full disk, or Ctrl-C: leave no temporary file
         for p in (tmp_man, tmp_data):
             p.unlink(missing_ok=True)
+        if not isinstance(exc, OSError):
+            raise
         raise CacheError(
             f"cannot write the cache file {path}: {exc.strerror or exc}; free space or set "
             f"{_WHERE} to another directory"

@@ -923,6 +923,30 @@ def test_a_batch_halted_by_its_budget_stores_nothing(tmp_path, capsys):
     assert _count(db) == 0
 
 
+def test_a_batch_halted_once_runs_on_the_rerun(
+    tmp_path, capsys, short_yaml, monkeypatch, fused_reference
+):
+    """A budget halt of a loaded moment: the sweep stops storing nothing, and the same
+    command run again (the machine idle again) stores the undisturbed rows."""
+    real, halted = worker.simulate_batch, []
+
+    def halted_once(*args, **kwargs):
+        batch = real(*args, **kwargs)
+        if not halted:
+            halted.append(True)
+            batch.stopped = "wall-clock budget of 9.6 s spent"
+        return batch
+
+    monkeypatch.setattr(worker, "simulate_batch", halted_once)
+    db, n = tmp_path / "halted.db", 40
+    args = _sweep_args(db, n, short_yaml, "--workers", "0")
+    assert main(args) == 2
+    assert "was halted: wall-clock budget of 9.6 s spent" in _one_line_error(capsys, "sweep")
+    assert _count(db) == 0
+    assert main(args) == 0
+    _assert_complete_and_identical(db, n, fused_reference)
+
+
 def test_a_memory_error_is_no_result(tmp_path, capsys, short_yaml, monkeypatch):
     def out_of_memory(*args, **kwargs):
         raise MemoryError
