@@ -84,9 +84,11 @@ POLL_S = 1.0
 #: again; this many in one run end the sweep.
 MAX_RESUBMITS = 50
 #: A task's deadline: DEADLINE_FACTOR times its expected time (its samples times the mean
-#: cost per sample so far, times the tasks a worker holds) plus DEADLINE_SLACK_S. A
-#: sample's cost varies by about 2x across plants (measured), a loaded machine adds as
-#: much: 10x leaves room for both. Before the first result the cost is unknown: each sample
+#: cost per sample so far, times the tasks a worker holds) plus DEADLINE_SLACK_S. The cost
+#: per sample of a fused batch was at most 3.1x its median over a 1000-sample sweep and
+#: 10.2x over a 2000-sample one run at load 7 to 9 on 2 cores (measured from the rows'
+#: wall_s); with the factor 2 for the task queued ahead, 10x covers both, and the slack
+#: covers a first task's start. Before the first result the cost is unknown: each sample
 #: is expected to take the scenario's `max_wall_s`, by which any run stops by itself. A
 #: task past its deadline (a stopped or hung worker) is cancelled and submitted again;
 #: after LOST_AFTER submissions its sample is stored `lost`.
