@@ -22,7 +22,7 @@ __all__ = ["MAX_INPUT_BYTES", "check_size", "node_line", "parse_yaml", "read_yam
 
 #: The largest input file read (bytes). The largest file the package ships is a few kB;
 #: a scenario or uncertainty model of 1 MiB would be thousands of lines. Parsing grows
-#: with the file (a 50 MB scenario took over 400 s and 4 GB, measured), so a larger one
+#: with the file (a 50 MB scenario had no answer after 400 s, at 4 GB), so a larger one
 #: is refused before it is read.
 MAX_INPUT_BYTES = 1 << 20
 

@@ -1044,7 +1044,7 @@ def test_a_stopped_worker_does_not_stall_the_fused_sweep(tmp_path, drivers, fuse
     its tasks run elsewhere, and the rows are those of an undisturbed run."""
     n, db = 2000, tmp_path / "stopped.db"
     scenario = tmp_path / "full.yaml"
-    scenario.write_text("name: full\n")  # the default 4 s run: about 10 ms a sample
+    scenario.write_text("name: full\n")  # the default 4 s run: 26 to 35 ms a sample (measured)
     args = _sweep_args(db, n, scenario, "--workers", "2")
     d = Driver(args, tmp_path / "driver.log")
     drivers.append(d)
