@@ -10,8 +10,10 @@ The command line (`fjr_drake.cli`) turns each into a one-line message
 from __future__ import annotations
 
 __all__ = [
+    "CacheError",
     "CompilerNotFound",
     "DesignError",
+    "EnvironmentFault",
     "FjrError",
     "InfeasibleDesign",
     "InputFileError",
@@ -58,14 +60,34 @@ class VerificationError(DesignError):
     """A design does not pass the independent checks of `design.certificate.verify`."""
 
 
-class CompilerNotFound(FjrError, RuntimeError):  # noqa: N818
+class EnvironmentFault(FjrError, RuntimeError):  # noqa: N818
+    """The machine, not the input, keeps a computation from running: no C compiler, an
+    unusable or untrusted cache, a library that does not load, memory, a wall-clock budget
+    spent by a whole batch. A sweep stops on it and stores nothing for the samples it
+    concerns (they are no results); the message says what to fix."""
+
+
+class CompilerNotFound(EnvironmentFault):
     """The compiled engines need a C compiler and none was found."""
 
-    def __init__(self, what: str = "the compiled paths"):
+    def __init__(
+        self,
+        what: str = "the compiled paths",
+        instead: str = "use engine: python for the pure-Python evaluation",
+    ):
+        self.what, self.instead = what, instead
         super().__init__(
-            f"no C compiler found (set CC, or install gcc): {what} need one; "
-            "use engine: python for the pure-Python evaluation"
+            f"no C compiler found (set CC, or install gcc), needed by {what}; {instead}"
         )
+
+    def __reduce__(self):  # rebuilt from its parts (a Dask task's error travels pickled)
+        return (type(self), (self.what, self.instead))
+
+
+class CacheError(EnvironmentFault):
+    """The cache directory (`FJR_CACHE_DIR`) cannot be used or trusted: not writable,
+    owned by another user, writable by others, or a file in it that cannot be written or
+    removed. The message names the path and the fix."""
 
 
 class SweepClusterError(FjrError, RuntimeError):

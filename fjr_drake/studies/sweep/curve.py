@@ -7,8 +7,15 @@ from pathlib import Path
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
 from fjr_drake.studies.sweep.config import SweepConfig
-from fjr_drake.studies.sweep.driver import WORKER_TIMEOUT_S, SweepSummary, dask_client, run_sweep
+from fjr_drake.studies.sweep.driver import (
+    WORKER_TIMEOUT_S,
+    ClusterAccess,
+    SweepSummary,
+    dask_client,
+    run_sweep,
+)
 from fjr_drake.studies.sweep.store import resume_options
+from fjr_drake.studies.sweep.worker import prepare
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
@@ -46,6 +53,7 @@ def run_curve(
     progress: bool = True,
     worker_timeout: float = WORKER_TIMEOUT_S,
     engine: str | None = None,
+    access: ClusterAccess | None = None,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
@@ -76,7 +84,10 @@ def run_curve(
                 run_sweep(db, samples, config, workers=0, progress=progress, desc=desc)
             )
         return summaries
-    with dask_client(workers, scheduler) as client:
+    if not scheduler:  # no compiler, a bad cache: refused before a cluster or a DB is made
+        for _, config in configs:
+            prepare(config)
+    with dask_client(workers, scheduler, access) as client:
         for (db, config), desc in zip(configs, labels, strict=True):
             summaries.append(
                 run_sweep(
