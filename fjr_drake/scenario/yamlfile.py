@@ -12,13 +12,32 @@ file's name: `FILE:LINE:COLUMN: problem`.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import typing
 from pathlib import Path
 
 import yaml
 
 from fjr_drake.errors import InputFileError, one_line
 
-__all__ = ["node_line", "parse_yaml", "read_yaml"]
+__all__ = ["MAX_INPUT_BYTES", "check_size", "node_line", "parse_yaml", "read_yaml", "unknown_key"]
+
+#: The largest input file read (bytes). The largest file the package ships is a few kB;
+#: a scenario or uncertainty model of 1 MiB would be thousands of lines. Parsing grows
+#: with the file (a 50 MB scenario had no answer after 400 s, at 4 GB), so a larger one
+#: is refused before it is read.
+MAX_INPUT_BYTES = 1 << 20
+
+
+def check_size(path: Path, what: str, limit: int = MAX_INPUT_BYTES) -> None:
+    """Raise InputFileError (one line) if the file at `path` is larger than `limit`."""
+    size = path.stat().st_size
+    if size > limit:
+        raise InputFileError(
+            f"{path}: the {what} is {size:,} bytes, more than the {limit:,} an input file may "
+            "have; is it the right file?"
+        )
 
 
 def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
@@ -33,6 +52,7 @@ def read_yaml(path: str | Path, what: str) -> tuple[str, yaml.MappingNode]:
         raise IsADirectoryError(f"{what} {path} is a directory, not a YAML file")
     if not path.exists():
         raise FileNotFoundError(f"{what} not found: {path}")
+    check_size(path, what)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -60,6 +80,41 @@ def parse_yaml(text: str, name: str) -> yaml.MappingNode:
             f"{node_line(name, root)}: expected YAML `key: value` lines, got a {kind}"
         )
     return root
+
+
+def _schema_fields(schema) -> dict[str, object] | None:
+    """{key: type} of a dataclass or of a Drake struct (`SimulatorConfig.__fields__`);
+    None for anything else (a number, a list, a variant)."""
+    if isinstance(schema, type) and dataclasses.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints.get(f.name) for f in dataclasses.fields(schema)}
+    fields = getattr(schema, "__fields__", None)
+    if isinstance(schema, type) and isinstance(fields, tuple):
+        return {f.name: f.type for f in fields}
+    return None
+
+
+def unknown_key(root: yaml.MappingNode, schema, name: str, prefix: str = "") -> str | None:
+    """The first key under `root` that `schema` (a dataclass, or a Drake struct) does
+    not have, looked for in nested mappings too, as one line: `FILE:LINE: unknown key
+    'a.b'; did you mean 'c'?` (or the keys there, when none is close); None when every
+    key is known. `prefix` is the dotted path of `root`."""
+    fields = _schema_fields(schema)
+    if fields is None or not isinstance(root, yaml.MappingNode):
+        return None
+    for key_node, value in root.value:
+        key = key_node.value
+        path = f"{prefix}{key}"
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = (
+                f"did you mean {close[0]!r}?" if close else f"the keys there: {', '.join(fields)}"
+            )
+            return f"{node_line(name, key_node)}: unknown key {path!r}; {hint}"
+        found = unknown_key(value, fields[key], name, f"{path}.")
+        if found:
+            return found
+    return None
 
 
 def node_line(name: str, node: yaml.Node) -> str:

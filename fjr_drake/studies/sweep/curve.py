@@ -7,8 +7,15 @@ from pathlib import Path
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.uncertainty import Uncertainty, uniform_factor
 from fjr_drake.studies.sweep.config import SweepConfig
-from fjr_drake.studies.sweep.driver import WORKER_TIMEOUT_S, SweepSummary, dask_client, run_sweep
+from fjr_drake.studies.sweep.driver import (
+    WORKER_TIMEOUT_S,
+    ClusterAccess,
+    SweepSummary,
+    dask_client,
+    run_sweep,
+)
 from fjr_drake.studies.sweep.store import resume_options
+from fjr_drake.studies.sweep.worker import prepare
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
 
@@ -46,6 +53,7 @@ def run_curve(
     progress: bool = True,
     worker_timeout: float = WORKER_TIMEOUT_S,
     engine: str | None = None,
+    access: ClusterAccess | None = None,
 ) -> list[SweepSummary]:
     """One sweep per (controller, level), uniform +-level on every factor, on one cluster.
 
@@ -54,7 +62,7 @@ def run_curve(
     (`store.resume_options`).
     """
     scenario = Scenario() if scenario is None else scenario
-    configs = []
+    configs, levels_of = [], []
     for ctrl in controllers:
         for level in levels:
             db = curve_db(out, ctrl, level)
@@ -63,13 +71,24 @@ def run_curve(
                 seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
             )
             configs.append((db, config))
+            levels_of.append(level)
     summaries = []
+    # each point's bar says which it is: `proposed +-20 % (2 of 15)`
+    labels = [
+        f"{config.controller} +-{100 * level:g} % ({k} of {len(configs)})"
+        for k, ((_, config), level) in enumerate(zip(configs, levels_of, strict=True), start=1)
+    ]
     if workers == 0 and not scheduler:
-        for db, config in configs:
-            summaries.append(run_sweep(db, samples, config, workers=0, progress=progress))
+        for (db, config), desc in zip(configs, labels, strict=True):
+            summaries.append(
+                run_sweep(db, samples, config, workers=0, progress=progress, desc=desc)
+            )
         return summaries
-    with dask_client(workers, scheduler) as client:
-        for db, config in configs:
+    if not scheduler:  # no compiler, a bad cache: refused before a cluster or a DB is made
+        for _, config in configs:
+            prepare(config)
+    with dask_client(workers, scheduler, access) as client:
+        for (db, config), desc in zip(configs, labels, strict=True):
             summaries.append(
                 run_sweep(
                     db,
@@ -78,6 +97,7 @@ def run_curve(
                     client=client,
                     progress=progress,
                     worker_timeout=worker_timeout,
+                    desc=desc,
                 )
             )
     return summaries

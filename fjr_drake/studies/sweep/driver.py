@@ -35,19 +35,28 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import os
 import queue
+import sys
 import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from fjr_drake.errors import SweepClusterError, one_line
+from fjr_drake.errors import EnvironmentFault, SweepClusterError, one_line
 from fjr_drake.sim.results import failure_text
 from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, SweepConfig, check_judgeable
 from fjr_drake.studies.sweep.store import Heartbeat, SweepStore, check_writable
-from fjr_drake.studies.sweep.worker import block_of, lost_row, run_chunk
+from fjr_drake.studies.sweep.worker import (
+    ENVIRONMENT_ERRORS,
+    block_of,
+    lost_row,
+    prepare,
+    run_chunk,
+    run_task,
+)
 
-__all__ = ["SweepSummary", "dask_client", "default_workers", "run_sweep"]
+__all__ = ["ClusterAccess", "SweepSummary", "dask_client", "default_workers", "run_sweep"]
 
 #: A task aims at about this much work (s): per-task overhead is then negligible,
 #: and a killed driver loses little.
@@ -74,6 +83,26 @@ POLL_S = 1.0
 #: Tasks that the cluster forgot (cancelled: e.g. a restarted scheduler) are submitted
 #: again; this many in one run end the sweep.
 MAX_RESUBMITS = 50
+#: A task's deadline: DEADLINE_FACTOR times its expected time (its samples times the mean
+#: cost per sample so far, times the tasks a worker holds) plus DEADLINE_SLACK_S. The cost
+#: per sample of a fused batch was at most 3.1x its median over a 1000-sample sweep and
+#: 10.2x over a 2000-sample one run at load 7 to 9 on 2 cores (measured from the rows'
+#: wall_s); with the factor 2 for the task queued ahead, 10x covers both, and the slack
+#: covers a first task's start. Before the first result the cost is unknown: each sample
+#: is expected to take the scenario's `max_wall_s`, by which any run stops by itself. A
+#: task past its deadline (a stopped or hung worker) is cancelled and submitted again;
+#: after LOST_AFTER submissions its sample is stored `lost`.
+DEADLINE_FACTOR = 10.0
+DEADLINE_SLACK_S = 30.0
+#: Closing the local cluster waits at most this long (s), then kills its workers.
+CLOSE_TIMEOUT_S = 30.0
+#: With no row committed for this long (s), the driver prints what it waits for.
+STALL_REPORT_S = 60.0
+#: The heartbeat TTL of the local cluster's workers: a worker that has not been heard from
+#: for this long (stopped with SIGSTOP, frozen) is removed and its tasks run elsewhere.
+#: Dask's default is 5 min, checked every 5 min (so about 10 min); its heartbeats come
+#: every 0.5 s on a small cluster, and Dask keeps the TTL at least 10 of them.
+LOCAL_WORKER_TTL_S = 15.0
 
 
 @dataclass
@@ -97,8 +126,6 @@ class SweepSummary:
 
 
 def default_workers() -> int:
-    import os
-
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
@@ -110,20 +137,126 @@ def default_workers() -> int:
 _WORKER_IGNORES_SIGINT = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
 
 
+@dataclass(frozen=True)
+class ClusterAccess:
+    """How the driver authenticates to its Dask cluster (README, "Several machines").
+
+    The local cluster `fjr sweep` starts uses TLS with a certificate authority and
+    certificates made for that run (`Security.temporary()`): its scheduler and workers
+    accept only peers holding them, so another process (or user) that reaches their
+    loopback ports can run nothing there. A remote `tls://` scheduler is reached with the
+    user's certificates: `ca_file`, `cert`, `key` (`--tls-ca-file`, `--tls-cert`,
+    `--tls-key`), or else Dask's own configuration (`distributed.comm.tls.ca-file`,
+    `distributed.comm.tls.client.cert`, `...client.key`). `insecure` (`--insecure`): a
+    local cluster on plain TCP, and a plain `tcp://` scheduler that is not on loopback is
+    allowed (else refused: a Dask cluster runs whatever code it is sent)."""
+
+    insecure: bool = False
+    ca_file: str | None = None
+    cert: str | None = None
+    key: str | None = None
+
+    def remote_security(self, scheduler: str):
+        """The `Security` of a client to `scheduler`; refuses (one line) a plain address
+        off loopback without `insecure`, and a tls:// one without certificates."""
+        from distributed.comm import parse_address, parse_host_port
+        from distributed.security import Security
+
+        try:
+            scheme, location = parse_address(scheduler)
+            host = parse_host_port(location)[0] if scheme in ("tcp", "tls") else ""
+        except (ValueError, TypeError) as exc:
+            raise SweepClusterError(
+                f"--scheduler {scheduler!r} is not a Dask address ({one_line(exc)}); "
+                "e.g. tls://HOST:8786"
+            ) from None
+        given = [v for v in (self.ca_file, self.cert, self.key) if v]
+        if scheme == "tls":
+            for path in given:
+                if not Path(path).is_file():
+                    raise FileNotFoundError(f"TLS file not found: {path}")
+            if given and len(given) < 3:
+                raise ValueError(
+                    "--tls-ca-file, --tls-cert and --tls-key go together: give all three"
+                )
+            security = (
+                Security(
+                    tls_ca_file=self.ca_file,
+                    tls_client_cert=self.cert,
+                    tls_client_key=self.key,
+                    require_encryption=True,
+                )
+                if given
+                else Security(require_encryption=True)
+            )
+            if not (security.tls_ca_file and security.tls_client_cert):
+                raise ValueError(
+                    f"--scheduler {scheduler} needs the cluster's CA certificate and a client "
+                    "certificate and key: --tls-ca-file, --tls-cert and --tls-key (or Dask's "
+                    'distributed.comm.tls configuration); README, "Several machines"'
+                )
+            try:  # read the files now: ssl's own words for a bad one are "PEM lib"
+                security.get_connection_args("client")
+            except (OSError, ValueError) as exc:
+                files = ", ".join(
+                    f"{flag} {path}"
+                    for flag, path in (
+                        ("--tls-ca-file", security.tls_ca_file),
+                        ("--tls-cert", security.tls_client_cert),
+                        ("--tls-key", security.tls_client_key or security.tls_client_cert),
+                    )
+                )
+                raise ValueError(
+                    f"cannot use the TLS files ({files}): {one_line(exc)}; they must be PEM "
+                    'files, the key the certificate\'s (README, "Several machines")'
+                ) from None
+            return security
+        if given:
+            raise ValueError(
+                f"--tls-ca-file/--tls-cert/--tls-key need a tls:// --scheduler, got {scheduler}"
+            )
+        if not self.insecure and not (scheme == "tcp" and _loopback(host)):
+            raise SweepClusterError(
+                f"refusing --scheduler {scheduler}: a Dask cluster runs any code it is sent, "
+                "and a plain connection off this machine lets anyone who reaches it in; use "
+                'tls:// with certificates (README, "Several machines"), or --insecure on a '
+                "network you trust"
+            )
+        return Security()
+
+
+def _loopback(host: str) -> bool:
+    """Whether `host` names this machine's loopback interface (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None):
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None, access: ClusterAccess | None = None
+):
     """A Dask client: on the scheduler at `scheduler`, or on a new local cluster of
-    `workers` single-threaded worker processes (closed on exit). A scheduler that
-    cannot be reached within `CONNECT_TIMEOUT_S`, or a local cluster that does not
-    start, raises SweepClusterError."""
+    `workers` single-threaded worker processes (closed on exit), authenticated as
+    `access` says (`ClusterAccess`; default: TLS with the run's own certificates). A
+    scheduler that cannot be reached within `CONNECT_TIMEOUT_S`, or a local cluster that
+    does not start, raises SweepClusterError."""
     import logging
 
     from distributed import Client, LocalCluster
+    from distributed.security import Security
 
+    access = ClusterAccess() if access is None else access
     if scheduler:
+        security = access.remote_security(scheduler)
         _reachable(scheduler)
         try:
-            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s", security=security)
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepClusterError(
                 f"cannot reach the Dask scheduler at {scheduler}: {one_line(exc)}"
@@ -139,24 +272,60 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise ValueError(f"a local Dask cluster needs --workers >= 1, got {workers}")
+    if access.insecure:
+        secure: dict = {"protocol": "tcp://"}
+    else:  # a CA and certificates of this run only, in memory (needs `cryptography`)
+        secure = {"protocol": "tls://", "security": Security.temporary()}
     try:
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
+            host="127.0.0.1",
             dashboard_address=None,
             # No dashboard, and the scheduler's HTTP routes on a free loopback port:
             # its default, 8787, is taken by the first cluster on a machine.
-            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            scheduler_kwargs={
+                "dashboard_address": "127.0.0.1:0",
+                "worker_ttl": f"{LOCAL_WORKER_TTL_S:g}s",
+            },
             silence_logs=logging.ERROR,
             preload=[_WORKER_IGNORES_SIGINT],
+            **secure,
         )
     except Exception as exc:
         raise SweepClusterError(
             f"could not start a local Dask cluster of {workers} workers: {one_line(exc)}"
         ) from None
-    with cluster, Client(cluster) as client:
-        yield client
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        _close_local_cluster(cluster)
+
+
+def _close_local_cluster(cluster) -> None:
+    """Close a local cluster within CLOSE_TIMEOUT_S; a worker that does not end by then
+    (e.g. hung at start-up) is killed, with one line saying so."""
+    import signal
+
+    try:
+        cluster.close(timeout=CLOSE_TIMEOUT_S)
+        return
+    except Exception:  # TimeoutError, or a worker that would not close
+        pass
+    killed = []
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        with contextlib.suppress(Exception):
+            pid = nanny.process.process.pid
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+    print(
+        f"fjr sweep: the local Dask cluster did not close within {CLOSE_TIMEOUT_S:g} s; "
+        f"its worker processes {killed or ''} were killed",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _reachable(scheduler: str) -> None:
@@ -174,7 +343,7 @@ def _reachable(scheduler: str) -> None:
     except (ValueError, TypeError) as exc:
         raise SweepClusterError(
             f"--scheduler {scheduler!r} is not a Dask address ({one_line(exc)}); "
-            "e.g. tcp://HOST:8786"
+            "e.g. tls://HOST:8786"
         ) from None
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
@@ -220,15 +389,19 @@ def run_sweep(
     progress: bool = True,
     retry_failed: bool = False,
     worker_timeout: float = WORKER_TIMEOUT_S,
+    desc: str = "",
+    access: ClusterAccess | None = None,
 ) -> SweepSummary:
     """Run the samples 0..samples-1 of `config` that `db` does not hold yet.
 
     `workers=0` runs them in this process; otherwise they run on `client`, on
     the Dask scheduler at `scheduler`, or on a new local cluster of `workers`
-    processes (default: one per CPU). `chunk_size` fixes the samples per task
+    processes (default: one per CPU), authenticated as `access` says (`ClusterAccess`).
+    `chunk_size` fixes the samples per task
     (default: sized from the measured cost, see the module docstring); it never
     changes the results. `retry_failed` also runs again the samples stored as
     `failed`. Other drivers may work on the same DB at the same time (leases).
+    `desc` labels the progress bar (default: `sweep CONTROLLER`).
     """
     from tqdm import tqdm
 
@@ -242,6 +415,8 @@ def run_sweep(
         raise ValueError(f"--worker-timeout must be > 0 s, got {worker_timeout!r}")
     check_judgeable(config.scenario)
     start = time.perf_counter()
+    # the design file, the compiler, the cache: refused before a DB is made
+    prepare(config, build=client is None and not scheduler)
     db = Path(db)
     todo, retry = _todo(db, config, samples, retry_failed)
     skipped = samples - len(todo)
@@ -252,7 +427,7 @@ def run_sweep(
         in_process = client is None and not scheduler and workers == 0
         with contextlib.ExitStack() as stack:
             if not in_process and client is None:
-                client = stack.enter_context(dask_client(workers, scheduler))
+                client = stack.enter_context(dask_client(workers, scheduler, access))
             store = stack.enter_context(SweepStore(db))
             store.open_sweep(config, samples)
             me = store.register_driver()
@@ -261,12 +436,16 @@ def run_sweep(
             bar = tqdm(
                 total=samples,
                 initial=skipped,
-                desc=f"sweep {config.controller}",
+                desc=desc or f"sweep {config.controller}",
                 unit="sample",
                 disable=not progress,
                 dynamic_ncols=True,
             )
             stack.callback(bar.close)
+
+            def say(message: str) -> None:
+                """A line on stderr that does not break the progress bar."""
+                tqdm.write(f"fjr sweep: {message}", file=sys.stderr)
 
             def commit(rows):
                 stored = store.put(rows, me, retry)
@@ -276,8 +455,23 @@ def run_sweep(
                 counts["lost"] += len(stored) - len(results)
                 bar.update(len(results))
 
+            waiting = {"since": None, "said": 0.0}
+
             def idle():
-                """Other drivers hold the remaining samples: wait for them."""
+                """Other drivers hold the remaining samples: wait for them (saying so every
+                STALL_REPORT_S)."""
+                now = time.monotonic()
+                waiting["since"] = waiting["since"] or now
+                if (
+                    now - waiting["since"] > STALL_REPORT_S
+                    and now - waiting["said"] > STALL_REPORT_S
+                ):
+                    waiting["said"] = now
+                    say(
+                        f"waiting for {len(work.pending)} samples that other drivers on {db} hold "
+                        f"({now - waiting['since']:.0f} s so far; taken over if they make no "
+                        "progress for their patience, or their heartbeat lapses)"
+                    )
                 time.sleep(POLL_S)
                 bar.n = store.result_count(samples)
                 bar.refresh()
@@ -285,15 +479,22 @@ def run_sweep(
             work = _Work(store, me, config, todo, retry)
             if in_process:
                 config_json = config.to_json()
+                rows_seen: list[dict] = []
                 while work.pending:
                     ids = work.claim(1)
+                    store.report_progress(me, _in_process_patience(config, rows_seen))
                     if ids:
-                        commit(run_chunk(config_json, ids))
+                        try:
+                            rows = run_chunk(config_json, ids)
+                        except ENVIRONMENT_ERRORS as exc:
+                            raise environment_stop(exc) from None
+                        commit(rows)
+                        rows_seen.extend(rows)
                     elif work.pending:
                         idle()
             else:
                 n_workers = _run_on_dask(
-                    client, config, work, commit, idle, chunk_size, worker_timeout
+                    client, config, work, commit, idle, chunk_size, worker_timeout, say
                 )
             others = store.result_count(samples) - skipped - counts["ran"]
     else:
@@ -308,6 +509,24 @@ def run_sweep(
         n_workers,
         lost=counts["lost"],
         by_others=max(0, others),
+    )
+
+
+def _in_process_patience(config: SweepConfig, rows: list[dict]) -> float:
+    """How long (s) peers wait for a sample of this (in-process) driver before taking it
+    over: as a Dask task's deadline, for one sample."""
+    per_sample = sum(r["wall_s"] for r in rows) / len(rows) if rows else config.scenario.max_wall_s
+    return DEADLINE_FACTOR * per_sample + DEADLINE_SLACK_S
+
+
+def environment_stop(exc: BaseException) -> EnvironmentFault:
+    """The one-line error that ends a sweep whose samples the machine cannot run (`exc`, one
+    of worker.ENVIRONMENT_ERRORS): nothing was stored for them, a re-run after the fix runs
+    them."""
+    cause = "out of memory" if isinstance(exc, MemoryError) else failure_text(exc)
+    return EnvironmentFault(
+        f"the sweep stopped, the machine cannot run its samples: {cause}. No row was stored "
+        "for them (they are no results): re-run the same command after the fix"
     )
 
 
@@ -351,6 +570,10 @@ class _Chunker:
         self.rows += len(rows)
         self.seconds += sum(r["wall_s"] for r in rows)
 
+    def per_sample(self) -> float | None:
+        """The mean cost of a sample so far (s); None before the first."""
+        return max(self.seconds / self.rows, 1e-6) if self.rows else None
+
     def size(self, remaining: int, workers: int) -> int:
         if self.fixed is not None:
             return self.fixed
@@ -362,7 +585,7 @@ class _Chunker:
         return max(1, min(size, fair))
 
 
-def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout) -> int:
+def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout, say) -> int:
     """Feed chunks of `work` to the cluster, committing rows as chunks complete.
 
     Returns the largest number of workers seen. Failing samples never fail a
@@ -373,13 +596,13 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
     """
     from distributed import KilledWorker
 
-    health = _ClusterHealth(client, worker_timeout)
+    health = _ClusterHealth(client, worker_timeout, say)
     health.wait_for_a_worker()
     config_json = config.to_json()
     chunker = _Chunker(chunk_size)
     tag = uuid.uuid4().hex[:8]
     serial = itertools.count()
-    live: dict = {}  # key -> (future, sample ids, submissions so far)
+    live: dict = {}  # key -> (future, sample ids, submissions so far, submitted at)
     finished: queue.Queue = queue.Queue()  # futures, put by Dask's callback thread
     resubmits = 0
 
@@ -387,14 +610,14 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
         key = f"fjr-sweep-{tag}-{next(serial)}-{ids[0]}-{len(ids)}"
         try:
             future = client.submit(
-                run_chunk, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
+                run_task, config_json, ids, key=key, retries=TASK_RETRIES, pure=False
             )
         except Exception as exc:
             raise SweepClusterError(
                 f"cannot submit sweep tasks to the cluster ({one_line(exc)}); "
                 "finished samples are kept, re-run the command to resume"
             ) from None
-        live[future.key] = (future, ids, attempt)
+        live[future.key] = (future, ids, attempt, time.monotonic())
         future.add_done_callback(finished.put)
 
     def top_up() -> None:
@@ -413,11 +636,15 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
             except Exception:  # forgotten between its end and now
                 status = "cancelled"
             else:
+                if isinstance(rows, BaseException):  # `run_task`: the machine, not the samples
+                    raise environment_stop(rows)
                 commit(rows)
                 chunker.observe(rows)
                 return
         if status == "error":
             exc = future.exception()
+            if isinstance(exc, ENVIRONMENT_ERRORS):
+                raise environment_stop(exc) from None
             if not isinstance(exc, KilledWorker):
                 raise SweepClusterError(
                     f"a sweep task failed on the cluster ({failure_text(exc)}); "
@@ -445,6 +672,44 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
             )
         submit(ids, attempt)
 
+    def deadline(ids: list[int]) -> float:
+        per_sample = chunker.per_sample() or config.scenario.max_wall_s
+        expected = per_sample * len(ids) * IN_FLIGHT_PER_WORKER
+        return DEADLINE_FACTOR * expected + DEADLINE_SLACK_S
+
+    def max_deadline() -> float:
+        return max((deadline(e[1]) for e in live.values()), default=deadline([0]))
+
+    def overdue() -> None:
+        """Cancel and resubmit the tasks past their deadline (then `lost`, as for deaths)."""
+        now = time.monotonic()
+        for key, (future, ids, attempt, submitted) in list(live.items()):
+            limit = deadline(ids)
+            if now - submitted <= limit:
+                continue
+            live.pop(key)
+            where = _processing_on(client, key)
+            with contextlib.suppress(Exception):
+                client.cancel([future])
+            restarted = where is not None and _restart_worker(client, where)
+            say(
+                f"a task of {len(ids)} samples (from {ids[0]}) has run {now - submitted:.0f} s, "
+                f"past its deadline of {limit:.0f} s (a stopped or hung worker?): cancelled, "
+                + ("submitted again" if attempt + 1 < LOST_AFTER else "its samples stored lost")
+                + (f"; its worker {where} restarted" if restarted else "")
+            )
+            if attempt + 1 < LOST_AFTER:
+                submit(ids, attempt + 1)
+            else:
+                reason = (
+                    f"lost: its task passed its deadline ({limit:.0f} s) {LOST_AFTER} times "
+                    "(a stopped or hung worker); re-run the sweep to run it again"
+                )
+                commit([lost_row(config, k, reason) for k in ids])
+            if restarted:  # that took a while: collect what finished meanwhile first
+                return
+
+    last_row, next_report = time.monotonic(), 0.0
     try:
         while True:
             top_up()
@@ -468,22 +733,53 @@ def _run_on_dask(client, config, work, commit, idle, chunk_size, worker_timeout)
                     continue
                 outcome(future, entry[1], entry[2])
                 future.release()
+                last_row = time.monotonic()
+            overdue()
             health.check()
+            work.store.report_progress(work.driver, max_deadline())
+            if time.monotonic() - last_row > STALL_REPORT_S and time.monotonic() > next_report:
+                next_report = time.monotonic() + STALL_REPORT_S
+                say(
+                    f"no task has returned for {time.monotonic() - last_row:.0f} s: "
+                    f"{len(live)} in flight on {health.workers} workers; each is cancelled "
+                    f"and resubmitted past its deadline (now {max_deadline():.0f} s)"
+                )
     finally:
         if live:  # interrupted: leave no work running on a shared cluster
             with contextlib.suppress(Exception):
-                client.cancel([f for f, _, _ in live.values()])
+                client.cancel([entry[0] for entry in live.values()])
     return health.seen
+
+
+def _processing_on(client, key: str) -> str | None:
+    """The address of the worker the scheduler has `key` on, if any."""
+    try:
+        for address, keys in client.processing().items():
+            if key in keys:
+                return address
+    except Exception:
+        return None
+    return None
+
+
+def _restart_worker(client, address: str) -> bool:
+    """Restart a worker whose task hung (through its nanny: the process is killed, even if
+    stopped, and a new one started), so that no other task queues behind it."""
+    try:
+        client.restart_workers([address], timeout=CLOSE_TIMEOUT_S, raise_for_error=False)
+    except Exception:
+        return False
+    return True
 
 
 class _ClusterHealth:
     """Counts the cluster's workers every `CHECK_S`: scales a local cluster back up, and
     raises SweepClusterError after `worker_timeout` s without any worker."""
 
-    def __init__(self, client, worker_timeout: float):
+    def __init__(self, client, worker_timeout: float, say=None):
         from distributed.deploy.spec import SpecCluster
 
-        self.client = client
+        self.client, self.say = client, say
         cluster = getattr(client, "cluster", None)
         self.cluster = cluster if isinstance(cluster, SpecCluster) else None
         self.wanted = len(self.cluster.worker_spec) if self.cluster is not None else 0
@@ -493,6 +789,7 @@ class _ClusterHealth:
         self.restarts = 0
         self._checked = self._restored = -math.inf
         self._none_since: float | None = None
+        self._last_n = 0
 
     def _count(self) -> int:
         try:
@@ -524,6 +821,12 @@ class _ClusterHealth:
         self._checked = now
         n = self._count()
         self.seen = max(self.seen, n)
+        if n < self._last_n and self.say is not None:
+            self.say(
+                f"the cluster has {n} of its {self.seen} workers now (one died, or stopped "
+                "answering its heartbeat); its tasks run on the others"
+                + (", and it is restarted" if self.cluster is not None else "")
+            )
         if self.cluster is not None and n < self.wanted and now - self._restored > RESTORE_EVERY_S:
             self._restored = now
             self.restarts += 1
@@ -541,6 +844,7 @@ class _ClusterHealth:
                 "command to resume"
             )
         self.workers = max(1, n)
+        self._last_n = n
         return n
 
 
