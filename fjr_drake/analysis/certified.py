@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-__all__ = ["box_usage", "certificate_fields", "plant_in_design_range"]
+__all__ = ["box_usage", "certificate_fields", "joint_box_usage", "plant_in_design_range"]
 
 
 def box_usage(q2, dq, q2_range, dq_max) -> dict[str, float]:
@@ -47,6 +47,28 @@ def box_usage(q2, dq, q2_range, dq_max) -> dict[str, float]:
     return usage
 
 
+def joint_box_usage(q, dq, q_range, dq_max) -> dict[str, float]:
+    """`box_usage` for an arm of n joints, whose sampled design holds on a box of every
+    joint's angle and speed: {"q": the largest fraction of a joint range's half-width
+    reached from its middle, "dq": the largest max |dq_i| / dq_max[i]}."""
+    q, dq = np.asarray(q, float), np.asarray(dq, float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        return {"q": math.inf, "dq": math.inf}
+    q_range = np.asarray(q_range, float)
+    mid, half = q_range.mean(axis=1), 0.5 * (q_range[:, 1] - q_range[:, 0])
+    far = np.max(np.abs(q - mid[:, None]), axis=1)
+    q_use = max(
+        (0.0 if h >= math.pi else (f / h if h > 0 else (0.0 if f == 0 else math.inf)))
+        for f, h in zip(far, half, strict=True)
+    )
+    peaks = np.max(np.abs(dq), axis=1)
+    dq_use = max(
+        (p / v if v > 0 else (0.0 if p == 0 else math.inf))
+        for p, v in zip(peaks, np.asarray(dq_max, float), strict=True)
+    )
+    return {"q": float(q_use), "dq": float(dq_use)}
+
+
 def plant_in_design_range(mass: float, stiffness: float, mass_range, stiffness_range) -> bool:
     """Whether the true plant's factors lie in the ranges the design certified."""
     return bool(
@@ -55,11 +77,17 @@ def plant_in_design_range(mass: float, stiffness: float, mass_range, stiffness_r
     )
 
 
-def certificate_fields(q2, dq, mass: float, stiffness: float, spec) -> dict:
-    """The row fields of a run: `box_usage`, `in_certified_box` (every fraction <= 1) and
-    `plant_certified` (the plant's factors in the design's ranges). `spec` is the
-    design's `DesignSpec`."""
-    usage = box_usage(q2, dq, spec.q2_range, spec.dq_max)
+def certificate_fields(x, mass: float, stiffness: float, spec) -> dict:
+    """The row fields of a run whose logged state is `x` (4n, N): `box_usage`,
+    `in_certified_box` (every fraction <= 1) and `plant_certified` (the plant's factors in
+    the design's ranges). `spec` is the design's: a `DesignSpec` (the paper's planar arm:
+    the box of q2 and the two speeds) or a `SampledSpec` (n joints: every joint's box)."""
+    x = np.asarray(x, float)
+    n = x.shape[0] // 4
+    if hasattr(spec, "q_range"):
+        usage = joint_box_usage(x[0:n], x[2 * n : 3 * n], spec.q_range, spec.dq_max)
+    else:
+        usage = box_usage(x[1], x[4:6], spec.q2_range, spec.dq_max)
     return {
         "box_usage": usage,
         "in_certified_box": all(v <= 1.0 for v in usage.values()),

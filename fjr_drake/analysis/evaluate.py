@@ -44,9 +44,7 @@ def evaluate(result: SimResult) -> dict:
     # Where the run went against the box the design is certified on (every controller:
     # the states are the plant's; the certificate itself concerns the backstepping laws).
     plant = sc.plant
-    row.update(
-        certificate_fields(result.x[1], result.x[4:6], plant.mass, plant.stiffness, design.spec)
-    )
+    row.update(certificate_fields(result.x, plant.mass, plant.stiffness, design.spec))
     row["l2_gain"] = float("nan")
     row["gamma"] = float("nan")
     if sc.controller in LAWS and result.ok:

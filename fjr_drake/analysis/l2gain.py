@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fjr_drake.laws.backstepping import performance_output
+from fjr_drake.laws.backstepping import lambda_vector, performance_output
+from fjr_drake.laws.reference import split_reference
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 
@@ -32,11 +33,11 @@ __all__ = ["empirical_l2_gain", "performance_signals"]
 def performance_signals(
     t, x, reference, disturbance, true: ArmParams, nominal: ArmParams, gain, lam
 ):
-    """(w, z) along a logged run, each (n, N). `reference` is (10, N); `gain` carries the
+    """(w, z) along a logged run, each (n, N). `reference` is (5n, N); `gain` carries the
     design's P, H and D (`HinfGain.from_design`); z is `performance_output`."""
     q, _, dq, _ = dyn.split_state(x)
-    q_d, dq_d, ddq_d = reference[0:2], reference[2:4], reference[4:6]
-    lam = np.asarray(lam, float)
+    q_d, dq_d, ddq_d = split_reference(reference)[0:3]
+    lam = np.asarray(lambda_vector(lam, q.shape[0]), float)
     e = q - q_d
     de = dq - dq_d
     dx1r = dq_d - lam[:, None] * e
@@ -44,9 +45,7 @@ def performance_signals(
     ddx1r = ddq_d - lam[:, None] * de
 
     def torque(p):
-        M = dyn.mass_matrix(q, p)
-        C = dyn.coriolis_matrix(q, dq, p)
-        return dyn.matvec(M, ddx1r) + dyn.matvec(C, dx1r) + dyn.gravity(q, p)
+        return dyn.inverse_dynamics(q, dq, dx1r, ddx1r, p)
 
     ratio = dyn.stiffness(true) / dyn.stiffness(nominal)
     w = torque(true) - dyn.ew(ratio, torque(nominal)) - np.asarray(disturbance)

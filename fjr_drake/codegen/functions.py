@@ -5,16 +5,16 @@ a `Compiled` C function. Plant parameters are inputs (sweeps vary them); the
 controllers' nominal model, gains and constants are baked in as constants,
 and the compiled library is cached by the hash of its source.
 
-Input layouts:
-  plant:        [x (8), tau (2), tau_ext (2), tau_motor (2), params (15, PARAM_FIELDS order)]
-                -> xdot (8)
-  backstepping: [x (8), reference (10)] -> tau (2)
-  baseline:     [x (8), reference (10), integral (2)] -> [tau (2), d/dt integral (2)]
-  improved:     [x (8), reference (10), z (8), applied tau (2), weight (1)]
-                -> [tau (2), dz/dt (8)]; weight 1: the motor observer integrates the
+Input layouts, for an arm of n joints (the paper's: n = 2, the 15 ArmParams; an n-joint
+chain: its parameter vector, `model.chain.ChainParams.to_vector`, 13 n entries):
+  plant:        [x (4n), tau (n), tau_ext (n), tau_motor (n), params] -> xdot (4n)
+  backstepping: [x (4n), reference (5n)] -> tau (n)
+  baseline:     [x (4n), reference (5n), integral (n)] -> [tau (n), d/dt integral (n)]
+  improved:     [x (4n), reference (5n), z (4n), applied tau (n), weight (1)]
+                -> [tau (n), dz/dt (4n)]; weight 1: the motor observer integrates the
                 applied torque, 0: the law's own
-  loop:         [x (8), z (nz), reference (10), tau_ext (2), tau_motor (2), params (15)]
-                -> [xdot (8), zdot (nz), tau (2)]; z is the controller's state
+  loop:         [x (4n), z (nz), reference (5n), tau_ext (n), tau_motor (n), params]
+                -> [xdot (4n), zdot (nz), tau (n)]; z is the controller's state
                 (`controller_state_size`: the baseline's integral, the improved law's
                 observers) or empty
 
@@ -34,9 +34,15 @@ import numpy as np
 from fjr_drake.codegen.tape import Compiled, Tape, compile_tape
 from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain, backstepping_torque
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
-from fjr_drake.laws.improved import IMPROVED_STATE_SIZE, ImprovedGains, improved_law
-from fjr_drake.laws.reference import REFERENCE_SIZE
+from fjr_drake.laws.improved import (
+    IMPROVED_STATE_SIZE,
+    ImprovedGains,
+    improved_law,
+    improved_state_size,
+)
+from fjr_drake.laws.reference import reference_size
 from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.chain import ChainParams, ChainView
 from fjr_drake.model.params import PARAM_FIELDS, ArmParams, ParamsView
 
 __all__ = [
@@ -49,21 +55,64 @@ __all__ = [
     "improved_function",
     "loop_function",
     "loop_tape",
+    "param_count",
+    "param_view",
     "plant_function",
 ]
 
 N_PARAMS = len(PARAM_FIELDS)
-#: The external torques of the plant and loop layouts: link side (2), motor side (2).
+#: The external torques of the paper arm's plant and loop layouts: link side (2), motor side
+#: (2) (an n-joint arm's: 2 n).
 N_DISTURBANCE = 4
 
 
+def param_count(nominal) -> int:
+    """Entries of the true plant's parameters in the plant and loop layouts."""
+    return len(nominal.to_vector())
+
+
+def param_view(nominal, values):
+    """The true plant's parameters `values` (the tracer's inputs) read as `model.dynamics`
+    reads an arm like `nominal` (the true plant shares its skeleton)."""
+    if dyn.is_chain(nominal):
+        return ChainView(nominal.structure, values)
+    return ParamsView(values)
+
+
 @functools.cache
-def plant_function() -> Compiled:
+def _plant_function(nominal) -> Compiled:
+    n = dyn.n_joints(nominal)
     tape = Tape()
-    x, tau, ext, ext_m = tape.inputs(8), tape.inputs(2), tape.inputs(2), tape.inputs(2)
-    par = tape.inputs(N_PARAMS)
-    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext, ext_m)
+    x, tau, ext, ext_m = tape.inputs(4 * n), tape.inputs(n), tape.inputs(n), tape.inputs(n)
+    par = tape.inputs(param_count(nominal))
+    xdot = dyn.state_derivative(x, tau, param_view(nominal, par), ext, ext_m)
     return compile_tape(tape, xdot, "fjr_plant")
+
+
+def plant_function(nominal=None) -> Compiled:
+    """The plant (13)-(14) of arms like `nominal` (the paper's by default), parameters as
+    inputs (layout "plant" above)."""
+    if nominal is None or not dyn.is_chain(nominal):
+        return _plant_function(ArmParams())
+    return _plant_function(_Skeleton(nominal))
+
+
+class _Skeleton:
+    """An arm's skeleton, hashable, as the key of its plant function (the parameters are
+    the function's inputs)."""
+
+    def __init__(self, chain) -> None:
+        self.structure = chain.structure
+        self._chain = chain
+
+    def to_vector(self):
+        return self._chain.to_vector()
+
+    def __hash__(self) -> int:
+        return hash(self.structure)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _Skeleton) and self.structure == other.structure
 
 
 def cache_key(*objs) -> str:
@@ -72,6 +121,8 @@ def cache_key(*objs) -> str:
     for o in objs:
         if isinstance(o, HinfGain):
             parts.append([o.P.tolist(), o.dtd_inv.tolist()])
+        elif isinstance(o, ChainParams):
+            parts.append(repr(o.key()))
         elif hasattr(o, "__dataclass_fields__"):
             parts.append(asdict(o))
         else:
@@ -87,8 +138,9 @@ def backstepping_function(
 ) -> Compiled:
     key = "bs" + cache_key(law, nominal, gain, constants)
     if key not in _CACHE:
+        n = dyn.n_joints(nominal)
         tape = Tape()
-        x, ref = tape.inputs(8), tape.inputs(REFERENCE_SIZE)
+        x, ref = tape.inputs(4 * n), tape.inputs(reference_size(n))
         tau, _ = backstepping_torque(x, ref, nominal, gain, constants, law)
         _CACHE[key] = compile_tape(tape, tau, "fjr_backstepping")
     return _CACHE[key]
@@ -97,8 +149,9 @@ def backstepping_function(
 def baseline_function(nominal: ArmParams, constants: BaselineConstants) -> Compiled:
     key = "pid" + cache_key(nominal, constants)
     if key not in _CACHE:
+        n = dyn.n_joints(nominal)
         tape = Tape()
-        x, ref, integral = tape.inputs(8), tape.inputs(REFERENCE_SIZE), tape.inputs(2)
+        x, ref, integral = tape.inputs(4 * n), tape.inputs(reference_size(n)), tape.inputs(n)
         tau, err = baseline_torque(x, ref, integral, nominal, constants)
         _CACHE[key] = compile_tape(tape, np.concatenate([tau, err]), "fjr_baseline")
     return _CACHE[key]
@@ -108,37 +161,39 @@ def improved_function(nominal: ArmParams, gain: HinfGain, gains: ImprovedGains) 
     """The improved law (layout "improved" above)."""
     key = "imp" + cache_key(nominal, gain, gains)
     if key not in _CACHE:
+        n = dyn.n_joints(nominal)
         tape = Tape()
-        x, ref = tape.inputs(8), tape.inputs(REFERENCE_SIZE)
-        z, applied = tape.inputs(IMPROVED_STATE_SIZE), tape.inputs(2)
+        x, ref = tape.inputs(4 * n), tape.inputs(reference_size(n))
+        z, applied = tape.inputs(improved_state_size(n)), tape.inputs(n)
         weight = tape.inputs(1)[0]
         tau, zdot, _ = improved_law(x, ref, z, nominal, gain, gains, applied, weight)
         _CACHE[key] = compile_tape(tape, np.concatenate([tau, zdot]), "fjr_improved")
     return _CACHE[key]
 
 
-#: Entries of each controller's own state (`controller_state_size`).
-_STATE_SIZES = {"baseline": 2, "improved": IMPROVED_STATE_SIZE}
+#: Entries of each controller's own state per joint (`controller_state_size`).
+_STATE_PER_JOINT = {"baseline": 1, "improved": IMPROVED_STATE_SIZE // 2}
 
 
-def controller_state_size(controller: str) -> int:
-    """Entries of the controller's own state: the baseline's integral (2), the improved
-    law's observers (8), else none."""
-    return _STATE_SIZES.get(controller, 0)
+def controller_state_size(controller: str, n: int = 2) -> int:
+    """Entries of the controller's own state on an arm of n joints: the baseline's integral
+    (n), the improved law's observers (4 n), else none."""
+    return _STATE_PER_JOINT.get(controller, 0) * n
 
 
 def loop_tape(controller: str, nominal: ArmParams, constants, gain: HinfGain | None):
     """The traced closed loop (layout "loop" above): the tape and its outputs
-    [xdot (8), zdot (nz), tau (2)], for `loop_function` and the compiled stepper.
+    [xdot (4n), zdot (nz), tau (n)], for `loop_function` and the compiled stepper.
 
     `constants` are the controller's: `BaselineConstants`, `BacksteppingConstants`, or
     the improved law's resolved `ImprovedGains`."""
+    n = dyn.n_joints(nominal)
     tape = Tape()
-    x = tape.inputs(8)
-    nz = controller_state_size(controller)
+    x = tape.inputs(4 * n)
+    nz = controller_state_size(controller, n)
     z = tape.inputs(nz) if nz else np.zeros(0)
-    ref, ext, ext_m = tape.inputs(REFERENCE_SIZE), tape.inputs(2), tape.inputs(2)
-    par = tape.inputs(N_PARAMS)
+    ref, ext, ext_m = tape.inputs(reference_size(n)), tape.inputs(n), tape.inputs(n)
+    par = tape.inputs(param_count(nominal))
     if controller == "baseline":
         tau, zdot = baseline_torque(x, ref, z, nominal, constants)
     elif controller == "improved":
@@ -146,7 +201,7 @@ def loop_tape(controller: str, nominal: ArmParams, constants, gain: HinfGain | N
     else:
         tau, _ = backstepping_torque(x, ref, nominal, gain, constants, controller)
         zdot = np.zeros(0)
-    xdot = dyn.state_derivative(x, tau, ParamsView(par), ext, ext_m)
+    xdot = dyn.state_derivative(x, tau, param_view(nominal, par), ext, ext_m)
     return tape, list(xdot) + list(zdot) + list(tau)
 
 

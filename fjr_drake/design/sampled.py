@@ -47,6 +47,8 @@ __all__ = [
     "SampledSpec",
     "chain_state_matrices",
     "solve_sampled_design",
+    "speed_corners",
+    "static_gain",
 ]
 
 SAMPLED_FORMAT = "fjr_drake.sampled_design/1"
@@ -863,3 +865,17 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
         gain=_gain(P, spec.nominal_q, spec.params, spec.D),
         gain_norm_max=float(max(gains)),
     )
+
+
+def static_gain(params: ChainParams, h: float, d: float, q, gamma: float) -> float | None:
+    """The largest entry of the gain (D^T D)^-1 B2^T P at pose q of the design whose LMI is
+    imposed at rest at q only (the Coriolis terms vanish there): milliseconds, for rules
+    that compare weights; None when it has no solution."""
+    q = np.asarray(q, float)
+    spec = SampledSpec(params=params, h=h, d=d, gamma=gamma, dq_max=np.zeros(params.n), nominal_q=q)
+    scale = spec.inertia_scale()
+    states = _States(q[None, :], np.zeros((1, params.n)), np.ones(1), np.ones(1))
+    r = _solve(spec, _lmi_data(spec, states, scale), 1.0 / gamma**2, spec.solver)
+    if r.Q is None:
+        return None
+    return float(np.max(np.abs(_gain(np.linalg.inv(r.Q) * scale**2, q, params, spec.D))))

@@ -224,6 +224,15 @@ class ChainParams:
             damping=self.damping * damping,
         )
 
+    def to_dict(self) -> dict:
+        """The per-link and per-joint values as plain lists (for reports and logs)."""
+        return {
+            "mass": self.mass.tolist(),
+            "stiffness": self.stiffness.tolist(),
+            "motor_inertia": self.motor_inertia.tolist(),
+            "damping": self.damping.tolist(),
+        }
+
     def to_vector(self) -> list[float]:
         """The parameter vector (module docstring): per link m, h (3), I_o (6); then k, J, b."""
         out: list[float] = []

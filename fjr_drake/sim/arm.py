@@ -35,12 +35,15 @@ from fjr_drake.design import tuning as rules
 from fjr_drake.design.result import LmiDesign
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
+from fjr_drake.errors import ModelFileError
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_trajectory
-from fjr_drake.systems.arm_file import ArmModel, load_arm_model
+from fjr_drake.sim.chain_arm import chain_summary, resolve_chain_scenario
+from fjr_drake.systems.arm_file import load_arm_model
+from fjr_drake.systems.chain_file import ChainModel, load_chain_model
 
 __all__ = [
     "DESIGN_CACHE_FORMAT",
@@ -77,17 +80,35 @@ ROBUST_STIFFNESS_ERROR = 0.2
 
 
 @functools.cache
-def _load(spec_json: str) -> ArmModel:
+def _load(spec_json: str):
     from fjr_drake.scenario.arm import ArmSpec
 
     mapping = json.loads(spec_json)
-    mapping.pop("extracted", None)
+    for key in ("extracted", "extracted_frames"):
+        mapping.pop(key, None)
     spec = ArmSpec.from_mapping(mapping)
-    return load_arm_model(spec.model, **spec.load_options())
+    if spec.dynamics == "chain" or spec.joints or spec.weld:
+        return chain_model_of(spec)
+    try:
+        return load_arm_model(spec.model, **spec.load_options())
+    except (ModelFileError, ValueError) as planar:
+        if spec.dynamics == "planar":
+            raise
+        # not a planar two-link arm (or not within its checks): the exact chain of its joints
+        try:
+            return chain_model_of(spec)
+        except ModelFileError as chain:
+            raise ModelFileError(f"{chain} (as a planar arm: {planar})") from None
 
 
-def arm_model(scenario: Scenario) -> ArmModel | None:
-    """The model file of the scenario's arm, loaded (cached), or None without one."""
+def chain_model_of(spec):
+    """The `systems.chain_file.ChainModel` of an `arm:` spec."""
+    return load_chain_model(spec.model, **spec.chain_options())
+
+
+def arm_model(scenario: Scenario):
+    """The model file of the scenario's arm, loaded (cached): an `ArmModel` (the planar
+    two-link closed forms) or a `ChainModel` (n joints); None without a file."""
     if not scenario.arm.model:
         return None
     return _load(json.dumps(scenario.arm.to_mapping(), sort_keys=True))
@@ -262,8 +283,12 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
     if scenario.is_paper_arm:
         return scenario
     sc = scenario
+    if sc.arm.is_chain:
+        return resolve_chain_scenario(sc, None, progress, record)
     if sc.arm.model and not sc.arm.extracted:
         model = arm_model(sc)
+        if isinstance(model, ChainModel):
+            return resolve_chain_scenario(sc, model, progress, record)
         arm = dataclasses.replace(sc.arm, extracted=model.params.to_vector())
         sc = dataclasses.replace(sc, arm=arm)
     if sc.controller == "improved":
@@ -311,6 +336,8 @@ def arm_summary(record: dict) -> str:
     """What `resolve_scenario` derived for an arm (its `record`), as text lines."""
     if not record:
         return "arm: the paper's (its stored design and constants)"
+    if "joints" in record.get("arm", {}):
+        return chain_summary(record)
     arm = record.get("arm", {})
     lines = ["arm: " + ", ".join(f"{k} = {v:.4g}" for k, v in arm.items())]
     for name, entry in record.get("tuned", {}).items():

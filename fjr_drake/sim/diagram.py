@@ -24,7 +24,13 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
+from pydrake.systems.primitives import (
+    Adder,
+    ConstantVectorSource,
+    Saturation,
+    TrajectorySource,
+    VectorLogSink,
+)
 
 from fjr_drake.codegen import cache
 from fjr_drake.codegen.tape import compiler
@@ -34,10 +40,13 @@ from fjr_drake.errors import CompilerNotFound, EnvironmentFault
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedGains
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
+from fjr_drake.model.dynamics import is_chain, n_joints
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
+from fjr_drake.sim.chain_arm import load_chain_design
+from fjr_drake.systems.chain_plant import ChainArm
 from fjr_drake.systems.controllers import (
     BacksteppingController,
     BaselineController,
@@ -97,13 +106,21 @@ def _design_file(path: str) -> LmiDesign:
     return load_design(path)
 
 
-def scenario_design(scenario: Scenario) -> LmiDesign:
-    """The H-infinity design a scenario uses: its `design:` file, or the package's."""
+def scenario_design(scenario: Scenario):
+    """The H-infinity design a scenario uses: its `design:` file, or the package's (an arm
+    of n joints: its sampled design, `sim.chain_arm`)."""
+    if scenario.design and is_chain(scenario.nominal):
+        return _chain_design_file(str(Path(scenario.design).resolve()), scenario.nominal)
     return (
         _design_file(str(Path(scenario.design).resolve()))
         if scenario.design
         else (default_design())
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _chain_design_file(path: str, arm):
+    return load_chain_design(path, arm)
 
 
 def improved_setup(scenario: Scenario) -> tuple[HinfGain, ImprovedGains]:
@@ -157,11 +174,14 @@ def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=N
     )
 
 
-def AddPlant(builder: DiagramBuilder, scenario: Scenario, params: ArmParams) -> FlexibleJointArm:
-    """The true plant `params`, at rest at the static equilibrium of the trajectory's q0."""
-    plant = FlexibleJointArm(
-        params, q0=np.asarray(scenario.trajectory.q0, float), compiled=use_compiled(scenario)
-    )
+def AddPlant(builder: DiagramBuilder, scenario: Scenario, params):
+    """The true plant `params`, at rest at the static equilibrium of the trajectory's q0:
+    the paper arm's LeafSystem (`FlexibleJointArm`, its closed forms), or for an arm of n
+    joints the diagram of MultibodyPlant links and linear motors (`ChainArm`)."""
+    q0 = np.asarray(scenario.trajectory.q0, float)
+    if is_chain(params):
+        return builder.AddNamedSystem("plant", ChainArm(params, q0=q0))
+    plant = FlexibleJointArm(params, q0=q0, compiled=use_compiled(scenario))
     return builder.AddNamedSystem("plant", plant)
 
 
@@ -181,7 +201,8 @@ def AddReference(builder: DiagramBuilder, scenario: Scenario) -> TrajectorySourc
 
 def AddDisturbance(builder: DiagramBuilder, scenario: Scenario) -> TrajectorySource:
     """The external torque of the disturbance spec, a zero-order hold."""
-    source = TrajectorySource(make_disturbance(scenario.disturbance, scenario.t_end))
+    n = n_joints(scenario.nominal)
+    source = TrajectorySource(make_disturbance(scenario.disturbance, scenario.t_end, n))
     return builder.AddNamedSystem("disturbance", source)
 
 
@@ -223,7 +244,7 @@ def ApplyActuatorConfig(realism: RealismSpec, builder: DiagramBuilder, tau):
         applied = saturation.get_output_port()
     latched = applied
     if realism.sampled:
-        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
+        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, tau.size()))
         builder.Connect(applied, hold.get_input_port())
         applied = hold.get_output_port()
     return applied, latched
@@ -276,11 +297,17 @@ def build_diagram(
     if scenario.controller == "improved" and realism.enabled:
         # its motor observer integrates the torque the motor receives (held, saturated)
         builder.Connect(applied, controller.GetInputPort("applied_tau"))
-    # The external torque, on the link side (13), the motor side (14) or both.
-    if scenario.disturbance.on_link:
-        builder.Connect(disturbance.get_output_port(), plant.GetInputPort("disturbance"))
-    if scenario.disturbance.on_motor:
-        builder.Connect(disturbance.get_output_port(), plant.GetInputPort("motor_disturbance"))
+    # The external torque, on the link side (13), the motor side (14) or both; a diagram
+    # plant (n joints) has its other side fed zeros (its inputs must be connected).
+    for side, name in (
+        (scenario.disturbance.on_link, "disturbance"),
+        (scenario.disturbance.on_motor, "motor_disturbance"),
+    ):
+        if side:
+            builder.Connect(disturbance.get_output_port(), plant.GetInputPort(name))
+        elif isinstance(plant, ChainArm):
+            zero = builder.AddNamedSystem(f"no_{name}", ConstantVectorSource(np.zeros(plant.n)))
+            builder.Connect(zero.get_output_port(), plant.GetInputPort(name))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
     # disturbance. A sampled controller's torque is logged once per control period, as
     # the value latched for it (`sim.simulate.collect` holds it on the log's grid). No

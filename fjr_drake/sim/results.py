@@ -76,21 +76,30 @@ class SimResult:
     scenario: Scenario
     params: ArmParams  # the true plant
     t: np.ndarray  # (N,)
-    x: np.ndarray  # (8, N)
-    reference: np.ndarray  # (10, N): q_d, dq_d, ddq_d, d3q_d, d4q_d
-    tau: np.ndarray  # (2, N)
-    disturbance: np.ndarray  # (2, N)
+    x: np.ndarray  # (4n, N): q, theta, dq, dtheta (n joints; the paper's arm: 8)
+    reference: np.ndarray  # (5n, N): q_d, dq_d, ddq_d, d3q_d, d4q_d
+    tau: np.ndarray  # (n, N)
+    disturbance: np.ndarray  # (n, N)
     wall_s: float
     ok: bool = True
     error: str = ""
 
     @property
+    def n_joints(self) -> int:
+        return self.x.shape[0] // 4
+
+    @property
     def q(self) -> np.ndarray:
-        return self.x[0:2]
+        return self.x[0 : self.n_joints]
+
+    @property
+    def dq(self) -> np.ndarray:
+        n = self.n_joints
+        return self.x[2 * n : 3 * n]
 
     @property
     def q_desired(self) -> np.ndarray:
-        return self.reference[0:2]
+        return self.reference[0 : self.n_joints]
 
     def save_npz(self, path: str | Path) -> Path:
         """`t`, `x`, `q_desired`, `tau`, `disturbance`, `reference` and a `params` JSON string."""
@@ -118,7 +127,7 @@ class SimResult:
 
 @dataclass
 class BatchResult:
-    """Logs of N arms run together: t (T,), x (N, 8, T), tau (N, 2, T), reference (10, T)."""
+    """Logs of N arms run together: t (T,), x (N, 4n, T), tau (N, n, T), reference (5n, T)."""
 
     scenario: Scenario
     params: list[ArmParams]

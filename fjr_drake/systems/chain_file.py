@@ -120,6 +120,7 @@ class ChainModel:
     base_welded: bool  # whether the file left it free and it was welded to the world
     sources: Mapping[str, str]  # where each per-joint value came from
     cross_check: Mapping[str, float]  # the worst relative errors against the file's plant
+    limits: np.ndarray = field(default=None, repr=False)  # (n, 2) rad: the file's joint limits
     packages: Mapping[str, str] = field(default_factory=dict, repr=False)
 
     @property
@@ -422,8 +423,18 @@ def load_chain_model(
             f"{source}: the extracted chain does not reproduce the file's dynamics (relative "
             f"errors {errors}, limit {CROSS_CHECK_RTOL:g})"
         )
+    limits = np.array(
+        [
+            [
+                max(-math.pi, float(j.position_lower_limits()[0])),
+                min(math.pi, float(j.position_upper_limits()[0])),
+            ]
+            for j in chosen
+        ]
+    )
     return ChainModel(
         params=params,
+        limits=limits,
         source=source,
         path=_resolve(source, packages),
         joint_names=names,

@@ -1,8 +1,9 @@
 """The controllers as Drake systems: thin wrappers over the pure laws of `fjr_drake.laws`.
 
-Ports: input "state" (8), input "reference" (10: q_d and its derivatives 1 to 4,
-as a `TrajectorySource` with output_derivative_order=4 writes them), output
-"tau" (2), and output "z", the performance output z = H s + D u_r of (8)
+Ports, for an arm of n joints (the paper's: n = 2): input "state" (4n), input
+"reference" (5n: q_d and its derivatives 1 to 4, as a `TrajectorySource` with
+output_derivative_order=4 writes them), output "tau" (n), and output "z", the
+performance output z = H s + D u_r of (8)
 (`laws.backstepping.performance_output`, the signal gamma is about), when the
 controller knows the design's H and D. With `compiled=True` the same law runs
 as traced C (`codegen.functions`), bit for bit the Python function's arithmetic.
@@ -43,12 +44,13 @@ from fjr_drake.laws.backstepping import (
 )
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
 from fjr_drake.laws.improved import (
-    IMPROVED_STATE_SIZE,
     ImprovedGains,
     improved_law,
+    improved_state_size,
     initial_observer_state,
 )
-from fjr_drake.laws.reference import REFERENCE_SIZE
+from fjr_drake.laws.reference import reference_size
+from fjr_drake.model.dynamics import n_joints
 from fjr_drake.model.params import ArmParams
 
 #: The scalar types the controllers convert to (see the module docstring).
@@ -106,9 +108,10 @@ def BacksteppingController_(T):
                 self._buffer = np.zeros((1, self._compiled.n_in))
                 self._tau = np.zeros((1, self._compiled.n_out))
                 self._call = self._compiled.bind(self._buffer, self._tau)
-            self.state_port = self.DeclareVectorInputPort("state", 8)
-            self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-            self.tau_port = self.DeclareVectorOutputPort("tau", 2, self._calc_tau)
+            n = self.n = n_joints(nominal)
+            self.state_port = self.DeclareVectorInputPort("state", 4 * n)
+            self.reference_port = self.DeclareVectorInputPort("reference", reference_size(n))
+            self.tau_port = self.DeclareVectorOutputPort("tau", n, self._calc_tau)
             self.z_port = _declare_performance_port(self, gain, constants.lam)
 
         def _construct_copy(self, other, converter=None):
@@ -121,7 +124,8 @@ def BacksteppingController_(T):
             ref = self.reference_port.Eval(context)
             if self._compiled is not None:
                 buf = self._buffer[0]
-                buf[0:8], buf[8:18] = x, ref
+                n = self.n
+                buf[0 : 4 * n], buf[4 * n : 9 * n] = x, ref
                 self._call()
                 output.SetFromVector(self._tau[0])
                 return
@@ -162,11 +166,12 @@ def BaselineController_(T):
                 self._buffer = np.zeros((1, self._compiled.n_in))
                 self._out = np.zeros((1, self._compiled.n_out))
                 self._call = self._compiled.bind(self._buffer, self._out)
-            self.state_port = self.DeclareVectorInputPort("state", 8)
-            self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-            self.DeclareContinuousState(BasicVector_[T](np.zeros(2)), 0, 0, 2)
+            n = self.n = n_joints(nominal)
+            self.state_port = self.DeclareVectorInputPort("state", 4 * n)
+            self.reference_port = self.DeclareVectorInputPort("reference", reference_size(n))
+            self.DeclareContinuousState(BasicVector_[T](np.zeros(n)), 0, 0, n)
             self.tau_port = self.DeclareVectorOutputPort(
-                "tau", 2, self._calc_tau, prerequisites_of_calc={self.all_sources_ticket()}
+                "tau", n, self._calc_tau, prerequisites_of_calc={self.all_sources_ticket()}
             )
             self.z_port = _declare_performance_port(self, gain, lam)
 
@@ -178,12 +183,13 @@ def BaselineController_(T):
         def _law(self, context):
             if self._compiled is not None:
                 buf = self._buffer[0]
-                buf[0:8] = self.state_port.Eval(context)
-                buf[8:18] = self.reference_port.Eval(context)
-                buf[18:20] = context.get_continuous_state_vector().CopyToVector()
+                n = self.n
+                buf[0 : 4 * n] = self.state_port.Eval(context)
+                buf[4 * n : 9 * n] = self.reference_port.Eval(context)
+                buf[9 * n : 10 * n] = context.get_continuous_state_vector().CopyToVector()
                 self._call()
                 out = self._out[0].copy()  # the buffer is reused by the next call
-                return out[0:2], out[2:4]
+                return out[0:n], out[n : 2 * n]
             return baseline_torque(
                 self.state_port.Eval(context),
                 self.reference_port.Eval(context),
@@ -210,7 +216,7 @@ def ImprovedController_(T):
         """The improved law as a Drake system (a thin wrapper of `improved_law`); its
         continuous state is z = [zeta, d_hat, zeta_m, d_hat_m].
 
-        Ports: "state" (8), "reference" (10), optional "applied_tau" (2); "tau" (2), and
+        Ports: "state" (4n), "reference" (5n), optional "applied_tau" (n); "tau" (n), and
         "z" when `performance_gain` and `lam` are given: the paper's performance output
         (the same signal as the other controllers' "z", for comparison; the improved
         law's own design is `gain`).
@@ -237,17 +243,18 @@ def ImprovedController_(T):
                 self._buffer = np.zeros((1, self._compiled.n_in))
                 self._out = np.zeros((1, self._compiled.n_out))
                 self._call = self._compiled.bind(self._buffer, self._out)
-            self.state_port = self.DeclareVectorInputPort("state", 8)
-            self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-            self.applied_port = self.DeclareVectorInputPort("applied_tau", 2)
-            nz = IMPROVED_STATE_SIZE
+            n = self.n = n_joints(nominal)
+            self.state_port = self.DeclareVectorInputPort("state", 4 * n)
+            self.reference_port = self.DeclareVectorInputPort("reference", reference_size(n))
+            self.applied_port = self.DeclareVectorInputPort("applied_tau", n)
+            nz = improved_state_size(n)
             self.DeclareContinuousState(BasicVector_[T](np.zeros(nz)), 0, 0, nz)
             # z(0) from the first measurement (`initial_observer_state`): an event of the
             # system, so it also holds after Drake's SetRandomContext (the sweeps)
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
             self.tau_port = self.DeclareVectorOutputPort(
                 "tau",
-                2,
+                n,
                 self._calc_tau,
                 prerequisites_of_calc={
                     self.xc_ticket(),
@@ -272,12 +279,13 @@ def ImprovedController_(T):
                 applied = self.applied_port.Eval(context)
             if self._compiled is not None:
                 buf = self._buffer[0]
-                buf[0:8], buf[8:18], buf[18:26] = x, ref, z
-                buf[26:28] = 0.0 if applied is None else applied
-                buf[28] = 0.0 if applied is None else 1.0
+                n = self.n
+                buf[0 : 4 * n], buf[4 * n : 9 * n], buf[9 * n : 13 * n] = x, ref, z
+                buf[13 * n : 14 * n] = 0.0 if applied is None else applied
+                buf[14 * n] = 0.0 if applied is None else 1.0
                 self._call()
                 out = self._out[0].copy()  # the buffer is reused by the next call
-                return out[0:2], out[2:]
+                return out[0:n], out[n:]
             tau, zdot, _ = improved_law(x, ref, z, self.nominal, self.gain, self.gains, applied)
             return tau, zdot
 

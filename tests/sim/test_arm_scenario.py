@@ -117,7 +117,10 @@ def test_arm_fields_in_yaml_give_the_nominal_and_the_true_plant(tmp_path, cache)
         ({**OTHER.to_mapping(), "m1": -1.0}, r"arm\.m1 must be > 0"),
         ({**OTHER.to_mapping(), "k2": "stiff"}, r"arm"),
         ({**OTHER.to_mapping(), "mass": 2.0}, r"mass"),
-        ({"model": "x.urdf"}, r"arm\.stiffness \[joint 1, joint 2, \.\.\.\].* \(N m/rad\) is required"),
+        (
+            {"model": "x.urdf"},
+            r"arm\.stiffness \[joint 1, joint 2, \.\.\.\].* \(N m/rad\) is required",
+        ),
         ({"model": "x.urdf", "stiffness": [1.0, 2.0], "m1": 2.0}, r"arm\.m1: with arm\.model"),
         ({"model": "x.urdf", "stiffness": [1.0, -2.0]}, r"arm\.stiffness\[1\] must be"),
         ({"extracted": [1.0] * 15}, r"arm\.extracted is written by the loader"),

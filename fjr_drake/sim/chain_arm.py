@@ -1,0 +1,368 @@
+"""A scenario's arm of n joints: its parameters, its sampled H-infinity design, its constants.
+
+The counterpart of `sim.arm` (the planar two-link arms) for the arms `systems.chain_file`
+loads: `resolve_chain_scenario` writes the file's chain into `arm.extracted` /
+`arm.extracted_frames` (so worker processes need not parse it), checks the trajectory and
+the disturbance against its n joints, sets the constants the tuning rules give for it
+(`chain_tuned_constants`) and, without a `design:` file, computes its design by
+`design.sampled` once and caches it (`chain_design`).
+
+The design's inputs, stated in its record:
+
+- the box: every joint's angle within the file's joint limits (the whole circle where it
+  has none), every joint's speed within SPEED_MARGIN times the larger of the motion's
+  peak and the pulse's kick (the impulse through M(q_f)^-1 of the mass x KICK_MASS_FACTOR
+  plant), rounded up to a whole rad/s and at least MIN_SPEED_BOUND;
+- the weights, in the arm's own units: d = the geometric mean of the stiffnesses (K (D^T
+  D)^-1 K of order one, as for the planar arm); h = d tau with tau the largest of the
+  1-2-5 series (in s) whose design at rest at the nominal pose keeps every gain entry
+  within MAX_GAIN_ENTRY rad of motor angle per rad/s of s (the planar arm's gain rule,
+  judged on the static LMI, which costs milliseconds, where the full design costs a
+  minute); gamma = 2 x the smallest feasible at the design's first states.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+import time
+
+import numpy as np
+
+from fjr_drake.codegen import cache
+from fjr_drake.design import tuning as rules
+from fjr_drake.design.polytope import mismatch_factor
+from fjr_drake.design.sampled import (
+    SAMPLED_FORMAT,
+    SampledDesign,
+    SampledSpec,
+    solve_sampled_design,
+    static_gain,
+)
+from fjr_drake.laws.baseline import best_omega, least_damping_ratio
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.chain import ChainParams
+from fjr_drake.scenario.arm import structure_frames
+from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.signals import make_trajectory
+from fjr_drake.systems.chain_file import ChainModel, load_chain_model
+
+__all__ = [
+    "CHAIN_DESIGN_FORMAT",
+    "MIN_SPEED_BOUND",
+    "chain_design",
+    "chain_design_bounds",
+    "chain_model",
+    "chain_summary",
+    "chain_tuned_constants",
+    "load_chain_design",
+    "resolve_chain_scenario",
+]
+
+CHAIN_DESIGN_FORMAT = "fjr_drake.chain_design/1"
+#: The speed bounds cover the motion and the pulse's kick with this factor to spare (the
+#: planar arms' `sim.arm.SPEED_MARGIN`).
+SPEED_MARGIN = 1.3
+#: The kick is computed for the lightest plant of the paper's cases (mass x0.8).
+KICK_MASS_FACTOR = 0.8
+#: rad/s: a joint that neither moves nor is kicked still moves through its neighbours'
+#: coupling; its speed bound is at least this.
+MIN_SPEED_BOUND = 1.0
+#: The series of tau = h / d (s) the state weight's rule walks, upwards.
+TAU_RANGE = (1e-3, 10.0)
+#: k1 of rho2: J^-1 dK (theta - q) at +-20 % stiffness (as `sim.arm`).
+ROBUST_STIFFNESS_ERROR = 0.2
+
+
+@functools.cache
+def _load(spec_json: str) -> ChainModel:
+    from fjr_drake.scenario.arm import ArmSpec
+
+    mapping = json.loads(spec_json)
+    for key in ("extracted", "extracted_frames"):
+        mapping.pop(key, None)
+    spec = ArmSpec.from_mapping(mapping)
+    return load_chain_model(spec.model, **spec.chain_options())
+
+
+def chain_model(scenario: Scenario) -> ChainModel:
+    """The scenario's model file loaded as a chain (cached by its `arm:` spec)."""
+    return _load(json.dumps(scenario.arm.to_mapping(), sort_keys=True))
+
+
+def with_extracted(scenario: Scenario, model: ChainModel) -> Scenario:
+    """The scenario with the chain written into its `arm:` (`extracted`, its frames, joints)."""
+    import dataclasses
+
+    arm = dataclasses.replace(
+        scenario.arm,
+        extracted=model.params.to_vector(),
+        extracted_frames=structure_frames(model.params.structure),
+        joints=list(model.joint_names),
+    )
+    return dataclasses.replace(scenario, arm=arm)
+
+
+def check_dimensions(scenario: Scenario, n: int) -> None:
+    """The trajectory, the disturbance and the per-joint constants fit an arm of n joints."""
+    traj = scenario.trajectory
+    if len(traj.q0) != n:
+        raise ValueError(
+            f"trajectory.q0 and trajectory.qf have {len(traj.q0)} angles; the arm has {n} "
+            "joints: give one per joint"
+        )
+    scenario.disturbance.check_joints(n)
+    limit = scenario.realism.torque_limit
+    if limit and len(limit) != n:
+        raise ValueError(f"realism.torque_limit has {len(limit)} values; the arm has {n} joints")
+
+
+# --------------------------------------------------------------------------
+# The constants
+# --------------------------------------------------------------------------
+
+
+def chain_tuned_constants(scenario: Scenario, arm: ChainParams) -> dict:
+    """{"section.field": (value, reason)} of every TUNED_CONSTANTS entry for the chain, by
+    the rules of the planar arm (`sim.arm.tuned_constants`) written for n joints."""
+    n = arm.n
+    q0 = np.asarray(scenario.trajectory.q0, float)
+    M = np.asarray(dyn.mass_matrix(q0, arm), float)
+    k = np.asarray(arm.stiffness, float)
+    J = np.asarray(arm.motor_inertia, float)
+    link_modes = np.sqrt(k / np.diag(M))
+    motor_modes = np.sqrt(k / J)
+    lam = rules.LAMBDA_STEP * math.ceil(float(np.min(link_modes)) / rules.LAMBDA_STEP)
+    alpha = rules.ALPHA_STEP * math.ceil(float(np.max(motor_modes)) / rules.ALPHA_STEP)
+    qf = tuple(scenario.trajectory.qf)
+    omega = best_omega(arm, q=qf)
+    zeta = least_damping_ratio(omega, arm, qf)
+    return {
+        "backstepping.lam": (
+            [lam] * n,
+            f"the smallest multiple of {rules.LAMBDA_STEP:g} at or above the slowest link mode "
+            f"sqrt(k_i / M_ii(q0)) ({', '.join(f'{m:.1f}' for m in link_modes)} rad/s)",
+        ),
+        "backstepping.alpha1": (
+            alpha,
+            f"the smallest multiple of {rules.ALPHA_STEP:g} at or above the fastest motor "
+            f"mode sqrt(k_i / J_i) ({', '.join(f'{m:.1f}' for m in motor_modes)} rad/s)",
+        ),
+        "backstepping.alpha2": (alpha, "= alpha1"),
+        "backstepping.k1": (
+            ROBUST_STIFFNESS_ERROR * float(k.max() / J.min()),
+            f"{ROBUST_STIFFNESS_ERROR:g} k_max / J_min, the bound of J^-1 dK (theta - q) at "
+            f"+-{100 * ROBUST_STIFFNESS_ERROR:g} % stiffness",
+        ),
+        "baseline.omega": (
+            omega,
+            "the bandwidth with the best least damping ratio of the linearised error "
+            f"dynamics at the final pose (laws.baseline.best_omega): {zeta:.3g}"
+            + ("" if zeta > 0.0 else ", NOT STABLE: no bandwidth on the grid stabilises it"),
+        ),
+    }
+
+
+# --------------------------------------------------------------------------
+# The design
+# --------------------------------------------------------------------------
+
+
+def chain_design_bounds(scenario: Scenario, arm: ChainParams, limits=None) -> dict:
+    """The box of the sampled design (module docstring), with what it rests on."""
+    n = arm.n
+    traj = make_trajectory(scenario.trajectory, scenario.t_end)
+    t = np.linspace(traj.start_time(), traj.end_time(), 2001)
+    speed = traj.MakeDerivative(1)
+    peak = np.max(np.abs(np.hstack([speed.value(ti) for ti in t])), axis=1)
+    dist = scenario.disturbance
+    impulse = np.zeros(n)
+    if dist.shape in ("pulse", "sine") and dist.on_link:
+        impulse = np.abs(dist.vector(n)) * dist.duration
+    light = arm.perturbed(mass=KICK_MASS_FACTOR)
+    M = np.asarray(dyn.mass_matrix(np.asarray(scenario.trajectory.qf, float), light), float)
+    kick = np.abs(np.linalg.solve(M, impulse))
+    dq_max = [
+        max(MIN_SPEED_BOUND, float(math.ceil(SPEED_MARGIN * max(p, k))))
+        for p, k in zip(peak, kick, strict=True)
+    ]
+    q_range = np.tile([-math.pi, math.pi], (n, 1)) if limits is None else np.asarray(limits)
+    return {
+        "dq_max": dq_max,
+        "q_range": np.asarray(q_range, float).tolist(),
+        "motion_peak_rad_s": peak.tolist(),
+        "pulse_kick_rad_s": kick.tolist(),
+    }
+
+
+def _gamma_floor(arm: ChainParams, d: float, stiffness_min: float = 1.0) -> float:
+    """The smallest gamma any design can have (at dq = 0 (19) needs 1/gamma^2 below
+    lambda_min(-rho K (D^T D)^-1 K), rho = -1 for the nominal plant): d / k_min."""
+    k = np.asarray(arm.stiffness, float) * stiffness_min
+    rho = mismatch_factor(1.0, stiffness_min)
+    return 1.0 / math.sqrt(-rho * float(np.min(k * k)) / d**2)
+
+
+def _weights(arm: ChainParams, q_nominal) -> dict:
+    d = float(np.exp(np.mean(np.log(np.asarray(arm.stiffness, float)))))
+    gamma_probe = 2.0 * _gamma_floor(arm, d)
+    tried, best = [], None
+    for tau in rules.one_two_five(*TAU_RANGE):
+        entry = static_gain(arm, d * tau, d, q_nominal, gamma_probe)
+        tried.append({"tau_s": tau, "max_gain_entry": entry})
+        if entry is None or entry > rules.MAX_GAIN_ENTRY:
+            break
+        best = tau
+    if best is None:
+        best = TAU_RANGE[0]
+    return {"d": d, "h": d * best, "tau_s": best, "tried": tried}
+
+
+def _key(inputs: dict) -> str:
+    text = json.dumps(inputs, sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[SampledDesign, str, dict]:
+    """(design, its cache file, the record) of the scenario's chain, computed once."""
+    arm = scenario.nominal
+    bounds = chain_design_bounds(scenario, arm, limits)
+    q_nominal = np.asarray(scenario.trajectory.q0, float)
+    inputs = {
+        "format": CHAIN_DESIGN_FORMAT,
+        "arm": [arm.structure.key(), arm.to_vector()],
+        "bounds": bounds,
+        "nominal_q": q_nominal.tolist(),
+        "rules": {"MAX_GAIN_ENTRY": rules.MAX_GAIN_ENTRY, "TAU_RANGE": TAU_RANGE},
+    }
+    key = _key(inputs)
+    path = cache.cache_subdir("designs") / f"chain_{key}.json"
+    text = cache.verified(path, key)
+    if text is not None:
+        data = json.loads(text)
+        design = SampledDesign.from_dict(data, arm)
+        return design, str(path), {**data.get("record", {}), "computed": False, "path": str(path)}
+    say = progress or (lambda _msg: None)
+    say(f"designing the arm's H-infinity gain at sampled states (cached as {path})")
+    start = time.perf_counter()
+    weights = _weights(arm, q_nominal)
+    spec = SampledSpec(
+        params=arm, h=weights["h"], d=weights["d"], gamma=None,
+        q_range=np.asarray(bounds["q_range"]), dq_max=np.asarray(bounds["dq_max"]),
+        nominal_q=q_nominal,
+    )  # fmt: skip
+    design = solve_sampled_design(spec, progress=say)
+    record = {
+        "format": CHAIN_DESIGN_FORMAT,
+        "d": weights["d"],
+        "h": weights["h"],
+        "tau_s": weights["tau_s"],
+        "gamma": design.gamma,
+        "gamma_min": design.gamma_min,
+        "bounds": bounds,
+        "rules": {"h": weights["tried"]},
+        "seconds": time.perf_counter() - start,
+    }
+    design = SampledDesign(**{**design.__dict__, "record": record})
+    cache.publish(path, design.to_json().encode(), key)
+    say(f"design done in {record['seconds']:.1f} s")
+    return design, str(path), {**record, "computed": True, "path": str(path)}
+
+
+def load_chain_design(path: str, arm: ChainParams) -> SampledDesign:
+    """A chain's design file (the cache's, checked by its manifest, or any other)."""
+    from pathlib import Path
+
+    file = Path(path)
+    text = cache.verified(file, file.stem.removeprefix("chain_"))
+    if text is None:
+        text = file.read_bytes()
+    data = json.loads(text)
+    if data.get("format") != SAMPLED_FORMAT:
+        raise ValueError(f"{path} is not a sampled design (format {SAMPLED_FORMAT!r})")
+    return SampledDesign.from_dict(data, arm)
+
+
+# --------------------------------------------------------------------------
+# The scenario
+# --------------------------------------------------------------------------
+
+
+def resolve_chain_scenario(
+    scenario: Scenario, model: ChainModel | None, progress=None, record: dict | None = None
+) -> Scenario:
+    """`sim.arm.resolve_scenario` for a chain (module docstring); `model` is the loaded
+    file (None when the scenario already carries the extracted chain)."""
+    import dataclasses
+
+    sc = scenario if model is None else with_extracted(scenario, model)
+    arm = sc.nominal
+    check_dimensions(sc, arm.n)
+    if record is not None:
+        record["arm"] = {"joints": list(arm.structure.joint_names), **arm.to_dict()}
+        if model is not None:
+            record["dropped"] = model.dropped()
+    if sc.by_rule:
+        constants = chain_tuned_constants(sc, arm)
+        changes: dict[str, dict] = {"backstepping": {}, "baseline": {}}
+        for name in sc.by_rule:
+            section, key = name.split(".")
+            changes[section][key] = constants[name][0]
+        sc = dataclasses.replace(
+            sc,
+            by_rule=[],
+            backstepping=dataclasses.replace(sc.backstepping, **changes["backstepping"]),
+            baseline=dataclasses.replace(sc.baseline, **changes["baseline"]),
+        )
+        if record is not None:
+            record["tuned"] = {
+                name: {"value": constants[name][0], "rule": constants[name][1]}
+                for name in scenario.by_rule
+            }
+    if not sc.design:
+        limits = None if model is None else model.limits
+        design, path, design_record = chain_design(sc, limits, progress)
+        sc = dataclasses.replace(sc, design=path)
+        if record is not None:
+            record["design"] = {
+                **design_record,
+                "gain_norm": design.gain_norm,
+                "gain_norm_max": design.gain_norm_max,
+                "worst_sampled_eig": design.worst_sampled,
+                "adversarial_eig": design.adversarial,
+                "certificate": "sampled (evidence, not a proof)",
+            }
+    return sc
+
+
+def chain_summary(record: dict) -> str:
+    """What `resolve_chain_scenario` derived (its `record`), as text lines."""
+    arm = record.get("arm", {})
+    joints = arm.get("joints", [])
+    lines = [f"arm: {len(joints)} joints ({', '.join(joints)})"]
+    for key in ("mass", "stiffness", "motor_inertia", "damping"):
+        if key in arm:
+            lines.append(f"  {key}: {', '.join(f'{v:.4g}' for v in arm[key])}")
+    for line in record.get("dropped", []):
+        lines.append(f"  {line}")
+    for name, entry in record.get("tuned", {}).items():
+        value = entry["value"]
+        shown = ", ".join(f"{v:.4g}" for v in value) if isinstance(value, list) else f"{value:.4g}"
+        lines.append(f"  {name} = {shown}: {entry['rule']}")
+    design = record.get("design")
+    if design:
+        b = design["bounds"]
+        how = "computed" if design["computed"] else "reused from the cache"
+        lines += [
+            f"  design ({how}: {design['path']}): LMIs at sampled states, d = {design['d']:.4g},"
+            f" h = {design['h']:.4g}, gamma = {design['gamma']:.4g} (smallest feasible "
+            f"{design['gamma_min']:.4g})",
+            f"    bounds: |dq| <= ({', '.join(f'{v:g}' for v in b['dq_max'])}) rad/s = "
+            f"{SPEED_MARGIN:g} x max(motion peak, pulse kick), at least {MIN_SPEED_BOUND:g}",
+            f"    gain norm {design['gain_norm']:.4g} (max over the sampled poses "
+            f"{design['gain_norm_max']:.4g}); sampled certificate: worst of (9) / m0^2 "
+            f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
+        ]
+    return "\n".join(lines)
