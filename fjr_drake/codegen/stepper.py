@@ -24,22 +24,23 @@ share its batch (the batched sweeps rely on it). An arm whose state leaves
 `bound` (or is not finite) stops; its failure time is kept in its state and
 its later samples are NaN.
 
-Layouts (w = 8 + nz, the loop's state: x and the controller's own state z):
+Layouts, for arms of q joints (the paper's: q = 2; w = 4q + nz, the loop's state: x and
+the controller's own state z):
 
   options  [rtol, atol, h_max, bound, log_period, h_init, t_end]
-  traj     [q0 (2), qf (2), t0, duration]           (`TrajectorySpec`)
+  traj     [q0 (q), qf (q), t0, duration]           (`TrajectorySpec`)
   breaks   (nb,) starts of the disturbance's pieces (breaks[0] = 0);
-  ext      (nb, 8) the disturbance on [breaks[i], breaks[i + 1]):
-           [a1, a2, omega, phi1, phi2, t_ref, link, motor]: the torque a_j when
+  ext      (nb, 2q + 4) the disturbance on [breaks[i], breaks[i + 1]):
+           [a_1 .. a_q, omega, phi_1 .. phi_q, t_ref, link, motor]: the torque a_j when
            omega = 0, else a_j sin(omega (t - t_ref) + phi_j), applied on the link side
            times `link` and on the motor side times `motor` (1 or 0: the loop's tau_ext
            and tau_motor, `disturbance.side`) (`disturbance_pieces`)
-  params   (n, 15) in PARAM_FIELDS order
+  params   (n, P): the true plants' parameters (`codegen.functions.param_count`)
   state    (n, 8 + 4 w): per arm the time reached, x and xdot there, the same at the
            start of the last step (for the log samples it covers), the step size to
            try next, the piece of xdot, the failure time (< 0: running), and the
            counts of accepted steps, rejected steps and derivative evaluations
-  log      (n, m, 10): x[:8] and tau at the log times k * log_period in [t0, t1)
+  log      (n, m, 5q): x[:4q] and tau at the log times k * log_period in [t0, t1)
 
 The steps end at the disturbance edges and at t_end only, never at the update
 period: a call advances each arm until its last step covers t1, and the next
@@ -53,10 +54,11 @@ import ctypes
 
 import numpy as np
 
-from fjr_drake.codegen.functions import N_DISTURBANCE, controller_state_size, loop_tape
+from fjr_drake.codegen.functions import controller_state_size, loop_tape
 from fjr_drake.codegen.tape import _c, build_library, load_library
 from fjr_drake.laws.backstepping import HinfGain
-from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, reference_size
+from fjr_drake.model.dynamics import n_joints
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.signals import P9
 
@@ -67,55 +69,77 @@ __all__ = [
     "Stepper",
     "disturbance_on",
     "disturbance_pieces",
+    "ext_width",
+    "log_width",
     "reference_source",
     "state_size",
     "stepper_function",
 ]
 
-#: Entries of one log sample: x[:8] and tau (2).
+#: Entries of one log sample of the paper's arm: x[:8] and tau (2) (q joints: `log_width`).
 LOG_WIDTH = 10
 N_OPTIONS = 7
-#: Entries of one disturbance piece (`ext`): [a1, a2, omega, phi1, phi2, t_ref, link, motor].
+#: Entries of one disturbance piece of the paper's arm (`ext`): [a1, a2, omega, phi1, phi2,
+#: t_ref, link, motor] (q joints: `ext_width`).
 EXT_WIDTH = 8
 
 
-def disturbance_pieces(spec, t_end: float) -> tuple[np.ndarray, np.ndarray]:
-    """(breaks (nb,), ext (nb, EXT_WIDTH)): the `DisturbanceSpec` as the stepper's pieces,
-    one per interval between its edges; the same torque as `spec.value_at`."""
+def log_width(q: int) -> int:
+    """Entries of one log sample of an arm of q joints: x (4q) and tau (q)."""
+    return 5 * q
+
+
+def ext_width(q: int) -> int:
+    """Entries of one disturbance piece for q joints: q amplitudes, omega, q phases, t_ref,
+    and the link and motor factors."""
+    return 2 * q + 4
+
+
+def disturbance_pieces(spec, t_end: float, q: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(breaks (nb,), ext (nb, ext_width(q))): the `DisturbanceSpec` as the stepper's
+    pieces, one per interval between its edges; the same torque as `spec.value_at`."""
     breaks = np.array([0.0, *spec.edges(t_end)])
-    ext = np.zeros((breaks.size, EXT_WIDTH))
+    ext = np.zeros((breaks.size, ext_width(q)))
     for i, b in enumerate(breaks):
-        on = spec.value_at(b) if spec.shape != "sine" else None
+        on = spec.value_at(b, q) if spec.shape != "sine" else None
         if on is not None:
-            ext[i, :2] = on
+            ext[i, :q] = on
         elif spec.start <= b < spec.start + spec.duration:
-            ext[i, :2] = spec.vector()
-            ext[i, 2] = 2.0 * np.pi * spec.frequency
-            ext[i, 3:5] = spec._phases()
-            ext[i, 5] = spec.start
-    ext[:, 6], ext[:, 7] = float(spec.on_link), float(spec.on_motor)
+            ext[i, :q] = spec.vector(q)
+            ext[i, q] = 2.0 * np.pi * spec.frequency
+            ext[i, q + 1 : 2 * q + 1] = spec._phases(q)
+            ext[i, 2 * q + 1] = spec.start
+    ext[:, 2 * q + 2], ext[:, 2 * q + 3] = float(spec.on_link), float(spec.on_motor)
     return breaks, np.ascontiguousarray(ext)
 
 
 def disturbance_on(breaks: np.ndarray, ext: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """(2, T): the pieces' torque at `times` (what the compiled loop applies)."""
+    """(q, T): the pieces' torque at `times` (what the compiled loop applies)."""
+    q = (ext.shape[1] - 4) // 2
     e = ext[np.searchsorted(breaks, times, side="right") - 1]
+    omega = e[:, q : q + 1]
     wave = np.where(
-        e[:, 2:3] == 0.0, 1.0, np.sin(e[:, 2:3] * (times - e[:, 5])[:, None] + e[:, 3:5])
+        omega == 0.0,
+        1.0,
+        np.sin(omega * (times - e[:, 2 * q + 1])[:, None] + e[:, q + 1 : 2 * q + 1]),
     )
-    return (e[:, :2] * wave).T
+    return (e[:, :q] * wave).T
 
 
-def reference_source() -> str:
+def reference_source(q: int = 2) -> str:
     """C of `fjr_reference(traj, t, ref)`: q_d and its derivatives 1 to 4 at t (the
-    laws' 10-vector), in closed form: q0 before the motion, P9 during, qf after."""
+    laws' 5q-vector for q joints), in closed form: q0 before the motion, P9 during, qf
+    after."""
     poly = np.polynomial.Polynomial(P9)
+    t0, duration = 2 * q, 2 * q + 1
+    first = " ".join(f"r[{j}] = traj[{j}];" for j in range(q))
+    last = " ".join(f"r[{j}] = traj[{q + j}];" for j in range(q))
     lines = [
         "static void fjr_reference(const double* restrict traj, double t, double* restrict r) {",
-        "    const double s = (t - traj[4]) / traj[5];",
-        f"    for (int k = 0; k < {REFERENCE_SIZE}; ++k) r[k] = 0.0;",
-        "    if (s <= 0.0) { r[0] = traj[0]; r[1] = traj[1]; return; }",
-        "    if (s >= 1.0) { r[0] = traj[2]; r[1] = traj[3]; return; }",
+        f"    const double s = (t - traj[{t0}]) / traj[{duration}];",
+        f"    for (int k = 0; k < {reference_size(q)}; ++k) r[k] = 0.0;",
+        f"    if (s <= 0.0) {{ {first} return; }}",
+        f"    if (s >= 1.0) {{ {last} return; }}",
         "    double scale = 1.0;",
     ]
     for k in range(REFERENCE_DERIVATIVES + 1):
@@ -124,16 +148,18 @@ def reference_source() -> str:
         for c in reversed(list(coefs)):
             horner = f"({horner}) * s + {_c(float(c))}"
         lines.append(f"    {{ const double p = {horner};")
-        for j in range(2):
+        for j in range(q):
             base = f"traj[{j}] + " if k == 0 else ""
-            lines.append(f"      r[{2 * k + j}] = {base}(traj[{2 + j}] - traj[{j}]) * p * scale;")
-        lines.append("      scale /= traj[5]; }")
+            lines.append(f"      r[{q * k + j}] = {base}(traj[{q + j}] - traj[{j}]) * p * scale;")
+        lines.append(f"      scale /= traj[{duration}]; }}")
     lines.append("}")
     return "\n".join(lines) + "\n"
 
 
 _DRIVER = r"""
 #define W {w}
+#define NQ {nq}                /* joints */
+#define NX (4 * NQ)           /* the plant's state */
 #define NIN {n_in}
 #define NOUT {n_out}
 #define NREF {n_ref}
@@ -167,20 +193,20 @@ static void fjr_eval(fjr_ctx* c, double t, const double* x, long piece, double* 
     for (int i = 0; i < W; ++i) c->in[i] = x[i];
     fjr_reference(c->traj, t, c->in + W);
     const double* e = c->ext + EXTW * piece;
-    double v[2] = {{e[0], e[1]}};
-    if (e[2] != 0.0) {{
-        const double wt = e[2] * (t - e[5]);
-        v[0] = e[0] * sin(wt + e[3]);
-        v[1] = e[1] * sin(wt + e[4]);
+    double v[NQ];
+    for (int j = 0; j < NQ; ++j) v[j] = e[j];
+    if (e[NQ] != 0.0) {{
+        const double wt = e[NQ] * (t - e[2 * NQ + 1]);
+        for (int j = 0; j < NQ; ++j) v[j] = e[j] * sin(wt + e[NQ + 1 + j]);
     }}
-    for (int j = 0; j < 2; ++j) {{
-        c->in[W + NREF + j] = e[6] * v[j];
-        c->in[W + NREF + 2 + j] = e[7] * v[j];
+    for (int j = 0; j < NQ; ++j) {{
+        c->in[W + NREF + j] = e[2 * NQ + 2] * v[j];
+        c->in[W + NREF + NQ + j] = e[2 * NQ + 3] * v[j];
     }}
     for (int i = 0; i < NPAR; ++i) c->in[W + NREF + NEXT + i] = c->par[i];
     fjr_loop_eval(c->in, c->out);
     for (int i = 0; i < W; ++i) xdot[i] = c->out[i];
-    if (tau) {{ tau[0] = c->out[W]; tau[1] = c->out[W + 1]; }}
+    if (tau) {{ for (int j = 0; j < NQ; ++j) tau[j] = c->out[W + j]; }}
 }}
 
 /* the piece of the disturbance in force at t (breaks[p] <= t < breaks[p + 1]) */
@@ -197,7 +223,7 @@ static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, d
                      double t0, double t1, double ta, const double* xa, const double* fa,
                      double tb, const double* xb, const double* fb, long piece, int closed) {{
     long evals = 0;
-    double xs[W], xdot[W], tau[2];
+    double xs[W], xdot[W], tau[NQ];
     const double eps = 1e-9 * lp, hh = tb - ta;
     while (*logged < m) {{
         const double tk = *next * lp;
@@ -215,8 +241,8 @@ static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, d
         }}
         fjr_eval(c, tk, xk, piece, xdot, tau); ++evals;
         double* row = lg + *logged * LOGW;
-        for (int i = 0; i < 8; ++i) row[i] = xk[i];
-        row[8] = tau[0]; row[9] = tau[1];
+        for (int i = 0; i < NX; ++i) row[i] = xk[i];
+        for (int j = 0; j < NQ; ++j) row[NX + j] = tau[j];
         ++*logged; ++*next;
     }}
     return evals;
@@ -257,7 +283,7 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
         /* the samples of the last step that reach into [t0, t1) */
         evals += fjr_emit(&c, lg, m, &logged, &next, lp, t0, t1, s[S_TP], s + S_XP, s + S_FP,
                           s[S_T], x, f, (long)s[S_PIECE], s[S_TP] >= s[S_T]);
-        double {stage_arrays}xn[W], xs[W], tau_n[2];
+        double {stage_arrays}xn[W], xs[W], tau_n[NQ];
         const double eps_t = 1e-12 * (fabs(t_end) + 1.0);
         while (s[S_T] < t1 - eps_t && s[S_T] < t_end - eps_t) {{
             const double t = s[S_T];
@@ -300,7 +326,7 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
     return total;
 }}
 
-/* the reference (10) at n times, as the compiled loop sees it */
+/* the reference (5 NQ) at n times, as the compiled loop sees it */
 void {name}_reference(long n, const double* restrict traj, const double* restrict t,
                       double* restrict out) {{
     for (long i = 0; i < n; ++i) fjr_reference(traj, t[i], out + NREF * i);
@@ -314,7 +340,7 @@ void {name}_tau(long n, const double* restrict traj, long nb, const double* rest
         fjr_ctx c = {{traj, par + a * NPAR, breaks, ext, nb}};
         const double* s = state + a * STATE_SIZE;
         double xdot[W];
-        fjr_eval(&c, s[S_T], s + S_X, fjr_piece(&c, s[S_T]), xdot, out + 2 * a);
+        fjr_eval(&c, s[S_T], s + S_X, fjr_piece(&c, s[S_T]), xdot, out + NQ * a);
     }}
 }}
 """
@@ -411,9 +437,10 @@ def _stages_source(method: str) -> dict:
 class Stepper:
     """The compiled stepper of one controller: `advance` and `tau` on caller-owned arrays."""
 
-    def __init__(self, lib_path, width: int, name: str) -> None:
+    def __init__(self, lib_path, width: int, name: str, joints: int = 2) -> None:
         self.path = lib_path
         self.width = width  # w: entries of the loop's state per arm
+        self.joints = joints  # q: the arm's joints
         self.state_size = state_size(width)
         self.index = s_index(width)
         self._lib = load_library(lib_path)
@@ -456,8 +483,9 @@ class Stepper:
             raise ValueError(f"options must hold {N_OPTIONS} entries")
         if state.shape != (n, self.state_size) or log.ndim != 3 or log.shape[0] != n:
             raise ValueError("state must be (n, state_size) and log (n, m, 10)")
-        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (EXT_WIDTH,):
-            raise ValueError(f"breaks (nb,) and ext (nb, {EXT_WIDTH}): one row per piece")
+        width = ext_width(self.joints)
+        if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (width,):
+            raise ValueError(f"breaks (nb,) and ext (nb, {width}): one row per piece")
         p = [a.ctypes.data_as(self._dp) for a in arrays]
         nb, m, fn = ext.shape[0], log.shape[1], self._advance
 
@@ -471,7 +499,7 @@ class Stepper:
         """(10, T): the reference at `times`, from the same compiled code as the loop's."""
         traj = np.ascontiguousarray(traj, float)
         times = np.ascontiguousarray(times, float)
-        out = np.zeros((times.size, REFERENCE_SIZE))
+        out = np.zeros((times.size, reference_size(self.joints)))
         dp = self._dp
         self._reference(
             times.size, traj.ctypes.data_as(dp), times.ctypes.data_as(dp), out.ctypes.data_as(dp)
@@ -481,7 +509,7 @@ class Stepper:
     def tau(self, traj, breaks, ext, params, state) -> np.ndarray:
         """(n, 2): each arm's torque at the time its integration reached."""
         n = params.shape[0]
-        out = np.zeros((n, 2))
+        out = np.zeros((n, self.joints))
         arrays = [np.ascontiguousarray(a, float) for a in (traj, breaks, ext, params, state)]
         p = [a.ctypes.data_as(self._dp) for a in arrays]
         self._tau(n, p[0], ext.shape[0], p[1], p[2], p[3], p[4], out.ctypes.data_as(self._dp))
@@ -499,32 +527,35 @@ def stepper_function(
     if method not in TABLEAUX:
         raise ValueError(f"method must be one of {tuple(TABLEAUX)}, got {method!r}")
     # repr of the (dataclass) inputs: the in-process key, cheaper than `cache_key`'s JSON
-    key = repr((controller, nominal, constants, method))
+    arm = nominal.key() if hasattr(nominal, "key") else nominal
+    key = repr((controller, arm, constants, method))
     if gain is not None:
         key += gain.P.tobytes().hex() + gain.dtd_inv.tobytes().hex()
     if key in _CACHE:
         return _CACHE[key]
     tape, outputs = loop_tape(controller, nominal, constants, gain)
-    width = 8 + controller_state_size(controller)
+    q = n_joints(nominal)
+    width = 4 * q + controller_state_size(controller, q)
     body = "\n    ".join(tape.lines + [f"out[{k}] = {_c(y)};" for k, y in enumerate(outputs)])
     name = "fjr_stepper"
     src = (
         "#include <math.h>\n"
         "static void fjr_loop_eval(const double* restrict in, double* restrict out) {\n"
         f"    {body}\n}}\n"
-        + reference_source()
+        + reference_source(q)
         + _DRIVER.format(
             w=width,
+            nq=q,
             n_in=tape.n_inputs,
             n_out=len(outputs),
-            n_ref=REFERENCE_SIZE,
-            n_par=tape.n_inputs - width - REFERENCE_SIZE - N_DISTURBANCE,
-            n_ext=N_DISTURBANCE,
-            log_w=LOG_WIDTH,
-            ext_w=EXT_WIDTH,
+            n_ref=reference_size(q),
+            n_par=tape.n_inputs - width - reference_size(q) - 2 * q,
+            n_ext=2 * q,
+            log_w=log_width(q),
+            ext_w=ext_width(q),
             name=name,
             **_stages_source(method),
         )
     )
-    _CACHE[key] = Stepper(build_library(src, name), width, name)
+    _CACHE[key] = Stepper(build_library(src, name), width, name, q)
     return _CACHE[key]

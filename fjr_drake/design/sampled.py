@@ -69,8 +69,11 @@ class SampledSpec:
     """What defines a sampled design (every length in rad, rad/s; weights per module doc)."""
 
     params: ChainParams
-    h: float  # H = [h I; 0]: the state weight (N m s/rad ... the unit of z per rad/s of s)
-    d: float  # D = [0; d I]: the input weight (unit of z per rad of motor angle)
+    # H = [diag(h); 0] and D = [0; diag(d)] (z = [h_i s_i; d_i u_i]): the state weight
+    # (unit of z per rad/s of s) and the input weight (unit of z per rad of motor angle), one
+    # per joint or one for all
+    h: np.ndarray | float
+    d: np.ndarray | float
     gamma: float | None = None  # None: gamma_factor x the smallest feasible gamma
     gamma_factor: float = 2.0
     q_range: np.ndarray | None = None  # (n, 2) rad; None: [-pi, pi] for every joint
@@ -78,6 +81,12 @@ class SampledSpec:
     mass_range: tuple[float, float] = (1.0, 1.0)
     stiffness_range: tuple[float, float] = (1.0, 1.0)
     nominal_q: np.ndarray | None = None  # the pose where the gain is reported and m0 is taken
+    # The rule picks the Q of the largest t with Q >= t W (scaled units), W = q_weight (an
+    # n x n positive definite matrix, or n numbers: its diagonal): with W = I the largest
+    # lambda_min(Q), the paper's rule; a W shaped like the arm's natural Q (the decoupled
+    # design's, `sim.chain_arm`) does not ask every direction of s for the same Q
+    # (None: I).
+    q_weight: np.ndarray | None = None
     solver: str = "clarabel"  # the first of SOLVER_ORDER to try
     q_floor: float = 1e-6  # scaled Q >= q_floor I
     # Every imposed block <= -lmi_margin I (scaled units, where rho K (D^T D)^-1 K is of
@@ -88,7 +97,7 @@ class SampledSpec:
     lmi_margin: float = 1e-2
     n_initial: int = 0  # states of the first round (0: 24 n)
     n_check: int = 2000  # fresh random states per round
-    max_rounds: int = 12
+    max_rounds: int = 20
     n_samples: int = 10_000  # the certificate's random states
     adversarial_starts: int = 16
     seed: int = 0
@@ -104,10 +113,27 @@ class SampledSpec:
         set_(self, "dq_max", np.asarray(self.dq_max, float).reshape(n))
         nominal = np.zeros(n) if self.nominal_q is None else self.nominal_q
         set_(self, "nominal_q", np.asarray(nominal, float).reshape(n))
-        for name in ("h", "d"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
+        weight = np.ones(n) if self.q_weight is None else np.asarray(self.q_weight, float)
+        weight = np.diag(weight) if weight.ndim == 1 else weight
+        if (
+            weight.shape != (n, n)
+            or not np.all(np.isfinite(weight))
+            or np.max(np.abs(weight - weight.T)) > 1e-12 * np.max(np.abs(weight))
+            or np.min(np.linalg.eigvalsh(weight)) <= 0
+        ):
+            raise ValueError(f"SampledSpec.q_weight must be positive definite, got {weight!r}")
+        set_(self, "q_weight", weight)
+        h = np.asarray(self.h, float)
+        if h.ndim == 2:  # the whole first block of H (n x n, full column rank)
+            if h.shape != (n, n) or not np.all(np.isfinite(h)) or np.linalg.matrix_rank(h) < n:
+                raise ValueError(f"design.h must be n values or an invertible n x n, got {h!r}")
+            set_(self, "h", h)
+        for name in ("d",) if h.ndim == 2 else ("h", "d"):
+            v = np.broadcast_to(np.asarray(getattr(self, name), float), (n,)).copy()
+            if not (np.all(np.isfinite(v)) and np.all(v > 0.0)):
                 raise ValueError(f"design.{name} must be > 0, got {v!r}")
+            v.setflags(write=False)
+            set_(self, name, v)
         if self.gamma is not None and not (math.isfinite(self.gamma) and self.gamma > 0):
             raise ValueError(f"design.gamma must be > 0, got {self.gamma!r}")
         if np.any(self.dq_max < 0) or not np.all(np.isfinite(self.dq_max)):
@@ -122,12 +148,13 @@ class SampledSpec:
     @property
     def H(self) -> np.ndarray:
         n = self.n
-        return np.vstack([self.h * np.eye(n), np.zeros((n, n))])
+        top = self.h if self.h.ndim == 2 else np.diag(self.h)
+        return np.vstack([top, np.zeros((n, n))])
 
     @property
     def D(self) -> np.ndarray:
         n = self.n
-        return np.vstack([np.zeros((n, n)), self.d * np.eye(n)])
+        return np.vstack([np.zeros((n, n)), np.diag(self.d)])
 
     def inertia_scale(self) -> float:
         """m0: the largest eigenvalue of M at the nominal pose (kg m^2)."""
@@ -138,10 +165,12 @@ class SampledSpec:
         """Everything the design depends on, as plain data (for caches)."""
         return {
             "params": [self.params.structure.key(), self.params.to_vector()],
-            "h": self.h, "d": self.d, "gamma": self.gamma, "gamma_factor": self.gamma_factor,
+            "h": self.h.tolist(), "d": self.d.tolist(), "gamma": self.gamma,
+            "gamma_factor": self.gamma_factor,
             "q_range": self.q_range.tolist(), "dq_max": self.dq_max.tolist(),
             "mass_range": list(self.mass_range), "stiffness_range": list(self.stiffness_range),
-            "nominal_q": self.nominal_q.tolist(), "solver": self.solver,
+            "nominal_q": self.nominal_q.tolist(), "q_weight": self.q_weight.tolist(),
+            "solver": self.solver,
             "q_floor": self.q_floor, "lmi_margin": self.lmi_margin, "n_initial": self.n_initial,
             "n_check": self.n_check, "max_rounds": self.max_rounds,
             "n_samples": self.n_samples, "adversarial_starts": self.adversarial_starts,
@@ -358,7 +387,8 @@ def _solve(spec: SampledSpec, data, mu: float | None, solver_name: str) -> _Solv
     floor = [-spec.q_floor * np.eye(n), *basis]
     prog.AddLinearMatrixInequalityConstraint(floor, x)
     if mu is not None:  # Q - t I >= 0, maximise t
-        prog.AddLinearMatrixInequalityConstraint([np.zeros((n, n)), *basis, -np.eye(n)], variables)
+        weight = -spec.q_weight
+        prog.AddLinearMatrixInequalityConstraint([np.zeros((n, n)), *basis, weight], variables)
     else:
         prog.AddBoundingBoxConstraint(0.0, np.inf, extra[0])
     prog.AddLinearCost(-extra[0])
@@ -576,7 +606,7 @@ class SampledDesign:
                 f"H-infinity design, LMIs at sampled states (n = {s.n} joints): {self.states} "
                 f"states after {self.rounds} rounds, |dq| <= {np.round(s.dq_max, 4).tolist()} "
                 "rad/s",
-                f"  weights h = {s.h:g}, d = {s.d:g}; gamma {self.gamma:.4g} "
+                f"  weights h = {_short(s.h)}, d = {_short(s.d)}; gamma {self.gamma:.4g} "
                 f"({self.gamma / self.gamma_min:.2f} x the smallest feasible {self.gamma_min:.4g})",
                 f"  gain (D^T D)^-1 B2^T P at the nominal pose: norm {self.gain_norm:.4g} "
                 f"(max over the sampled poses {self.gain_norm_max:.4g}) rad per rad/s",
@@ -633,7 +663,8 @@ class SampledDesign:
             params=params, h=k["h"], d=k["d"], gamma=k["gamma"], gamma_factor=k["gamma_factor"],
             q_range=np.array(k["q_range"]), dq_max=np.array(k["dq_max"]),
             mass_range=tuple(k["mass_range"]), stiffness_range=tuple(k["stiffness_range"]),
-            nominal_q=np.array(k["nominal_q"]), solver=k["solver"], q_floor=k["q_floor"],
+            nominal_q=np.array(k["nominal_q"]), q_weight=np.array(k["q_weight"]),
+            solver=k["solver"], q_floor=k["q_floor"],
             lmi_margin=k["lmi_margin"], n_initial=k["n_initial"], n_check=k["n_check"],
             max_rounds=k["max_rounds"], n_samples=k["n_samples"],
             adversarial_starts=k["adversarial_starts"], seed=k["seed"], tol=k["tol"],
@@ -649,6 +680,13 @@ class SampledDesign:
             n_certificate=c["n_samples"], gain=np.array(data["gain"]),
             gain_norm_max=data["gain_norm_max"], record=data.get("record", {}),
         )  # fmt: skip
+
+
+def _short(v) -> str:
+    v = np.asarray(v, float)
+    if v.ndim == 2:
+        return f"an {v.shape[0]} x {v.shape[1]} matrix (norm {np.linalg.norm(v, 2):.4g})"
+    return f"{v[0]:.4g}" if np.all(v == v[0]) else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
 def _gain(P, q, params: ChainParams, D) -> np.ndarray:
@@ -684,6 +722,56 @@ def _join_data(a, b):
     )
 
 
+def _certify(spec, P, gamma, scale, corners, rng) -> dict:
+    """The sampled certificate of a design (scaled P): (9) at spec.n_samples fresh poses at
+    every speed corner and at as many fresh states inside the box, and the adversarial
+    search from the worst of them and from random poses; "ok" when every eigenvalue is
+    <= spec.tol, with the states that violate it ("violators") otherwise."""
+    q, f, k = _random_poses(spec, spec.n_samples, rng)
+    values = _hji_corners(spec, P, gamma, q, f, k, scale, corners)
+    i, v = divmod(int(np.argmax(values)), corners.shape[0])
+    inside = _random_states(spec, spec.n_samples, rng, corners=0.0)
+    e_in = _hji_states(spec, P, gamma, inside.q, inside.dq, inside.f, inside.k, scale)
+    order = np.argsort(-values.max(axis=1))[:8]
+    q_r, f_r, k_r = _random_poses(spec, spec.adversarial_starts, rng)
+    starts_q = np.vstack([q[order], q_r])
+    starts_f = np.concatenate([f[order], f_r])
+    starts_k = np.concatenate([k[order], k_r])
+    first = _hji_corners(spec, P, gamma, q_r, f_r, k_r, scale, corners)
+    dq_s = np.vstack([corners[np.argmax(values[order], axis=1)], corners[np.argmax(first, axis=1)]])
+    q_adv = _ascent(spec, P, gamma, starts_q, dq_s, starts_f, starts_k, scale, iters=60)
+    values_adv = _hji_corners(spec, P, gamma, q_adv, starts_f, starts_k, scale, corners)
+    ai, av = divmod(int(np.argmax(values_adv)), corners.shape[0])
+    worst_sampled = float(max(values[i, v], e_in.max()))
+    adversarial = float(values_adv[ai, av])
+    bad = _violators(values, spec.tol, 3)
+    bad_adv = _violators(values_adv, spec.tol, 3)
+    violators = _States(
+        np.array([q[j] for j, _ in bad] + [q_adv[j] for j, _ in bad_adv]).reshape(-1, spec.n),
+        np.array([corners[c] for _, c in bad] + [corners[c] for _, c in bad_adv]).reshape(
+            -1, spec.n
+        ),
+        np.array([f[j] for j, _ in bad] + [starts_f[j] for j, _ in bad_adv]),
+        np.array([k[j] for j, _ in bad] + [starts_k[j] for j, _ in bad_adv]),
+    )
+    inside_bad = np.flatnonzero(e_in > spec.tol)
+    violators.extend(inside.take(inside_bad[np.argsort(-e_in[inside_bad])][: 2 * spec.n]))
+    return {
+        "ok": worst_sampled <= spec.tol and adversarial <= spec.tol,
+        "worst_sampled": worst_sampled,
+        "worst_state": _States(
+            q[i : i + 1], corners[v : v + 1], f[i : i + 1], k[i : i + 1]
+        ).to_dict(0),
+        "adversarial": adversarial,
+        "adversarial_state": _States(
+            q_adv[ai : ai + 1], corners[av : av + 1], starts_f[ai : ai + 1], starts_k[ai : ai + 1]
+        ).to_dict(0),
+        "n": int(values.size + e_in.size),
+        "poses": q,
+        "violators": violators,
+    }
+
+
 def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
     """The design of `spec` by constraint generation, with its sampled certificate; raises
     InfeasibleDesign (no Q at the states), SolverStatusError (no solver solved it) or
@@ -701,6 +789,7 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
     scale = spec.inertia_scale()
     n = spec.n
     corners = speed_corners(spec)
+    cert_rng = np.random.default_rng([spec.seed, 1])  # the certificate's own stream
     # the first states: random poses, each at a few random corners of the speed box
     q0, f0, k0 = _random_poses(spec, spec.n_initial or 4 * n, rng)
     picks = rng.integers(0, corners.shape[0], (q0.shape[0], 4))
@@ -778,8 +867,16 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
             f"{values.max():.3g}, after the ascent {values_up.max():.3g}; "
             f"{len(pool_bad)} pool states violated"
         )
+        certificate = None
         if not bad and not bad_up and not len(pool_bad):
-            break
+            # the certificate, on poses this loop has not seen; what it finds is designed in
+            certificate = _certify(spec, P, gamma, scale, corners, cert_rng)
+            say(
+                f"  certificate: worst of (9) / m0^2 {certificate['worst_sampled']:.3g} at "
+                f"{certificate['n']} fresh states, adversarial {certificate['adversarial']:.3g}"
+            )
+            if certificate["ok"]:
+                break
         bad = sorted(bad, key=lambda iv: -values[iv])[: 4 * n]
         fresh = _States(
             np.array([q[i] for i, _ in bad] + [q_up[i] for i, _ in bad_up]).reshape(-1, n),
@@ -787,6 +884,8 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
             np.array([f[i] for i, _ in bad] + [f[worst][i] for i, _ in bad_up]),
             np.array([k[i] for i, _ in bad] + [k[worst][i] for i, _ in bad_up]),
         )
+        if certificate is not None:
+            fresh.extend(certificate["violators"])
         keep = np.union1d(active[values_pool[active] > -ACTIVE_SLACK], pool_bad)
         if len(fresh):
             pool_data = _join_data(pool_data, _lmi_data(spec, fresh, scale))
@@ -803,47 +902,10 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
         )
     states = pool
     P_scaled = np.linalg.inv(result.Q)
-    # the certificate: fresh poses (another stream of the seed) at every speed corner, fresh
-    # states inside the box, and the adversarial search from the worst and from random poses
-    cert_rng = np.random.default_rng([spec.seed, 1])
-    q, f, k = _random_poses(spec, spec.n_samples, cert_rng)
-    values = _hji_corners(spec, P_scaled, gamma, q, f, k, scale, corners)
-    flat = int(np.argmax(values))
-    i, v = divmod(flat, corners.shape[0])
-    inside = _random_states(spec, spec.n_samples, cert_rng, corners=0.0)
-    e_in = _hji_states(spec, P_scaled, gamma, inside.q, inside.dq, inside.f, inside.k, scale)
-    order = np.argsort(-values.max(axis=1))[:8]
-    q_r, f_r, k_r = _random_poses(spec, spec.adversarial_starts, cert_rng)
-    starts_q = np.vstack([q[order], q_r])
-    starts_f = np.concatenate([f[order], f_r])
-    starts_k = np.concatenate([k[order], k_r])
-    dq_s = np.vstack(
-        [
-            corners[np.argmax(values[order], axis=1)],
-            corners[
-                np.argmax(
-                    _hji_corners(spec, P_scaled, gamma, q_r, f_r, k_r, scale, corners), axis=1
-                )
-            ],
-        ]
-    )
-    q_adv = _ascent(spec, P_scaled, gamma, starts_q, dq_s, starts_f, starts_k, scale, iters=60)
-    values_adv = _hji_corners(spec, P_scaled, gamma, q_adv, starts_f, starts_k, scale, corners)
-    a_flat = int(np.argmax(values_adv))
-    ai, av = divmod(a_flat, corners.shape[0])
-    worst_sampled = float(max(values[i, v], e_in.max()))
-    adversarial = float(values_adv[ai, av])
-    if worst_sampled > spec.tol or adversarial > spec.tol:
-        raise VerificationError(
-            f"design rejected: (9) / m0^2 reaches {max(worst_sampled, adversarial):.3g} > tol "
-            f"{spec.tol:g} (sampled {worst_sampled:.3g}, adversarial {adversarial:.3g})"
-        )
+    worst_sampled, adversarial = certificate["worst_sampled"], certificate["adversarial"]
+    q = certificate["poses"]
     P = P_scaled * scale**2
     gains = [np.linalg.norm(_gain(P, qq, spec.params, spec.D), 2) for qq in q[:200]]
-    state = _States(q[i : i + 1], corners[v : v + 1], f[i : i + 1], k[i : i + 1])
-    adv_state = _States(
-        q_adv[ai : ai + 1], corners[av : av + 1], starts_f[ai : ai + 1], starts_k[ai : ai + 1]
-    )
     return SampledDesign(
         spec=spec,
         P=P,
@@ -858,10 +920,10 @@ def solve_sampled_design(spec: SampledSpec, progress=None) -> SampledDesign:
         solve_time=solve_time,
         seconds=time.perf_counter() - start,
         worst_sampled=worst_sampled,
-        worst_state=state.to_dict(0),
+        worst_state=certificate["worst_state"],
         adversarial=adversarial,
-        adversarial_state=adv_state.to_dict(0),
-        n_certificate=int(values.size + e_in.size),
+        adversarial_state=certificate["adversarial_state"],
+        n_certificate=certificate["n"],
         gain=_gain(P, spec.nominal_q, spec.params, spec.D),
         gain_norm_max=float(max(gains)),
     )

@@ -23,10 +23,10 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
-from fjr_drake.codegen.functions import N_DISTURBANCE
 from fjr_drake.codegen.stepper import disturbance_on
 from fjr_drake.laws.backstepping import HinfGain
-from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
+from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, reference_size
+from fjr_drake.model.dynamics import n_joints
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
@@ -106,8 +106,9 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     loop_context = loop.GetMyContextFromRoot(context)
     t_arm, x_end, tau_end = loop.final_sample(loop_context)
     done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp
+    nx = 4 * loop.joints
     if count > loop.filled:  # the last sample: each arm's state where its integration ended
-        samples[done, -1, :8], samples[done, -1, 8:] = x_end[done], tau_end[done]
+        samples[done, -1, :nx], samples[done, -1, nx:] = x_end[done], tau_end[done]
     failures = []
     for t_fail, x in zip(loop.failure_times(loop_context), x_end, strict=True):
         if np.isnan(t_fail):
@@ -124,8 +125,8 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     reason = halted or next((f for f in failures if f), "")
     # arm-major, each signal contiguous in time: `evaluate` on strided views was 20 %
     # slower (measured), more than the copy costs
-    x = np.ascontiguousarray(samples[:, :, :8].transpose(0, 2, 1))
-    tau = np.ascontiguousarray(samples[:, :, 8:].transpose(0, 2, 1))
+    x = np.ascontiguousarray(samples[:, :, :nx].transpose(0, 2, 1))
+    tau = np.ascontiguousarray(samples[:, :, nx:].transpose(0, 2, 1))
     return BatchResult(
         scenario, params, grid, x, tau, ref, np.ascontiguousarray(dist),
         wall_s=wall, ok=not reason, error=reason, failures=failures, stopped=halted,
@@ -159,7 +160,9 @@ def _simulate_continuous(scenario, params, gain) -> BatchResult:
     builder = DiagramBuilder()
     loop = builder.AddNamedSystem("arms", FusedArmLoop(scenario, list(params), gain))
     trajectory = make_trajectory(scenario.trajectory, scenario.t_end)
-    disturbance_traj = make_disturbance(scenario.disturbance, scenario.t_end)
+    disturbance_traj = make_disturbance(
+        scenario.disturbance, scenario.t_end, n_joints(scenario.nominal)
+    )
     reference = builder.AddNamedSystem(
         "reference", TrajectorySource(trajectory, output_derivative_order=REFERENCE_DERIVATIVES)
     )
@@ -218,19 +221,18 @@ def _simulate_continuous(scenario, params, gain) -> BatchResult:
         count = grid.size
     ref = _reference_on(trajectory, grid)
     dist = disturbance_traj.vector_values(grid)
-    width = loop.width
+    width, q = loop.width, loop.joints
+    r = width + reference_size(q)
     rows = np.zeros((count * n, loop.function.n_in))
     s = states.reshape(n, width, count)
     rows[:, :width] = s.transpose(2, 0, 1).reshape(-1, width)
-    rows[:, width : width + 10] = np.repeat(ref.T, n, axis=0)
-    ext = scenario.disturbance.sides(dist).T  # (count, 4): the link and motor sides
-    rows[:, width + 10 : width + 10 + N_DISTURBANCE] = np.repeat(ext, n, axis=0)
-    rows[:, width + 10 + N_DISTURBANCE :] = np.tile(
-        np.array([p.to_vector() for p in params]), (count, 1)
-    )
-    tau = loop.function.batch(rows)[:, width:].reshape(count, n, 2).transpose(1, 2, 0)
+    rows[:, width:r] = np.repeat(ref.T, n, axis=0)
+    ext = scenario.disturbance.sides(dist).T  # (count, 2q): the link and motor sides
+    rows[:, r : r + 2 * q] = np.repeat(ext, n, axis=0)
+    rows[:, r + 2 * q :] = np.tile(np.array([p.to_vector() for p in params]), (count, 1))
+    tau = loop.function.batch(rows)[:, width:].reshape(count, n, q).transpose(1, 2, 0)
     wall = time.perf_counter() - start
     return BatchResult(
-        scenario, list(params), grid, s[:, :8, :], tau, ref, dist,
+        scenario, list(params), grid, s[:, : 4 * q, :], tau, ref, dist,
         wall_s=wall, ok=not reasons, error=reasons[-1] if reasons else "",
     )  # fmt: skip

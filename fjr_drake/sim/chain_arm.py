@@ -13,12 +13,18 @@ The design's inputs, stated in its record:
   has none), every joint's speed within SPEED_MARGIN times the larger of the motion's
   peak and the pulse's kick (the impulse through M(q_f)^-1 of the mass x KICK_MASS_FACTOR
   plant), rounded up to a whole rad/s and at least MIN_SPEED_BOUND;
-- the weights, in the arm's own units: d = the geometric mean of the stiffnesses (K (D^T
-  D)^-1 K of order one, as for the planar arm); h = d tau with tau the largest of the
-  1-2-5 series (in s) whose design at rest at the nominal pose keeps every gain entry
-  within MAX_GAIN_ENTRY rad of motor angle per rad/s of s (the planar arm's gain rule,
-  judged on the static LMI, which costs milliseconds, where the full design costs a
-  minute); gamma = 2 x the smallest feasible at the design's first states.
+- the weights, in the arm's own units: D = [0; diag(k)], so that K (D^T D)^-1 K = I (the
+  smallest gamma is then 1) and the s-loop matrix is X = B2 (D^T D)^-1 B2^T P = M^-2 P;
+  H = [omega_s M(q0); 0]. At rest at q0, (9) then holds with P = omega_s M(q0)^2 /
+  sqrt(1 - 1/gamma^2), whose s-loop modes are all omega_s / sqrt(1 - 1/gamma^2): every
+  direction of the link errors is weighted to one rate. The rule's weight is W = M(q0)^-2
+  (the shape of that Q), so that "the largest t with Q >= t W" does not ask the light
+  wrist for the Q of the heavy shoulder. A uniform H = [h I; 0] does not: on a Panda
+  (M_ii from 0.007 to 2.3 kg m^2) it put the s-loop's modes between 6 and 1e5 1/s, the
+  wrist's so fast that an explicit integrator needed 150,000 steps for a 4 s run, and
+  per-joint h_i = omega_s M_ii with W = I still left 400 to 1.6e5 1/s (the coupling of M
+  and a W that ignores it); omega_s = S_LOOP_RATIO x Lambda; gamma = 2 x the smallest
+  feasible at the design's first states.
 """
 
 from __future__ import annotations
@@ -39,7 +45,6 @@ from fjr_drake.design.sampled import (
     SampledDesign,
     SampledSpec,
     solve_sampled_design,
-    static_gain,
 )
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
@@ -61,7 +66,7 @@ __all__ = [
     "resolve_chain_scenario",
 ]
 
-CHAIN_DESIGN_FORMAT = "fjr_drake.chain_design/1"
+CHAIN_DESIGN_FORMAT = "fjr_drake.chain_design/3"
 #: The speed bounds cover the motion and the pulse's kick with this factor to spare (the
 #: planar arms' `sim.arm.SPEED_MARGIN`).
 SPEED_MARGIN = 1.3
@@ -70,8 +75,10 @@ KICK_MASS_FACTOR = 0.8
 #: rad/s: a joint that neither moves nor is kicked still moves through its neighbours'
 #: coupling; its speed bound is at least this.
 MIN_SPEED_BOUND = 1.0
-#: The series of tau = h / d (s) the state weight's rule walks, upwards.
-TAU_RANGE = (1e-3, 10.0)
+#: omega_s = S_LOOP_RATIO x Lambda (the link-mode rule's Lambda of the arm): the rate every
+#: joint's s-loop is weighted to, the improved law's rho (`laws.improved`, rho = 4: the e and
+#: s loops of a joint are damped >= 0.72 down to a gain ratio of 1/3).
+S_LOOP_RATIO = 4.0
 #: k1 of rho2: J^-1 dK (theta - q) at +-20 % stiffness (as `sim.arm`).
 ROBUST_STIFFNESS_ERROR = 0.2
 
@@ -206,18 +213,20 @@ def _gamma_floor(arm: ChainParams, d: float, stiffness_min: float = 1.0) -> floa
 
 
 def _weights(arm: ChainParams, q_nominal) -> dict:
-    d = float(np.exp(np.mean(np.log(np.asarray(arm.stiffness, float)))))
-    gamma_probe = 2.0 * _gamma_floor(arm, d)
-    tried, best = [], None
-    for tau in rules.one_two_five(*TAU_RANGE):
-        entry = static_gain(arm, d * tau, d, q_nominal, gamma_probe)
-        tried.append({"tau_s": tau, "max_gain_entry": entry})
-        if entry is None or entry > rules.MAX_GAIN_ENTRY:
-            break
-        best = tau
-    if best is None:
-        best = TAU_RANGE[0]
-    return {"d": d, "h": d * best, "tau_s": best, "tried": tried}
+    """The weights (module docstring): D = [0; diag(k)], H = [omega_s M(q0); 0], and the
+    rule's weight W = M(q0)^-2, the shape of the decoupled design's Q."""
+    k = np.asarray(arm.stiffness, float)
+    M = np.asarray(dyn.mass_matrix(np.asarray(q_nominal, float), arm), float)
+    link_modes = np.sqrt(k / np.diag(M))
+    lam = rules.LAMBDA_STEP * math.ceil(float(np.min(link_modes)) / rules.LAMBDA_STEP)
+    omega_s = S_LOOP_RATIO * lam
+    weight = np.linalg.inv(M @ M)
+    return {
+        "d": k.tolist(),
+        "h": (omega_s * M).tolist(),
+        "omega_s": omega_s,
+        "q_weight": (weight / np.max(np.linalg.eigvalsh(weight))).tolist(),
+    }
 
 
 def _key(inputs: dict) -> str:
@@ -235,7 +244,7 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
         "arm": [arm.structure.key(), arm.to_vector()],
         "bounds": bounds,
         "nominal_q": q_nominal.tolist(),
-        "rules": {"MAX_GAIN_ENTRY": rules.MAX_GAIN_ENTRY, "TAU_RANGE": TAU_RANGE},
+        "rules": {"S_LOOP_RATIO": S_LOOP_RATIO, "LAMBDA_STEP": rules.LAMBDA_STEP},
     }
     key = _key(inputs)
     path = cache.cache_subdir("designs") / f"chain_{key}.json"
@@ -249,7 +258,7 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
     start = time.perf_counter()
     weights = _weights(arm, q_nominal)
     spec = SampledSpec(
-        params=arm, h=weights["h"], d=weights["d"], gamma=None,
+        params=arm, h=weights["h"], d=weights["d"], gamma=None, q_weight=weights["q_weight"],
         q_range=np.asarray(bounds["q_range"]), dq_max=np.asarray(bounds["dq_max"]),
         nominal_q=q_nominal,
     )  # fmt: skip
@@ -258,11 +267,10 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
         "format": CHAIN_DESIGN_FORMAT,
         "d": weights["d"],
         "h": weights["h"],
-        "tau_s": weights["tau_s"],
+        "omega_s": weights["omega_s"],
         "gamma": design.gamma,
         "gamma_min": design.gamma_min,
         "bounds": bounds,
-        "rules": {"h": weights["tried"]},
         "seconds": time.perf_counter() - start,
     }
     design = SampledDesign(**{**design.__dict__, "record": record})
@@ -356,9 +364,9 @@ def chain_summary(record: dict) -> str:
         b = design["bounds"]
         how = "computed" if design["computed"] else "reused from the cache"
         lines += [
-            f"  design ({how}: {design['path']}): LMIs at sampled states, d = {design['d']:.4g},"
-            f" h = {design['h']:.4g}, gamma = {design['gamma']:.4g} (smallest feasible "
-            f"{design['gamma_min']:.4g})",
+            f"  design ({how}: {design['path']}): LMIs at sampled states, D = [0; diag(k)], "
+            f"H = [{design['omega_s']:g} 1/s x M(q0); 0], gamma = {design['gamma']:.4g} "
+            f"(smallest feasible {design['gamma_min']:.4g})",
             f"    bounds: |dq| <= ({', '.join(f'{v:g}' for v in b['dq_max'])}) rad/s = "
             f"{SPEED_MARGIN:g} x max(motion peak, pulse kick), at least {MIN_SPEED_BOUND:g}",
             f"    gain norm {design['gain_norm']:.4g} (max over the sampled poses "

@@ -30,22 +30,21 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, DiscreteStateIndex, LeafSystem
 
 from fjr_drake.codegen.functions import (
-    N_DISTURBANCE,
-    N_PARAMS,
     controller_state_size,
     loop_function,
 )
 from fjr_drake.codegen.stepper import (
-    LOG_WIDTH,
     N_OPTIONS,
     disturbance_pieces,
+    log_width,
     stepper_function,
 )
 from fjr_drake.design.period import improved_gains
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import initial_observer_state
-from fjr_drake.laws.reference import REFERENCE_SIZE
+from fjr_drake.laws.reference import reference_size
 from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.dynamics import n_joints
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 
@@ -81,10 +80,10 @@ def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -
 class FusedArmLoop(LeafSystem):
     """N flexible-joint arms under the scenario's controller, as one system.
 
-    Ports: input "reference" (10), input "disturbance" (2: the torque, on the side or
-    sides of the scenario's `disturbance.side`), output "state" (8 N, arm-major: arm k
-    is entries 8k .. 8k+7), output "tau" (2 N).
-    The N parameter sets are a numeric parameter (15 N), like the plant's.
+    Ports, for arms of q joints (the paper's: q = 2): input "reference" (5q), input
+    "disturbance" (q: the torque, on the side or sides of the scenario's
+    `disturbance.side`), output "state" (4q N, arm-major), output "tau" (q N).
+    The N parameter sets are a numeric parameter (N times the plant's), like the plant's.
     """
 
     def __init__(self, scenario: Scenario, params: list[ArmParams], gain: HinfGain | None):
@@ -92,31 +91,35 @@ class FusedArmLoop(LeafSystem):
         if not params:
             raise ValueError("FusedArmLoop needs at least one parameter set")
         self.n = len(params)
-        self.nz = controller_state_size(scenario.controller)
+        q = self.joints = n_joints(scenario.nominal)
+        self.nz = controller_state_size(scenario.controller, q)
         constants = _controller_constants(scenario)
         self.function = loop_function(scenario.controller, scenario.nominal, constants, gain)
         spec = scenario.disturbance
-        self._sides = np.repeat([float(spec.on_link), float(spec.on_motor)], 2)
+        self._sides = np.repeat([float(spec.on_link), float(spec.on_motor)], q)
         x0 = _initial_loop_states(scenario, params, self.nz).ravel()
         self._param_index = self.DeclareNumericParameter(
             BasicVector(np.concatenate([p.to_vector() for p in params]))
         )
         self.DeclareContinuousState(BasicVector(x0), 0, 0, x0.size)
-        self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-        self.disturbance_port = self.DeclareVectorInputPort("disturbance", 2)
+        self.reference_port = self.DeclareVectorInputPort("reference", reference_size(q))
+        self.disturbance_port = self.DeclareVectorInputPort("disturbance", q)
         self.state_port = self.DeclareVectorOutputPort(
-            "state", 8 * self.n, self._calc_state, prerequisites_of_calc={self.all_state_ticket()}
+            "state",
+            4 * q * self.n,
+            self._calc_state,
+            prerequisites_of_calc={self.all_state_ticket()},
         )
-        self.tau_port = self.DeclareVectorOutputPort("tau", 2 * self.n, self._calc_tau)
+        self.tau_port = self.DeclareVectorOutputPort("tau", q * self.n, self._calc_tau)
         self.full_state_port = self.DeclareVectorOutputPort(
             "full_state",
-            (8 + self.nz) * self.n,
+            (4 * q + self.nz) * self.n,
             lambda context, output: output.SetFromVector(
                 context.get_continuous_state_vector().CopyToVector()
             ),
             prerequisites_of_calc={self.all_state_ticket()},
         )
-        self.width = 8 + self.nz
+        self.width = 4 * q + self.nz
         self._inputs = np.zeros((self.n, self.function.n_in))
         self._outputs = np.zeros((self.n, self.function.n_out))
         self._call = self.function.bind(self._inputs, self._outputs)
@@ -125,12 +128,12 @@ class FusedArmLoop(LeafSystem):
         buf = self._inputs
         w = self.width
         buf[:, :w] = context.get_continuous_state_vector().CopyToVector().reshape(self.n, w)
-        buf[:, w : w + 10] = self.reference_port.Eval(context)
-        buf[:, w + 10 : w + 10 + N_DISTURBANCE] = self._sides * np.tile(
-            self.disturbance_port.Eval(context), 2
-        )
-        buf[:, w + 10 + N_DISTURBANCE :] = (
-            context.get_numeric_parameter(self._param_index).get_value().reshape(self.n, N_PARAMS)
+        q = self.joints
+        r = w + reference_size(q)
+        buf[:, w:r] = self.reference_port.Eval(context)
+        buf[:, r : r + 2 * q] = self._sides * np.tile(self.disturbance_port.Eval(context), 2)
+        buf[:, r + 2 * q :] = (
+            context.get_numeric_parameter(self._param_index).get_value().reshape(self.n, -1)
         )
         self._call()
         return self._outputs
@@ -141,7 +144,7 @@ class FusedArmLoop(LeafSystem):
 
     def _calc_state(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector().reshape(self.n, self.width)
-        output.SetFromVector(x[:, :8].ravel())
+        output.SetFromVector(x[:, : 4 * self.joints].ravel())
 
     def _calc_tau(self, context, output):
         output.SetFromVector(self._evaluate(context)[:, self.width :].ravel())
@@ -211,8 +214,9 @@ class SteppedArmLoop(LeafSystem):
             settings = StepperSettings.for_controller(scenario.controller)
         self.settings = settings
         self.n = len(params)
-        self.nz = controller_state_size(scenario.controller)
-        self.width = 8 + self.nz
+        q = self.joints = n_joints(scenario.nominal)
+        self.nz = controller_state_size(scenario.controller, q)
+        self.width = 4 * q + self.nz
         self.stepper = stepper_function(
             scenario.controller,
             scenario.nominal,
@@ -226,7 +230,7 @@ class SteppedArmLoop(LeafSystem):
         self.t_end = scenario.t_end
         spec = scenario.trajectory
         self.traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration], float)
-        self.breaks, self.ext = disturbance_pieces(scenario.disturbance, scenario.t_end)
+        self.breaks, self.ext = disturbance_pieces(scenario.disturbance, scenario.t_end, q)
         self.options = np.zeros(N_OPTIONS)
         self.options[:] = [
             settings.rtol,
@@ -240,7 +244,8 @@ class SteppedArmLoop(LeafSystem):
         x0 = _initial_loop_states(scenario, params, self.nz)
         self._state = self.stepper.initial_state(x0, settings.h_init)
         self._params = np.array([p.to_vector() for p in params], float)
-        self._log = np.zeros((self.n, self.samples_per_period, LOG_WIDTH))
+        self.log_width = log_width(q)
+        self._log = np.zeros((self.n, self.samples_per_period, self.log_width))
         self._advance = self.stepper.bind(
             self.options, self.traj, self.breaks, self.ext, self._params, self._state, self._log
         )
@@ -258,7 +263,7 @@ class SteppedArmLoop(LeafSystem):
         count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
         # filled period by period (`filled` samples so far): np.empty, not np.full, spares
         # a first write of ~10 MB per 32 arms
-        self.recorded = np.empty((self.n, count, LOG_WIDTH))
+        self.recorded = np.empty((self.n, count, self.log_width))
         # the grid's last sample is `final_sample`'s when it falls on t_end; otherwise
         # (t_end between two samples) the last block holds it like any other
         self._final_on_grid = abs(scenario.t_end - (count - 1) * lp) <= 1e-9 * lp
@@ -288,7 +293,7 @@ class SteppedArmLoop(LeafSystem):
         # a block holds samples before t_end only
         take = min(m, self.recorded.shape[1] - int(self._final_on_grid) - first)
         if take > 0:
-            block = context.get_discrete_state(1).get_value().reshape(self.n, m, LOG_WIDTH)
+            block = context.get_discrete_state(1).get_value().reshape(self.n, m, self.log_width)
             self.recorded[:, first : first + take] = block[:, :take]
             self.filled = max(self.filled, first + take)
 
@@ -302,11 +307,11 @@ class SteppedArmLoop(LeafSystem):
         return np.where(fail >= 0.0, fail, np.nan)
 
     def final_sample(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(times reached (n,), x[:8] (n, 8), tau (n, 2)) at the end of each arm's integration."""
+        """(times reached (n,), x (n, 4q), tau (n, q)) at the end of each arm's integration."""
         state = self.integrator_states(context)
         params = context.get_numeric_parameter(self._param_index).CopyToVector()
         tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
-        return state[:, 0], state[:, 1:9], tau
+        return state[:, 0], state[:, 1 : 1 + 4 * self.joints], tau
 
     def statistics(self, context) -> dict:
         """Accepted and rejected steps and derivative evaluations, summed over the arms."""
