@@ -3,6 +3,21 @@
 `solve_design` (Drake) and `solve_design_cvxpy` (the cross-check) run the same
 stages: the smallest gamma (reference), then the selection rule of the spec.
 Neither returns an answer that `certificate.verify` has not accepted.
+
+Units. Each SDP is solved in the arm's own units (`sdp_units`): Q = q_u Q^ and the
+first block row and column of (19) multiplied by sigma (a congruence), with q_u and
+sigma the powers of ten that bring the arm's natural scales of Q and of K (D^T D)^-1 K
+within a decade of one (`sdp_units`). q_floor and lmi_margin are read in those units. The same arm
+in other units, or scaled as a whole (every mass, inertia, stiffness and weight times
+a factor), is then the same problem for the solver; an arm whose scales are already
+within a decade of SI's (the paper's) is solved exactly as written.
+
+Solvers. Each SDP goes to `spec.solver` first and, with `spec.solver_fallback`, to
+the other solvers Drake ships (clarabel, scs, csdp) when it stops short. An answer a
+solver calls almost solved (Clarabel "AlmostSolved", SCS "solved inaccurate", CSDP
+"partial success") is used only if the vertex LMIs hold at it (`_vertex_check`); the
+final design is verified in full (vertices, sampled states, adversarial search) in
+any case, and one that fails is refused or solved by the next solver.
 """
 
 from __future__ import annotations
@@ -29,8 +44,8 @@ from fjr_drake.design.polytope import (
     weight_gamma_bound,
 )
 from fjr_drake.design.result import LmiDesign
-from fjr_drake.design.spec import BACKENDS, MIN_GAMMA_SLACK, DesignSpec
-from fjr_drake.errors import InfeasibleDesign, SolverStatusError
+from fjr_drake.design.spec import BACKENDS, MIN_GAMMA_SLACK, REFERENCE_STATE_TIME, DesignSpec
+from fjr_drake.errors import InfeasibleDesign, SolverStatusError, VerificationError
 from fjr_drake.model.dynamics import mass_matrix, stiffness_matrix
 
 __all__ = ["compare_polytopes", "solve_design", "solve_design_cvxpy"]
@@ -41,6 +56,9 @@ __all__ = ["compare_polytopes", "solve_design", "solve_design_cvxpy"]
 _CLARABEL_TOL = 1e-9
 _SCS_EPS = 1e-8
 _SCS_MAX_ITERS = 200_000
+# SCS as a fallback: ~1e4 iterations per second on these programs, so a fallback that
+# does not converge costs seconds, not the minutes of _SCS_MAX_ITERS.
+_SCS_FALLBACK_ITERS = 30_000
 
 
 @dataclass(frozen=True)
@@ -54,14 +72,58 @@ class _Stage:
 
 @dataclass(frozen=True)
 class _StageResult:
-    outcome: str  # "solved", "infeasible" or "failed"
+    outcome: str  # "solved", "almost" (a point the solver did not call solved), "infeasible"
+    # or "failed"
     status: str  # the solver's own words
     Q: np.ndarray | None
     mu: float | None
     solve_time: float
+    solver: str = ""  # the solver that gave this outcome
 
 
-def _solver_options_drake(spec: DesignSpec):
+#: The order in which the solvers are tried after `spec.solver` (Drake ships all three):
+#: the interior-point methods first (a few tenths of a second each here), the first-order
+#: SCS last (seconds, up to _SCS_FALLBACK_ITERS iterations).
+FALLBACK_ORDER = ("clarabel", "csdp", "scs")
+
+
+@dataclass(frozen=True)
+class SdpUnits:
+    """The scaling of the SDPs (module docstring): Q = q Q^, and (19) congruent with
+    diag(sigma I, I). Both powers of ten; 1 for an arm at SI's scale."""
+
+    q: float
+    sigma: float
+
+    def to_dict(self) -> dict:
+        return {"q": self.q, "sigma": self.sigma}
+
+
+def _decade(x: float) -> float:
+    """The power of ten that brings x > 0 within a decade of one, nearest to one:
+    1 for x in (0.1, 10), else 10^k with x / 10^k in [1, 10) (x > 1) or (0.1, 1] (x < 1)."""
+    return 10.0 ** math.trunc(math.log10(x))
+
+
+def sdp_units(spec: DesignSpec) -> SdpUnits:
+    """The arm's units of the SDPs: sigma = 1 / sqrt(lambda_min(K (D^T D)^-1 K)) (the
+    constant block of W, smallest stiffness) and q = 1 / (sigma h0 ||M(q2 = 0)||), the
+    scale of Q at which M Q H^T is of order one in the scaled (19) for the reference
+    state weight h0 = d REFERENCE_STATE_TIME (d the largest singular value of D), each
+    rounded by `_decade`. The unit of Q does not depend on H, so the designs of one arm
+    with different state weights share it. The paper's arm (d = 1000) has sigma = 0.83
+    and q = 0.11: both units are 1, and its SDPs are solved exactly as written."""
+    K = spec.stiffness_range[0] * np.asarray(stiffness_matrix(spec.params), dtype=float)
+    D = spec.D_matrix
+    kk = float(np.linalg.eigvalsh(K @ np.linalg.solve(D.T @ D, K.T))[0])
+    sigma = 1.0 / math.sqrt(kk)
+    M = np.asarray(mass_matrix(np.zeros(2), spec.params), dtype=float)
+    h0 = REFERENCE_STATE_TIME * float(np.linalg.norm(D, 2))
+    q = 1.0 / (sigma * h0 * np.linalg.norm(M, 2))
+    return SdpUnits(q=_decade(q), sigma=_decade(sigma))
+
+
+def _solver_options_drake(name: str, fallback: bool = False):
     from pydrake.solvers import (
         ClarabelSolver,
         CsdpSolver,
@@ -71,15 +133,16 @@ def _solver_options_drake(spec: DesignSpec):
     )
 
     options = SolverOptions()
-    if spec.solver == "clarabel":
+    if name == "clarabel":
         solver = ClarabelSolver()
         for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
             options.SetOption(ClarabelSolver.id(), key, _CLARABEL_TOL)
-    elif spec.solver == "scs":
+    elif name == "scs":
         solver = ScsSolver()
         for key in ("eps_abs", "eps_rel"):
             options.SetOption(ScsSolver.id(), key, _SCS_EPS)
-        options.SetOption(ScsSolver.id(), "max_iters", _SCS_MAX_ITERS)
+        iters = _SCS_FALLBACK_ITERS if fallback else _SCS_MAX_ITERS
+        options.SetOption(ScsSolver.id(), "max_iters", iters)
     else:
         solver = CsdpSolver()
         # Q's entries, t and mu are free variables; the slack-pair method avoids
@@ -90,17 +153,20 @@ def _solver_options_drake(spec: DesignSpec):
             int(RemoveFreeVariableMethod.kTwoSlackVariables),
         )
     if not solver.available() or not solver.enabled():
-        raise SolverStatusError(f"solver {spec.solver!r} is not available in this Drake build")
+        raise SolverStatusError(f"solver {name!r} is not available in this Drake build")
     return solver, options
 
 
 def _drake_program(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage):
-    """The stage as a MathematicalProgram: one LMI per vertex, from `vertex_matrix`."""
+    """The stage as a MathematicalProgram in the units of `sdp_units`: one LMI per vertex,
+    from `vertex_matrix`. Returns (prog, Q^ (the decision variables), mu, units)."""
     from pydrake.solvers import MathematicalProgram
 
+    units = sdp_units(spec)
     prog = MathematicalProgram()
-    Q = prog.NewSymmetricContinuousVariables(2, "Q")
     n = 2
+    Q_hat = prog.NewSymmetricContinuousVariables(n, "Q")
+    Q = Q_hat if units.q == 1.0 else units.q * Q_hat
     eye = np.eye(n)
     if stage.mu is None:
         mu = prog.NewContinuousVariables(1, "mu")[0]
@@ -110,24 +176,29 @@ def _drake_program(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage):
         mu = stage.mu
     H, D = spec.H_matrix, spec.D_matrix
     p = H.shape[0]
+    scale = np.concatenate([np.full(n, units.sigma), np.ones(p)])
     for v in vertices:
         X = v.matrix(Q, mu, H, D)
         # -X - margin I >= 0; symmetrised so that the symbolic entries match exactly.
-        F = -0.5 * (X + X.T) - spec.lmi_margin * np.eye(n + p)
-        prog.AddLinearMatrixInequalityConstraint(F)
-    prog.AddLinearMatrixInequalityConstraint(Q - spec.q_floor * eye)
+        S = -0.5 * (X + X.T)
+        if units.sigma != 1.0:
+            S = scale[:, None] * S * scale[None, :]
+        prog.AddLinearMatrixInequalityConstraint(S - spec.lmi_margin * np.eye(n + p))
+    prog.AddLinearMatrixInequalityConstraint(Q_hat - spec.q_floor * eye)
     if stage.maximise == "t":
         t = prog.NewContinuousVariables(1, "t")[0]
-        prog.AddLinearMatrixInequalityConstraint(Q - t * eye)
+        prog.AddLinearMatrixInequalityConstraint(Q_hat - t * eye)
         prog.AddLinearCost(-t)
     if stage.gain_bound is not None:
         for c in unique_values(cos_range(spec.q2_range)):
-            G = gain_bound_matrix(Q, c, spec)
-            prog.AddLinearMatrixInequalityConstraint(0.5 * (G + G.T) - eye / stage.gain_bound)
-    return prog, Q, mu
+            G = gain_bound_matrix(Q_hat, c, spec)
+            prog.AddLinearMatrixInequalityConstraint(
+                0.5 * (G + G.T) - eye / (stage.gain_bound * units.q)
+            )
+    return prog, Q_hat, mu, units
 
 
-def _solve_stage_drake(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage) -> _StageResult:
+def _solve_stage_drake(spec: DesignSpec, vertices, stage: _Stage, solver_name: str, fallback=False):
     from pydrake.solvers import SolutionResult
 
     # Drake's symbolic Expression NaN-boxes its values, and numpy's object-dtype
@@ -136,8 +207,8 @@ def _solve_stage_drake(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Sta
     # arithmetic of ours happens while building the program, so that report is
     # silenced here only.
     with np.errstate(invalid="ignore"):
-        prog, Q, mu = _drake_program(spec, vertices, stage)
-    solver, options = _solver_options_drake(spec)
+        prog, Q_hat, mu, units = _drake_program(spec, vertices, stage)
+    solver, options = _solver_options_drake(solver_name, fallback)
     start = time.perf_counter()
     result = solver.Solve(prog, None, options)
     elapsed = time.perf_counter() - start
@@ -149,96 +220,191 @@ def _solve_stage_drake(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Sta
         "clarabel": lambda: (details.status, details.status == "Solved"),
         "scs": lambda: (f"scs_status {details.scs_status}", details.scs_status == 1),
         "csdp": lambda: (f"return_code {details.return_code}", details.return_code == 0),
-    }[spec.solver]
+    }[solver_name]
     native_status, native_solved = native()
     status = f"{code.name} ({native_status})"
-    if code == SolutionResult.kSolutionFound and native_solved:
-        Qv = np.asarray(result.GetSolution(Q), dtype=float)
+    if code == SolutionResult.kSolutionFound:
+        Qv = units.q * np.asarray(result.GetSolution(Q_hat), dtype=float)
         muv = float(result.GetSolution(mu)) if stage.mu is None else stage.mu
-        return _StageResult("solved", status, Qv, muv, elapsed)
+        outcome = "solved" if native_solved else "almost"
+        return _StageResult(outcome, status, Qv, muv, elapsed, solver_name)
     if code in (SolutionResult.kInfeasibleConstraints, SolutionResult.kInfeasibleOrUnbounded):
-        return _StageResult("infeasible", status, None, None, elapsed)
-    return _StageResult("failed", status, None, None, elapsed)
+        return _StageResult("infeasible", status, None, None, elapsed, solver_name)
+    return _StageResult("failed", status, None, None, elapsed, solver_name)
 
 
-def _solve_stage_cvxpy(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage) -> _StageResult:
-    """The same stage written directly in cvxpy's algebra (an independent formulation)."""
+def _solve_stage_cvxpy(spec: DesignSpec, vertices, stage: _Stage, solver_name: str, fallback=False):
+    """The same stage written directly in cvxpy's algebra (an independent formulation),
+    in the same units (`sdp_units`)."""
     import cvxpy as cp
 
     n = 2
     H, D = spec.H_matrix, spec.D_matrix
     p = H.shape[0]
+    units = sdp_units(spec)
     k_r_k = [
         mismatch_factor(v.mass_factor, v.stiffness_factor) * (v.K @ np.linalg.solve(D.T @ D, v.K.T))
         for v in vertices
     ]
-    Q = cp.Variable((n, n), symmetric=True)
-    constraints = [Q >> spec.q_floor * np.eye(n)]
+    Q_hat = cp.Variable((n, n), symmetric=True)
+    Q = units.q * Q_hat
+    constraints = [Q_hat >> spec.q_floor * np.eye(n)]
     if stage.mu is None:
         mu = cp.Variable()
         constraints.append(mu >= 0)
         objective = cp.Maximize(mu)
     else:
         mu = stage.mu
+    sigma = units.sigma
     for v, krk in zip(vertices, k_r_k, strict=True):
         cross = -v.C @ Q @ v.M.T
         W = cross + cross.T + krk + mu * np.eye(n)
         MQH = v.M @ Q @ H.T
-        block = cp.bmat([[W, MQH], [MQH.T, -np.eye(p)]])
+        block = cp.bmat([[sigma**2 * W, sigma * MQH], [sigma * MQH.T, -np.eye(p)]])
         constraints.append(block << -spec.lmi_margin * np.eye(n + p))
     if stage.maximise == "t":
         t = cp.Variable()
-        constraints.append(Q >> t * np.eye(n))
+        constraints.append(Q_hat >> t * np.eye(n))
         objective = cp.Maximize(t)
     if stage.gain_bound is not None:
         K = np.asarray(stiffness_matrix(spec.params), dtype=float)
         for c in unique_values(cos_range(spec.q2_range)):
             M = np.asarray(mass_matrix(np.array([0.0, math.acos(c)]), spec.params), dtype=float)
-            X = Q @ M @ np.linalg.solve(K, D.T @ D)
-            constraints.append((X + X.T) / 2 >> np.eye(n) / stage.gain_bound)
+            X = Q_hat @ M @ np.linalg.solve(K, D.T @ D)
+            constraints.append((X + X.T) / 2 >> np.eye(n) / (stage.gain_bound * units.q))
     problem = cp.Problem(objective, constraints)
-    if spec.solver == "clarabel":
+    if solver_name == "clarabel":
         keys = ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio")
         solver, opts = cp.CLARABEL, dict.fromkeys(keys, _CLARABEL_TOL)
-    elif spec.solver == "scs":
+    elif solver_name == "scs":
         solver, opts = (
             cp.SCS,
-            {"eps_abs": _SCS_EPS, "eps_rel": _SCS_EPS, "max_iters": _SCS_MAX_ITERS},
+            {
+                "eps_abs": _SCS_EPS,
+                "eps_rel": _SCS_EPS,
+                "max_iters": _SCS_FALLBACK_ITERS if fallback else _SCS_MAX_ITERS,
+            },
         )
     else:
         raise ValueError("cvxpy has no CSDP interface; use solver 'clarabel' or 'scs'")
     start = time.perf_counter()
     # cvxpy reports an inaccurate solution with a UserWarning as well as with its
-    # status; the status is what we act on (not solved -> refuse), so the
-    # warning is recorded into the status text instead of being emitted.
+    # status; the status is what we act on (an inaccurate point is checked at the
+    # vertices before it is used), so the warning is recorded into the status text
+    # instead of being emitted.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             problem.solve(solver=solver, **opts)
         except cp.error.SolverError as exc:
-            return _StageResult("failed", f"SolverError: {exc}", None, None, 0.0)
+            return _StageResult("failed", f"SolverError: {exc}", None, None, 0.0, solver_name)
     elapsed = time.perf_counter() - start
     status = str(problem.status)
     if caught:
         status += " (" + "; ".join(str(w.message) for w in caught) + ")"
-    if problem.status == cp.OPTIMAL:
+    if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and Q_hat.value is not None:
         muv = float(mu.value) if stage.mu is None else stage.mu
-        return _StageResult("solved", status, np.asarray(Q.value, dtype=float), muv, elapsed)
+        outcome = "solved" if problem.status == cp.OPTIMAL else "almost"
+        Qv = units.q * np.asarray(Q_hat.value, dtype=float)
+        return _StageResult(outcome, status, Qv, muv, elapsed, solver_name)
     if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        return _StageResult("infeasible", status, None, None, elapsed)
-    return _StageResult("failed", status, None, None, elapsed)
+        return _StageResult("infeasible", status, None, None, elapsed, solver_name)
+    return _StageResult("failed", status, None, None, elapsed, solver_name)
 
 
-_BACKENDS: dict[str, Callable[[DesignSpec, Sequence[Vertex], _Stage], _StageResult]] = {
+#: The solvers each back end can use (cvxpy has no CSDP interface).
+_BACKEND_SOLVERS = {"drake": ("clarabel", "scs", "csdp"), "cvxpy": ("clarabel", "scs")}
+
+
+_BACKENDS: dict[str, Callable[..., _StageResult]] = {
     "drake": _solve_stage_drake,
     "cvxpy": _solve_stage_cvxpy,
 }
 
 
-def _infeasible_at_infinite_gamma(spec: DesignSpec, backend: str) -> InfeasibleDesign:
+def solver_order(spec: DesignSpec, backend: str = "drake", fallback: bool = True) -> tuple:
+    """The solvers a stage goes to, in order: `spec.solver`, then (with `fallback` and
+    `spec.solver_fallback`) the others of FALLBACK_ORDER the back end has."""
+    available = _BACKEND_SOLVERS[backend]
+    if spec.solver not in available:
+        raise ValueError(
+            f"backend {backend!r} has no {spec.solver!r} interface; use one of {available}"
+        )
+    if not (fallback and spec.solver_fallback):
+        return (spec.solver,)
+    return (spec.solver, *(s for s in FALLBACK_ORDER if s in available and s != spec.solver))
+
+
+def _vertex_check(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage, r: _StageResult):
+    """(ok, why not): whether the point of a stage result satisfies the stage's LMIs to the
+    certificate's tolerance: Q symmetric positive definite, Q >= q_floor I, every vertex
+    matrix (19) <= tol, and the gain bound when the stage imposes it."""
+    Q = np.asarray(r.Q, dtype=float)
+    if not np.all(np.isfinite(Q)) or r.mu is None or not math.isfinite(r.mu) or r.mu <= 0.0:
+        return False, "not finite"
+    Q = 0.5 * (Q + Q.T)
+    q_min = float(np.linalg.eigvalsh(Q)[0])
+    if q_min < spec.q_floor * sdp_units(spec).q * (1.0 - 1e-6):
+        return False, f"lambda_min(Q) = {q_min:.3g} below the floor"
+    H, D = spec.H_matrix, spec.D_matrix
+    worst = max(float(np.linalg.eigvalsh(v.matrix(Q, r.mu, H, D))[-1]) for v in vertices)
+    if worst > spec.tol:
+        return False, f"vertex LMI (19) violated by {worst:.3g}"
+    if stage.gain_bound is not None:
+        for c in unique_values(cos_range(spec.q2_range)):
+            G = gain_bound_matrix(Q, c, spec)
+            low = float(np.linalg.eigvalsh(0.5 * (G + G.T))[0]) - 1.0 / stage.gain_bound
+            if low < -spec.tol:
+                return False, f"gain bound violated by {-low:.3g}"
+    return True, ""
+
+
+def _stage_solver(backend: str):
+    """solve_stage(spec, vertices, stage, accept=None, fallback=True) -> _StageResult: the
+    stage by each solver of `solver_order` until one solves it or proves it infeasible
+    (`fallback` False: by `spec.solver` only). An "almost"
+    answer counts as solved only if `_vertex_check` passes; `accept(result)` (None, or a
+    reason to reject) is asked of every solved answer (the final stage's full certificate).
+    The status of the result names every solver tried when more than one was."""
+    solve = _BACKENDS[backend]
+
+    def solve_stage(spec, vertices, stage, accept=None, fallback=True) -> _StageResult:
+        tried: list[_StageResult] = []
+        for name in solver_order(spec, backend, fallback):
+            r = solve(spec, vertices, stage, name, fallback=bool(tried))
+            if r.outcome == "almost":
+                ok, why = _vertex_check(spec, vertices, stage, r)
+                if ok:
+                    r = dataclasses.replace(
+                        r, outcome="solved", status=f"{r.status}, vertex LMIs hold"
+                    )
+                else:
+                    r = dataclasses.replace(
+                        r, outcome="failed", status=f"{r.status}, rejected: {why}"
+                    )
+            if r.outcome == "solved" and accept is not None:
+                why = accept(r)
+                if why:
+                    r = dataclasses.replace(
+                        r, outcome="failed", status=f"{r.status}, rejected: {why}"
+                    )
+            tried.append(r)
+            if r.outcome in ("solved", "infeasible"):
+                break
+        last = tried[-1]
+        if len(tried) == 1:
+            return last
+        status = "; ".join(f"{t.solver}: {t.status}" for t in tried)
+        elapsed = sum(t.solve_time for t in tried)
+        return dataclasses.replace(last, status=status, solve_time=elapsed)
+
+    return solve_stage
+
+
+def _infeasible_at_infinite_gamma(spec: DesignSpec, solve_stage) -> InfeasibleDesign:
     """Explain why even gamma -> infinity fails with Q >= q_floor I."""
     still = dataclasses.replace(spec, dq_max=[0.0, 0.0])
-    r = _BACKENDS[backend](still, build_vertices(still), _Stage("mu", None, None))
+    r = solve_stage(still, build_vertices(still), _Stage("mu", None, None))
     if r.outcome == "solved":
         return InfeasibleDesign(
             "speed_bounds_vs_floor",
@@ -262,13 +428,15 @@ BISECTION_RTOL = 1e-4
 
 def _smallest_gamma_by_bisection(spec: DesignSpec, vertices, solve_stage):
     """(gamma_min, the stage results): the smallest gamma at which the fixed-gamma
-    stage is feasible, to BISECTION_RTOL, between the weight bound and a feasible gamma."""
+    stage is shown feasible, to BISECTION_RTOL, between the weight bound and a feasible
+    gamma. A probe that no solver solves counts as not feasible (the result is then an
+    upper bound of the smallest gamma, which is on the safe side); if none solves at
+    all, the design is refused."""
     probes: list[_StageResult] = []
 
     def feasible(gamma: float) -> bool:
         r = solve_stage(spec, vertices, _Stage("t", 1.0 / gamma**2, None))
         probes.append(r)
-        _check(r, f"fixed-gamma (gamma = {gamma:.6g}) feasibility", spec)
         return r.outcome == "solved"
 
     lo = weight_gamma_bound(spec)
@@ -276,7 +444,10 @@ def _smallest_gamma_by_bisection(spec: DesignSpec, vertices, solve_stage):
     while not feasible(hi):
         lo, hi = hi, 4.0 * hi
         if hi > 1e8:
-            raise _infeasible_at_infinite_gamma(spec, "drake")
+            failed = [r for r in probes if r.outcome == "failed"]
+            if failed:
+                _check(failed[-1], f"fixed-gamma (gamma up to {lo:.3g}) feasibility", spec)
+            raise _infeasible_at_infinite_gamma(spec, solve_stage)
     while hi - lo > BISECTION_RTOL * hi:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
@@ -284,17 +455,20 @@ def _smallest_gamma_by_bisection(spec: DesignSpec, vertices, solve_stage):
 
 
 def _check(result: _StageResult, what: str, spec: DesignSpec) -> None:
-    if result.outcome == "failed":
-        raise SolverStatusError(
-            f"{spec.solver} did not solve the {what} problem: status {result.status}; "
-            "the design refuses to return an unsolved answer"
-        )
+    if result.outcome != "failed":
+        return
+    if result.status.startswith(f"{result.solver}: "):  # several solvers were tried
+        said = f"no solver solved the {what} problem ({result.status})"
+    else:
+        said = f"{result.solver} did not solve the {what} problem: status {result.status}"
+    raise SolverStatusError(f"{said}; the design refuses to return an unsolved answer")
 
 
 def _design(spec: DesignSpec, backend: str) -> LmiDesign:
     if backend not in _BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    solve_stage = _BACKENDS[backend]
+    solve_stage = _stage_solver(backend)
+    solver_order(spec, backend)  # refuses a solver the back end does not have
     vertices = build_vertices(spec)
     results: list[_StageResult] = []
 
@@ -319,8 +493,10 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
         )
 
     # gamma_min: the smallest gamma with Q >= q_floor I (degenerate: Q -> floor),
-    # reported as the reference, and used when gamma is to be chosen.
-    first = solve_stage(spec, vertices, _Stage("mu", None, None))
+    # reported as the reference, and used when gamma is to be chosen. A solver that stops
+    # short on it is not asked again (nor the others): the bisection below is the
+    # well-posed way to the same number.
+    first = solve_stage(spec, vertices, _Stage("mu", None, None), fallback=False)
     results.append(first)
     if first.outcome == "failed":
         # The reference problem is degenerate (its optimum has Q at the floor) and a
@@ -329,7 +505,7 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
         gamma_min, probes = _smallest_gamma_by_bisection(spec, vertices, solve_stage)
         results.extend(probes)
     elif first.outcome == "infeasible" or first.mu <= 0.0:
-        raise _infeasible_at_infinite_gamma(spec, backend)
+        raise _infeasible_at_infinite_gamma(spec, solve_stage)
     else:
         gamma_min = 1.0 / math.sqrt(first.mu)
 
@@ -352,8 +528,27 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
             )
         gamma = (1.0 + MIN_GAMMA_SLACK) / math.sqrt(best.mu)
 
-    final = solve_stage(spec, vertices, _Stage("t", 1.0 / gamma**2, gain_bound))
+    passed: list[tuple] = []  # (P, Q, certificate) of the answer that passed
+    rejected: list[VerificationError] = []
+
+    def certify(r: _StageResult) -> str:
+        """The full certificate of a final answer: "" when it holds, else why not."""
+        Q = 0.5 * (r.Q + r.Q.T)
+        P = np.linalg.inv(Q)
+        P = 0.5 * (P + P.T)
+        try:
+            passed.append((P, Q, verify(P, Q, gamma, spec, vertices)))
+        except VerificationError as exc:
+            rejected.append(exc)
+            return str(exc)
+        return ""
+
+    final = solve_stage(spec, vertices, _Stage("t", 1.0 / gamma**2, gain_bound), accept=certify)
     results.append(final)
+    if final.outcome == "failed" and rejected and len(rejected) == len(solver_order(spec, backend)):
+        if len(rejected) == 1:
+            raise rejected[0]
+        raise VerificationError(f"no solver's answer passed the certificate: {final.status}")
     _check(final, "max-lambda_min(Q)", spec)
     if final.outcome == "infeasible":
         raise InfeasibleDesign(
@@ -365,10 +560,7 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
             "dq_max / the q2 range, or lower q_floor",
         )
 
-    Q = 0.5 * (final.Q + final.Q.T)
-    P = np.linalg.inv(Q)
-    P = 0.5 * (P + P.T)
-    certificate = verify(P, Q, gamma, spec, vertices)
+    P, Q, certificate = passed[-1]
     lo, hi = spec.q2_range
     grid = np.unique(np.concatenate([np.linspace(lo, hi, 721), [spec.nominal_q2]]))
     gains = controller_gain(P, grid, spec)
@@ -379,7 +571,7 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
         gamma=float(gamma),
         gamma_min=float(gamma_min),
         vertices=tuple(vertices),
-        solver=spec.solver,
+        solver=final.solver,
         backend=backend,
         status="solved",
         solver_status=final.status,

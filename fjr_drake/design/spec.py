@@ -31,6 +31,7 @@ __all__ = [
     "MIN_GAMMA_SLACK",
     "MIN_SAMPLES",
     "POLYTOPES",
+    "REFERENCE_STATE_TIME",
     "RULES",
     "SOLVERS",
     "DesignSpec",
@@ -50,6 +51,10 @@ __all__ = [
 #: the other blocks of (19). The smallest feasible gamma is then about d / k_min =
 #: 0.83 (at dq = 0 (19) needs 1/gamma^2 < lambda_min(K (D^T D)^-1 K)).
 DEFAULT_INPUT_WEIGHT = 1000.0
+#: s, h / d of the paper's weights (10 / 1000): the state weight in the arm's own units
+#: (z = [h s; d u], so h / d is a time). The SDPs take their unit of Q from it
+#: (`sdp.sdp_units`), the tuning rules start their search for h there (`tuning.PROBE_TAU`).
+REFERENCE_STATE_TIME = 0.01
 #: h of H = [[h I], [0]]: the largest value of the 1-2-5 series whose gain entries at
 #: the nominal pose stay within 0.1 rad of motor angle per rad/s of s (docs/tuning.md;
 #: 0.066 at h = 10, 0.128 at h = 20).
@@ -198,6 +203,10 @@ class DesignSpec:
     mass_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
     stiffness_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
     solver: str = "clarabel"  # one of SOLVERS
+    # When `solver` stops short of solved on an SDP, try the others of SOLVERS (Drake
+    # ships all three): a first-order solver (SCS) or another interior-point one (CSDP)
+    # often finishes what one interior-point method cannot. false: `solver` only.
+    solver_fallback: bool = True
     rule: str = "max_lambda_min"  # one of RULES (see the module docstring)
     gain_bound: float = DEFAULT_GAIN_BOUND  # rad per rad/s, used by "min_gamma"
     q_floor: float = DEFAULT_Q_FLOOR  # Q >= q_floor I (unit of Q = (rad/s)^2 per unit of E)
@@ -257,6 +266,10 @@ class DesignSpec:
         )
         if self.solver not in SOLVERS:
             raise ValueError(f"DesignSpec.solver must be one of {SOLVERS}, got {self.solver!r}")
+        if not isinstance(self.solver_fallback, bool):
+            raise ValueError(
+                f"DesignSpec.solver_fallback must be true or false, got {self.solver_fallback!r}"
+            )
         if self.rule not in RULES:
             raise ValueError(f"DesignSpec.rule must be one of {RULES}, got {self.rule!r}")
         if self.rule == "min_gamma" and self.gamma is not None:

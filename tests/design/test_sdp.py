@@ -17,8 +17,8 @@ from fjr_drake.errors import InfeasibleDesign, SolverStatusError
 
 
 def test_solver_status_other_than_solved_is_refused(monkeypatch):
-    def fake(spec, vertices, stage):
-        return sdp._StageResult("failed", "kIterationLimit", None, None, 0.0)
+    def fake(spec, vertices, stage, name, fallback=False):
+        return sdp._StageResult("failed", "kIterationLimit", None, None, 0.0, name)
 
     monkeypatch.setitem(sdp._BACKENDS, "drake", fake)
     with pytest.raises(SolverStatusError, match="kIterationLimit"):
