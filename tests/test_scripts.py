@@ -81,7 +81,8 @@ def test_tradeoff_script_smoke(tmp_path):
 
 def test_tuning_script_quick(tmp_path, run_python):
     proc = run_python("scripts/tuning.py", "--quick", "--out", tmp_path)
-    assert "by the rules: d 1000, alpha 150, omega 52.5" in proc.stdout
+    # d is sqrt(k1 k2) by the rule (the stored design keeps its power of ten, 1000)
+    assert "by the rules: d 1341.64, alpha 150, omega 52.5" in proc.stdout
     assert (tmp_path / "tuning.json").exists()
 
 

@@ -4,17 +4,27 @@ Each rule turns the arm into one constant; `studies.tuning` adds Lambda (which
 needs the closed loop's runs) and the baseline's bandwidth, and docs/tuning.md
 states them with what they give on the paper's arm. The rules:
 
-- d (input weight, D = [0; d I]): the power of ten nearest the geometric mean of
-  the joint stiffnesses, so that K (D^T D)^-1 K is of order one like the other
-  blocks of (19).
+- d (input weight, D = [0; d I]): the geometric mean of the joint stiffnesses,
+  sqrt(k1 k2), the arm's own unit of stiffness, so that K (D^T D)^-1 K is of order one
+  like the other blocks of (19). (The paper's stored design rounded it to the power of
+  ten nearest, 1000 N m/rad; a rounding made in SI makes the design depend on the
+  arm's scale, so the rule no longer rounds.)
 - gamma: the smallest value of the 1-2-5 series (1, 2, 5, 10, ...) that is
   feasible and whose gain ||(D^T D)^-1 B2^T P|| (nominal pose) is within
   GAIN_SLACK of its limit for gamma -> infinity: past that, a larger gamma buys no
   gentler gain.
-- h (state weight, H = [h I; 0]): the largest value of the 1-2-5 series whose gain
-  entries at the nominal pose stay within MAX_GAIN_ENTRY rad of motor angle per
-  rad/s of s, at gamma = 2 gamma_min (the smallest feasible gamma depends on d and
-  the stiffnesses only, not on h); gamma's rule is then applied at that h.
+- h (state weight, H = [h I; 0]): h = d tau_h with tau_h (s) the largest value of the
+  1-2-5 series whose gain entries at the nominal pose stay within MAX_GAIN_ENTRY rad
+  of motor angle per rad/s of s, at gamma = 2 gamma_min (the smallest feasible gamma
+  depends on d and the stiffnesses only, not on h); gamma's rule is then applied at
+  that h. (z = [h s; d u]: h / d is a time, which no scaling of the arm's masses and
+  stiffnesses changes; for d = 1000 the series of tau_h is the series of h.)
+
+Because d scales with the stiffnesses, gamma (the ratio of z to the torque w) and
+tau_h are dimensionless or times, and MAX_GAIN_ENTRY is a time too: the same arm with
+every mass, inertia, stiffness, motor inertia and damping multiplied by one factor
+gets the same gamma and tau_h, hence the same gain (D^T D)^-1 B2^T P and the same
+closed loop (tests/sim/test_arm_family.py).
 - alpha1 = alpha2: the smallest multiple of ALPHA_STEP at or above the fastest motor
   mode sqrt(k_i / J_i): the (e1, e2) loops then replace the spring-motor dynamics
   instead of being slower than them.
@@ -28,7 +38,7 @@ import math
 import numpy as np
 
 from fjr_drake.design.sdp import solve_design
-from fjr_drake.design.spec import DesignSpec
+from fjr_drake.design.spec import REFERENCE_STATE_TIME, DesignSpec
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 
@@ -37,6 +47,7 @@ __all__ = [
     "GAIN_SLACK",
     "LAMBDA_STEP",
     "MAX_GAIN_ENTRY",
+    "PROBE_TAU",
     "alpha_rule",
     "gamma_rule",
     "input_weight_rule",
@@ -57,6 +68,11 @@ ALPHA_STEP = 50.0
 #: 1/s: Lambda is a multiple of this (the closed-form rule here and the run-based rule
 #: of `studies.tuning`).
 LAMBDA_STEP = 10.0
+#: s, h / d of the design that finds the smallest gamma before h is chosen, and where
+#: the search for h starts: the paper's h = 10 with d = 1000 (spec.REFERENCE_STATE_TIME).
+#: gamma_min is set by d and the stiffnesses at dq = 0, and only slightly by h through
+#: the speed box.
+PROBE_TAU = REFERENCE_STATE_TIME
 #: The "infinite" gamma of the gain's limit, as a multiple of the smallest feasible gamma.
 _GAMMA_LIMIT_FACTOR = 100.0
 
@@ -73,8 +89,8 @@ def one_two_five(lo: float, hi: float) -> list[float]:
 
 
 def input_weight_rule(arm: ArmParams) -> float:
-    """d: the power of ten nearest sqrt(k1 k2)."""
-    return 10.0 ** round(math.log10(math.sqrt(arm.k1 * arm.k2)))
+    """d (N m/rad): sqrt(k1 k2), the geometric mean of the joint stiffnesses."""
+    return math.sqrt(arm.k1 * arm.k2)
 
 
 def _spec(arm: ArmParams, h: float, d: float, gamma, base: DesignSpec | None) -> DesignSpec:
@@ -98,20 +114,36 @@ def gamma_rule(arm: ArmParams, h: float, d: float, base: DesignSpec | None = Non
 
 
 def state_weight_rule(
-    arm: ArmParams, d: float, gamma: float, base: DesignSpec | None = None, hi: float = 1e3
+    arm: ArmParams, d: float, gamma: float, base: DesignSpec | None = None, hi: float = 1.0
 ) -> dict:
-    """h by its rule, with the record (the largest gain entry of each candidate)."""
-    tried, best = [], None
-    for h in one_two_five(1e-2, hi):
+    """h = d tau_h by its rule (tau_h in s, 1e-5 up to `hi`), with the record (the largest
+    gain entry of each candidate tried, and whether the bound could be met). The gain
+    grows with h, so the series is walked from PROBE_TAU: up while the bound holds, or
+    down until it does; when no h meets it, the smallest h (the gain's floor)."""
+    series = one_two_five(1e-5, hi)
+    tried: list[dict] = []
+
+    def entry(k: int) -> float:
+        h = d * series[k]
         design = solve_design(_spec(arm, h, d, gamma, base))
-        entry = float(np.max(np.abs(design.gain)))
-        tried.append({"h": h, "max_gain_entry": entry})
-        if entry > MAX_GAIN_ENTRY:
-            break
-        best = h
-    if best is None:
-        raise ValueError(f"even h = 0.01 gives gain entries above {MAX_GAIN_ENTRY} rad per rad/s")
-    return {"h": best, "tried": tried}
+        value = float(np.max(np.abs(design.gain)))
+        tried.append({"h": h, "max_gain_entry": value})
+        return value
+
+    k = min(range(len(series)), key=lambda i: abs(math.log(series[i] / PROBE_TAU)))
+    if entry(k) <= MAX_GAIN_ENTRY:
+        while k + 1 < len(series) and entry(k + 1) <= MAX_GAIN_ENTRY:
+            k += 1
+    else:
+        while k > 0 and entry(k - 1) > MAX_GAIN_ENTRY:
+            k -= 1
+        k -= 1
+        if k < 0:
+            # Even the smallest h exceeds the bound: the gain is held up by the Coriolis
+            # terms at the speed box (about 2 m2 l1 lc2 dq_max / k), not by h; a soft or
+            # heavy arm gets that floor, recorded.
+            return {"h": d * series[0], "tried": tried, "bound_met": False}
+    return {"h": d * series[k], "tried": tried, "bound_met": True}
 
 
 def alpha_rule(arm: ArmParams) -> dict:

@@ -24,10 +24,11 @@ import math
 from dataclasses import replace
 
 from fjr_drake.analysis.evaluate import evaluate
-from fjr_drake.analysis.targets import targets_for
+from fjr_drake.analysis.targets import targets_for, torque_scale
 from fjr_drake.design.spec import DesignSpec
 from fjr_drake.design.tuning import (
     LAMBDA_STEP,
+    PROBE_TAU,
     alpha_rule,
     gamma_rule,
     input_weight_rule,
@@ -48,10 +49,11 @@ TARGET_MARGIN = 0.75
 LAMBDA_MAX = 200.0
 
 
-def margin_failures(row: dict, nominal: bool) -> list[str]:
-    """The targets a run misses once each bound is scaled by TARGET_MARGIN."""
+def margin_failures(row: dict, nominal: bool, scale: float = 1.0) -> list[str]:
+    """The targets a run misses once each bound is scaled by TARGET_MARGIN (the torque
+    limit scaled to the arm by `scale`, `analysis.targets.torque_scale`)."""
     failures = []
-    for key, bound in targets_for(nominal).items():
+    for key, bound in targets_for(nominal, scale).items():
         value = row.get(key, math.nan)
         if not (isinstance(value, int | float) and math.isfinite(value)):
             failures.append(f"{key} is not finite")
@@ -68,9 +70,11 @@ def lambda_rule(base: Scenario, constants: BacksteppingConstants, gain: HinfGain
         c = replace(constants, lam=[lam, lam])
         runs = paper_cases(replace(base, backstepping=c), ("proposed",))
         misses = []
+        scale = torque_scale(base.nominal)
         for sc in runs:
             row = evaluate(simulate(sc, gain=gain))
-            misses += [f"{sc.name}: {f}" for f in margin_failures(row, sc.plant == PlantSpec())]
+            nominal = sc.plant == PlantSpec()
+            misses += [f"{sc.name}: {f}" for f in margin_failures(row, nominal, scale)]
         tried.append({"lam": lam, "misses": misses[:4]})
         if not misses:
             return {"lam": lam, "tried": tried}
@@ -105,15 +109,18 @@ def tune(arm: ArmParams | None = None, base: Scenario | None = None, progress=pr
     # of the arm's scenario (sim.arm.design_bounds)
     bounds = DesignSpec() if base.is_paper_arm else arm_base_spec(base)
     d = input_weight_rule(arm)
-    progress(f"d = {d:g} (the power of ten nearest sqrt(k1 k2) = {math.sqrt(arm.k1 * arm.k2):.4g})")
+    progress(f"d = {d:.6g} (sqrt(k1 k2), the geometric mean of the stiffnesses)")
     gamma_min = solve_design(
         dataclasses.replace(
-            bounds, **_weights(10.0, d), gamma=None, params=arm, adversarial_starts=0
+            bounds, **_weights(PROBE_TAU * d, d), gamma=None, params=arm, adversarial_starts=0
         )
     ).gamma_min
     h_record = state_weight_rule(arm, d, 2.0 * gamma_min, base=bounds)
     h = h_record["h"]
-    progress(f"h = {h:g} (the largest 1-2-5 value with gain entries <= 0.1 at 2 gamma_min)")
+    progress(
+        f"h = {h:.6g} (d x {h / d:g} s: the largest 1-2-5 value of h / d with gain entries "
+        "<= 0.1 at 2 gamma_min)"
+    )
     g_record = gamma_rule(arm, h, d, base=bounds)
     gamma = g_record["gamma"]
     progress(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from fjr_drake.design.spec import DEFAULT_GAMMA, DEFAULT_INPUT_WEIGHT, DEFAULT_STATE_WEIGHT
@@ -24,13 +26,16 @@ def test_one_two_five():
 
 
 def test_d_and_alpha_follow_their_rules():
-    assert input_weight_rule(ARM) == DEFAULT_INPUT_WEIGHT
+    # d is the geometric mean of the stiffnesses; the paper's stored design rounded it to
+    # its power of ten, DEFAULT_INPUT_WEIGHT
+    assert input_weight_rule(ARM) == pytest.approx(1341.64, abs=0.01)
+    assert 10.0 ** round(math.log10(input_weight_rule(ARM))) == DEFAULT_INPUT_WEIGHT
     alpha = alpha_rule(ARM)
     assert alpha["alpha"] == BacksteppingConstants().alpha1 == BacksteppingConstants().alpha2
     assert max(alpha["motor_modes_rad_s"]) == pytest.approx(122.47, abs=0.01)
-    # the rules follow the arm: stiffer joints, faster motor loops, a larger d
+    # the rules follow the arm: stiffer joints, faster motor loops, a d that scales with them
     stiff = ArmParams(k1=15000.0, k2=12000.0)
-    assert input_weight_rule(stiff) == 10_000.0
+    assert input_weight_rule(stiff) == pytest.approx(10.0 * input_weight_rule(ARM), rel=1e-12)
     assert alpha_rule(stiff)["alpha"] == 400.0
 
 
