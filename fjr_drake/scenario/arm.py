@@ -21,7 +21,7 @@ Two forms, one dataclass (so that Drake's `yaml_load_typed` reads it as a field 
         l2: 0.5                      # m, when there is no tip_frame and no geometry
         tip_frame: hand              # a frame at link 2's tip
         gravity: [0.0, 0.0, -9.81]   # m/s^2 in the file's world; default: Drake's
-        tolerance: 1.0e-06           # for parallel axes, gravity, centres of mass
+        tolerance: 1.0e-03           # for parallel axes, gravity, centres of mass
 
 An empty `arm:` (or none) is the paper's arm, `ArmParams()`. Nothing here loads
 the file (that needs `pydrake.multibody`, in `systems/`); the checks are the
@@ -36,11 +36,17 @@ from dataclasses import dataclass, field, fields
 
 from fjr_drake.model.params import PARAM_FIELDS, ArmParams
 
-__all__ = ["MODEL_KEYS", "ArmSpec"]
+__all__ = ["DEFAULT_TOLERANCE", "MODEL_KEYS", "ArmSpec"]
 
 #: The keys of the model-file form (besides the shared `l2`).
 MODEL_KEYS = ("model", "stiffness", "motor_inertia", "damping", "tip_frame", "gravity", "tolerance")
-_DEFAULT_TOLERANCE = 1e-6
+#: `arm.tolerance` (and `systems.arm_file.load_arm_model`'s), relative: 0.1 % of a
+#: link's length for a centre of mass off its line (0.1 mm on a 0.1 m link), a sine of
+#: 1e-3 for the axes and gravity. CAD exports carry micrometre offsets (2.2e-5 of the
+#: length on the double pendulum of example-robot-data, a SolidWorks export) and angles
+#: rounded in `rpy`; the planar model's error from taking the projection is of the order
+#: of the tolerance (measured there: G off by 3.1e-5), far inside the +-20 % the design covers.
+DEFAULT_TOLERANCE = 1e-3
 
 
 def _is_number(value) -> bool:
@@ -58,7 +64,7 @@ class ArmSpec:
     damping: list[float] = field(default_factory=list)  # [b1, b2], N m s/rad
     tip_frame: str = ""  # a frame on link 2 at its tip
     gravity: list[float] = field(default_factory=list)  # m/s^2, in the file's world
-    tolerance: float = _DEFAULT_TOLERANCE
+    tolerance: float = DEFAULT_TOLERANCE
     # The fields of ArmParams (the second form; l2 also serves the first).
     m1: float | None = None
     m2: float | None = None
@@ -140,7 +146,7 @@ class ArmSpec:
                 )
         if self.tip_frame:
             raise ValueError("arm.tip_frame is for a model file (arm.model); give l2 instead")
-        if self.tolerance != _DEFAULT_TOLERANCE:
+        if self.tolerance != DEFAULT_TOLERANCE:
             raise ValueError("arm.tolerance is for a model file (arm.model)")
         missing = [name for name in PARAM_FIELDS if name not in given]
         if given and missing:
@@ -195,7 +201,7 @@ class ArmSpec:
             value = getattr(self, f.name)
             if value is None or value == "" or value == []:
                 continue
-            if f.name == "tolerance" and value == _DEFAULT_TOLERANCE:
+            if f.name == "tolerance" and value == DEFAULT_TOLERANCE:
                 continue
             out[f.name] = list(value) if isinstance(value, list) else value
         return out

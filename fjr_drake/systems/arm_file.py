@@ -33,7 +33,14 @@ parallel revolute joints on a fixed base:
 The link's "line" is joint 1 to joint 2 for link 1 and joint 2 to the tip (or,
 without a tip frame, joint 2 to its centre of mass) for link 2; a centre of mass
 off that line by more than `tolerance` (relative to the link's length) is
-refused, because the planar model of `model.dynamics` has none.
+refused, because the planar model of `model.dynamics` has none. Within it the centre
+of mass is taken on the line (its projection), the axes as parallel and gravity in the
+plane; `ArmModel.dropped` records how much each of these left out, and the cross-check
+(below) measures what that costs in M, C dq and G. The default tolerance, 1e-3, passes
+what CAD exports carry (SolidWorks' URDF exporter writes centres of mass to 5 digits:
+micrometre offsets on a 0.1 m link, 2e-5 of its length; axes from rounded `rpy`
+angles, ~1e-6 rad) and keeps the model error of that order, far inside the +-20 % the
+design covers; a real offset of a few millimetres is refused, naming `arm.tolerance`.
 
 The package's angles differ from the file's: q = 0 is a link along the arm's
 horizontal, counter-clockwise positive seen from the side joint 1's axis points
@@ -48,7 +55,8 @@ against `CalcMassMatrix`, `CalcBiasTerm` and `-CalcGravityGeneralizedForces`.
 Anything else (fewer or more than two joints, a prismatic, ball or floating joint,
 non-parallel axes, two joints on the base, gravity out of the plane, a centre of
 mass off the line, a value the file lacks and no argument gives) raises
-`ModelFileError`, saying what was found and what is needed.
+`ModelFileError`, saying what was found and what is needed, with the scenario's YAML
+keys (`arm.l2`, `arm.tip_frame`, `arm.tolerance`, ...) for what the user can give.
 """
 
 from __future__ import annotations
@@ -85,19 +93,27 @@ from pydrake.multibody.tree import (
 from fjr_drake.errors import ModelFileError
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
-from fjr_drake.scenario.arm import ArmSpec
+from fjr_drake.scenario.arm import DEFAULT_TOLERANCE, ArmSpec
 from fjr_drake.systems.multibody import add_arm_links, multibody_terms
 
 __all__ = [
+    "CROSS_CHECK_FACTOR",
+    "DEFAULT_TOLERANCE",
     "ArmModel",
     "add_plane_arm_links",
     "arm_from_spec",
     "cross_check",
+    "dropped_text",
     "load_arm_model",
     "parse_into",
 ]
 
 _URL_SCHEMES = ("package://", "model://", "file://")
+#: The cross-check's limit on the relative errors of M, C dq and G is 1e-9 + this
+#: factor times the tolerance: the projection of a centre of mass a relative distance
+#: e off its line changes G by about e and M by less (measured: G off by 3.1e-5 on the
+#: double pendulum, whose offset is 2.2e-5 of its link).
+CROSS_CHECK_FACTOR = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +144,11 @@ class ArmModel:
     plant: MultibodyPlant = field(repr=False)
     scene_graph: SceneGraph = field(repr=False)
     packages: Mapping[str, str] = field(default_factory=dict, repr=False)
+    #: What the planar model left out of the file, within `tolerance` (module docstring):
+    #: each centre of mass's distance from its link's line (m and relative to the link's
+    #: length), the angle between the joint axes (rad), gravity's component along the
+    #: axis (relative), and the cross-check's relative errors of M, C dq and G.
+    dropped: Mapping[str, float] = field(default_factory=dict)
 
     def _joints(self, plant: MultibodyPlant | None = None):
         plant = self.plant if plant is None else plant
@@ -213,7 +234,29 @@ class ArmModel:
                 f"  q_file[{joint}] = {self.offset[k]:+.6g} {'+' if self.sign[k] > 0 else '-'} "
                 f"q{k + 1}"
             )
+        if self.dropped:
+            lines.append("  left out by the planar model: " + dropped_text(self.dropped))
         return "\n".join(lines)
+
+
+def dropped_text(dropped: Mapping[str, float]) -> str:
+    """`ArmModel.dropped` as one line."""
+    parts = []
+    for k in (1, 2):
+        if f"com{k}_off_line_m" in dropped:
+            parts.append(
+                f"centre of mass {k} {dropped[f'com{k}_off_line_m']:.3g} m off its line "
+                f"({dropped[f'com{k}_off_line']:.2g} of the length)"
+            )
+    if "axes_angle_rad" in dropped:
+        parts.append(f"axes {dropped['axes_angle_rad']:.2g} rad from parallel")
+    if "gravity_out_of_plane" in dropped:
+        parts.append(f"gravity {dropped['gravity_out_of_plane']:.2g} out of the plane")
+    errors = [f"{n} {dropped[f'model_error_{n}']:.2g}" for n in ("M", "Cdq", "G")
+              if f"model_error_{n}" in dropped]  # fmt: skip
+    if errors:
+        parts.append("relative model error " + ", ".join(errors))
+    return "; ".join(parts)
 
 
 def _is_url(source: str) -> bool:
@@ -282,6 +325,12 @@ def _pair(name: str, values, *, allow_zero: bool = False, allow_none: bool = Fal
     return out
 
 
+def _raised(x: float) -> str:
+    """A round tolerance (1, 2 or 5 x 10^k) above the relative value x."""
+    k = math.floor(math.log10(x))
+    return next(f"{m * 10.0**k:g}" for m in (1, 2, 5, 10) if m * 10.0**k > x)
+
+
 def _unit(v):
     return np.asarray(v, float) / np.linalg.norm(v)
 
@@ -346,7 +395,7 @@ def load_arm_model(
     tip_frame: str | None = None,
     gravity: Sequence[float] | None = None,
     packages: Mapping[str, str] | None = None,
-    tolerance: float = 1e-6,
+    tolerance: float = DEFAULT_TOLERANCE,
     verify: bool = True,
 ) -> ArmModel:
     """The arm of the URDF/SDFormat file `model` (a path, or a `package://` or
@@ -364,25 +413,28 @@ def load_arm_model(
     [0, 0, -9.81]. `tolerance` is relative: the sine of an angle (axes, gravity) or an
     offset over a length (centres of mass). With `verify`, the extracted M, C dq and G
     are compared with the file's plant at 20 random states and a relative error above
-    1e-9 + 100 * tolerance raises ModelFileError (a centre of mass off its line within
-    `tolerance` is approximated by its projection).
+    1e-9 + CROSS_CHECK_FACTOR * tolerance raises ModelFileError (a centre of mass off
+    its line within `tolerance` is approximated by its projection).
+
+    The messages name the keys of a scenario's `arm:` (`arm.l2`, `arm.tip_frame`, ...),
+    which are these arguments' names.
     """
     source = os.fspath(model)
-    stiffness = _pair("stiffness", stiffness)
+    stiffness = _pair("arm.stiffness", stiffness)
     if stiffness is None:
-        raise ValueError("stiffness [k1, k2] (N m/rad) is required: a model file has none")
-    motor_inertia = _pair("motor_inertia", motor_inertia, allow_none=True)
-    damping = _pair("damping", damping, allow_zero=True)
+        raise ValueError("arm.stiffness [k1, k2] (N m/rad) is required: a model file has none")
+    motor_inertia = _pair("arm.motor_inertia", motor_inertia, allow_none=True)
+    damping = _pair("arm.damping", damping, allow_zero=True)
     if l2 is not None and tip_frame:
-        raise ValueError("give either l2 or tip_frame (link 2's length), not both")
+        raise ValueError("give either arm.l2 or arm.tip_frame (link 2's length), not both")
     if l2 is not None:
         if isinstance(l2, bool) or not isinstance(l2, (int, float, np.floating)):
-            raise ValueError(f"l2 must be a length in m, got {l2!r}")
+            raise ValueError(f"arm.l2 must be a length in m, got {l2!r}")
         if not (math.isfinite(l2) and l2 > 0.0):
-            raise ValueError(f"l2 must be finite and > 0 (m), got {l2!r}")
+            raise ValueError(f"arm.l2 must be finite and > 0 (m), got {l2!r}")
         l2 = float(l2)
     if not (math.isfinite(tolerance) and 0.0 < tolerance < 0.1):
-        raise ValueError(f"tolerance must be in (0, 0.1), got {tolerance!r}")
+        raise ValueError(f"arm.tolerance must be in (0, 0.1), got {tolerance!r}")
 
     def refuse(found: str, needed: str):
         raise ModelFileError(f"{source}: {found}; {needed}")
@@ -394,7 +446,7 @@ def load_arm_model(
     if gravity is not None:
         g_vec = np.asarray(gravity, float)
         if g_vec.shape != (3,) or not np.all(np.isfinite(g_vec)):
-            raise ValueError(f"gravity must be a finite 3-vector (m/s^2), got {gravity!r}")
+            raise ValueError(f"arm.gravity must be a finite 3-vector (m/s^2), got {gravity!r}")
         plant.mutable_gravity_field().set_gravity_vector(g_vec)
     plant.Finalize()
 
@@ -450,27 +502,30 @@ def load_arm_model(
     a1 = _unit(X_WF1.rotation() @ joint1.revolute_axis())
     a2 = _unit(X_WF2.rotation() @ joint2.revolute_axis())
     sin_axes = float(np.linalg.norm(np.cross(a1, a2)))
+    dropped = {"axes_angle_rad": math.asin(min(sin_axes, 1.0))}
     if sin_axes > tolerance:
         refuse(
             f"the joint axes are not parallel: '{joint1.name()}' turns about "
             f"{np.round(a1, 6).tolist()} and '{joint2.name()}' about "
             f"{np.round(a2, 6).tolist()} (world frame, file's zero pose), "
             f"{math.degrees(math.asin(min(sin_axes, 1.0))):.3g} degrees apart",
-            f"the planar arm needs parallel axes (within a sine of {tolerance:g})",
+            f"the planar arm needs parallel axes (within a sine of arm.tolerance = "
+            f"{tolerance:g}; raise arm.tolerance to accept the difference)",
         )
     g_W = np.asarray(plant.gravity_field().gravity_vector(), float)
     g_norm = float(np.linalg.norm(g_W))
     if g_norm == 0.0:
-        refuse("gravity is zero", "the arm needs gravity in its plane (pass gravity=)")
+        refuse("gravity is zero", "the arm needs gravity in its plane (give arm.gravity)")
     g_in_plane = g_W - (g_W @ a1) * a1
     g_value = float(np.linalg.norm(g_in_plane))
+    dropped["gravity_out_of_plane"] = abs(float(g_W @ a1)) / g_norm
     if abs(g_W @ a1) > tolerance * g_norm:
         refuse(
             f"gravity {g_W.tolist()} m/s^2 is not in the arm's plane: "
             f"{math.degrees(math.asin(min(abs(g_W @ a1) / g_norm, 1.0))):.3g} degrees out of "
             f"the plane normal to the joint axis {np.round(a1, 6).tolist()}",
-            f"the arm needs gravity in its plane (within a sine of {tolerance:g}); "
-            "turn the model or pass gravity=",
+            f"the arm needs gravity in its plane (within a sine of arm.tolerance = "
+            f"{tolerance:g}); turn the model, give arm.gravity or raise arm.tolerance",
         )
     up = -g_in_plane / g_value
     horizontal = np.cross(up, a1)
@@ -518,11 +573,15 @@ def load_arm_model(
     def on_line(c, u, length, k, line):
         lc = float(c @ u)
         off = float(np.linalg.norm(c - lc * u))
+        dropped[f"com{k}_off_line_m"] = off
+        dropped[f"com{k}_off_line"] = off / length
         if off > tolerance * length:
             refuse(
                 f"the centre of mass of link {k} is {off:.6g} m off the line from {line} "
                 f"({off / length:.3g} of the link's {length:.6g} m)",
-                f"the planar model puts it on that line (within {tolerance:g} of the length)",
+                f"the planar model puts it on that line (within arm.tolerance = {tolerance:g} "
+                f"of the length; raise arm.tolerance to {_raised(off / length)} to take its "
+                "projection on the line)",
             )
         if not lc > 0.0:
             refuse(
@@ -539,13 +598,13 @@ def load_arm_model(
     sources = {}
     if tip_frame:
         if not plant.HasFrameNamed(tip_frame):
-            refuse(f"no frame named '{tip_frame}'", "tip_frame must name a frame on link 2")
+            refuse(f"no frame named '{tip_frame}'", "arm.tip_frame must name a frame on link 2")
         frame = plant.GetFrameByName(tip_frame)
         if frame.body().index() not in {b.index() for b in link2}:
             refuse(
                 f"tip_frame '{tip_frame}' is on body '{frame.body().name()}', not on link 2 "
                 f"(bodies {', '.join(repr(b.name()) for b in link2)})",
-                "tip_frame must name a frame on link 2",
+                "arm.tip_frame must name a frame on link 2",
             )
         tip = plane(frame.CalcPoseInWorld(context).translation() - o2)
         l2_value = float(np.linalg.norm(tip))
@@ -560,7 +619,7 @@ def load_arm_model(
             refuse(
                 "the centre of mass of link 2 lies on the axis of joint 2, which leaves the "
                 "link's direction undefined",
-                "pass tip_frame= (a frame on link 2 at its tip)",
+                "give arm.tip_frame (a frame on link 2 at its tip)",
             )
         u2 = c2 / lc2
         if l2 is not None:
@@ -571,7 +630,8 @@ def load_arm_model(
             if reach is None:
                 refuse(
                     "link 2 has no geometry to measure its length from",
-                    "pass l2= (m, joint 2 to the tip) or tip_frame=",
+                    "give arm.l2 (m, joint 2 to the tip) or arm.tip_frame (a frame on link 2 "
+                    "at its tip)",
                 )
             l2_value = reach - float(o2 @ u2)
             kind = "visual" if role == Role.kIllustration else "collision"
@@ -579,7 +639,7 @@ def load_arm_model(
             if not l2_value > 0.0:
                 refuse(
                     f"link 2's {kind} geometry does not reach beyond joint 2 along the link",
-                    "pass l2= (m) or tip_frame=",
+                    "give arm.l2 (m, joint 2 to the tip) or arm.tip_frame",
                 )
 
     # -- the angle map: q_file = offset + sign * q
@@ -607,8 +667,8 @@ def load_arm_model(
                 raise ModelFileError(
                     f"{source}: the file gives joint '{joint.name()}' a reflected motor inertia "
                     f"of {from_file:.6g} kg m^2 (drake:rotor_inertia {rotor[k]:.6g} x "
-                    f"drake:gear_ratio {gear[k]:.6g}^2) and motor_inertia[{k}] says "
-                    f"{given:.6g}; drop the argument (None) or make them agree"
+                    f"drake:gear_ratio {gear[k]:.6g}^2) and arm.motor_inertia[{k}] says "
+                    f"{given:.6g}; write null there (the file's value) or make them agree"
                 )
             inertia_J[k] = from_file
             sources[f"J{k + 1}"] = "file (drake:rotor_inertia x drake:gear_ratio^2)"
@@ -619,7 +679,7 @@ def load_arm_model(
             refuse(
                 f"joint '{joint.name()}' has no drake:rotor_inertia"
                 + ("" if actuated[k] else " (no actuator at all)"),
-                f"pass motor_inertia[{k}] (kg m^2, the motor's inertia reflected through "
+                f"give arm.motor_inertia[{k}] (kg m^2, the motor's inertia reflected through "
                 "the gearbox)",
             )
     file_damping = np.array([joint1.default_damping(), joint2.default_damping()])
@@ -675,13 +735,15 @@ def load_arm_model(
         gear_ratio=gear,
         file_damping=file_damping,
         sources=sources,
+        dropped=dropped,
         plant=plant,
         scene_graph=scene_graph,
         packages=dict(packages or {}),
     )
     if verify:
         errors = cross_check(arm, samples=20)
-        limit = 1e-9 + 100.0 * tolerance
+        dropped.update({f"model_error_{name}": value for name, value in errors.items()})
+        limit = 1e-9 + CROSS_CHECK_FACTOR * tolerance
         if max(errors.values()) > limit:
             raise ModelFileError(
                 f"{source}: the extracted ArmParams do not reproduce the file's dynamics "

@@ -358,8 +358,8 @@ def test_refused_gravity_out_of_the_plane():
 def test_refused_missing_values(tmp_path):
     with pytest.raises(
         ModelFileError,
-        match=r"joint 'shoulder' has no drake:rotor_inertia \(no actuator at all\); pass "
-        r"motor_inertia\[0\]",
+        match=r"joint 'shoulder' has no drake:rotor_inertia \(no actuator at all\); give "
+        r"arm\.motor_inertia\[0\]",
     ):
         load_arm_model(ACROBOT, stiffness=STIFFNESS)
     with pytest.raises(ModelFileError, match="link 2 has no geometry to measure its length"):
@@ -396,7 +396,7 @@ def _load_acrobot_with_frame(tmp_path):
         (dict(stiffness=[1.0, -2.0]), r"stiffness\[1\] must be finite and > 0"),
         (dict(stiffness=STIFFNESS, motor_inertia=[0.1, "x"]), r"motor_inertia\[1\] must be a"),
         (dict(stiffness=STIFFNESS, damping=[-0.1, 0.0]), r"damping\[0\] must be finite and >= 0"),
-        (dict(stiffness=STIFFNESS, l2=1.0, tip_frame="hand"), "either l2 or tip_frame"),
+        (dict(stiffness=STIFFNESS, l2=1.0, tip_frame="hand"), "either arm.l2 or arm.tip_frame"),
         (dict(stiffness=STIFFNESS, l2=-1.0), r"l2 must be finite and > 0 \(m\)"),
         (dict(stiffness=STIFFNESS, gravity=[0.0, -9.81]), "gravity must be a finite 3-vector"),
     ],
