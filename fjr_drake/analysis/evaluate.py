@@ -7,7 +7,7 @@ import numpy as np
 from fjr_drake.analysis.certified import certificate_fields
 from fjr_drake.analysis.l2gain import empirical_l2_gain, performance_signals
 from fjr_drake.analysis.metrics import METRIC_NAMES, compute_metrics
-from fjr_drake.analysis.targets import target_failures
+from fjr_drake.analysis.targets import target_failures, torque_scale
 from fjr_drake.laws.backstepping import LAWS, HinfGain
 from fjr_drake.scenario.scenario import PlantSpec
 from fjr_drake.sim.diagram import scenario_design
@@ -62,7 +62,7 @@ def evaluate(result: SimResult) -> dict:
         )
         row["l2_gain"] = empirical_l2_gain(result.t, w, z)
         row["gamma"] = float(design.gamma)
-        failures = target_failures(metrics, nominal=sc.plant == PlantSpec())
+        failures = target_failures(metrics, sc.plant == PlantSpec(), torque_scale(sc.nominal))
         row["targets_met"] = not failures
         row["target_failures"] = failures
     elif sc.controller in LAWS:
@@ -72,8 +72,11 @@ def evaluate(result: SimResult) -> dict:
         # the paper's targets, by the plant (no certified gamma: its s-loop is compressed,
         # docs/improved.md; the L2 gain column is left to the certified laws)
         nominal = sc.plant == PlantSpec()
+        scale = torque_scale(sc.nominal)
         failures = (
-            target_failures(metrics, nominal) if result.ok else [f"run failed: {result.error}"]
+            target_failures(metrics, nominal, scale)
+            if result.ok
+            else [f"run failed: {result.error}"]
         )
         row["targets_met"] = not failures
         row["target_failures"] = failures

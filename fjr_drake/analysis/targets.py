@@ -10,6 +10,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.params import ArmParams
+
 __all__ = [
     "CORNER_TARGETS",
     "NOMINAL_TARGETS",
@@ -20,6 +25,7 @@ __all__ = [
     "missed",
     "target_failures",
     "targets_for",
+    "torque_scale",
 ]
 
 #: Nominal plant: no oscillation after the pulse, recovery within 0.3 s, exact tracking.
@@ -32,8 +38,23 @@ NOMINAL_TARGETS = {
 #: Perturbed plants (the controller keeps the nominal model): a few oscillations and a
 #: small offset allowed.
 PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.01}
-#: N m, every run: what a motor of this arm's class delivers.
+#: N m, every run on the paper's arm: what a motor of this arm's class delivers. On
+#: another arm it scales with the arm (`torque_scale`).
 PEAK_TORQUE_LIMIT = 300.0
+
+
+def _largest_gravity_torque(arm: ArmParams) -> float:
+    q = np.zeros(2)  # stretched out horizontally (q = 0): the largest gravity torques
+    return float(np.max(np.abs(np.asarray(dyn.gravity(q, arm), dtype=float))))
+
+
+def torque_scale(arm: ArmParams) -> float:
+    """The factor by which the paper's torques scale on `arm`: its largest gravity torque
+    (stretched out horizontally) over the paper arm's, 26.5 N m, the factor by which a
+    scenario sized for the arm scales the paper's pulse (scenarios/acrobot_flexible.yaml).
+    1 on the paper's arm; the arm with every mass, inertia and stiffness multiplied by f
+    has f."""
+    return _largest_gravity_torque(arm) / _largest_gravity_torque(ArmParams())
 
 
 #: Issue 12, the improved law under a constant load (100 N m step on both joints, on the
@@ -59,16 +80,18 @@ def missed(metrics: dict, targets: dict[str, float]) -> list[str]:
     return failures
 
 
-def targets_for(nominal: bool) -> dict[str, float]:
-    """The targets of a run on the nominal plant (`nominal`), or on a perturbed one.
+def targets_for(nominal: bool, scale: float = 1.0) -> dict[str, float]:
+    """The targets of a run on the nominal plant (`nominal`), or on a perturbed one, with
+    the torque limit scaled by `scale` (`torque_scale` of the arm; 1 on the paper's).
 
     Chosen by the plant, never by the run's name: a run named "nominal" on a heavier
     arm is judged as perturbed, and any run on the nominal plant as nominal."""
     targets = dict(NOMINAL_TARGETS if nominal else PERTURBED_TARGETS)
-    targets["peak_torque"] = PEAK_TORQUE_LIMIT
+    targets["peak_torque"] = PEAK_TORQUE_LIMIT * scale
     return targets
 
 
-def target_failures(metrics: dict, nominal: bool) -> list[str]:
-    """The targets a run misses, as readable strings (empty: all met)."""
-    return missed(metrics, targets_for(nominal))
+def target_failures(metrics: dict, nominal: bool, scale: float = 1.0) -> list[str]:
+    """The targets a run misses, as readable strings (empty: all met); `scale` as in
+    `targets_for`."""
+    return missed(metrics, targets_for(nominal, scale))

@@ -65,14 +65,14 @@ def load_scenario(path: str, say=print):
 
 
 def arm_controllers(base, controllers: tuple, given: str, default: tuple) -> tuple:
-    """`controllers` without the improved law when the base scenario's arm is not the
-    paper's (its gain comes from the paper arm's period rule); asked for by name, refused."""
-    if base is None or base.is_paper_arm or "improved" not in controllers:
+    """`controllers` without `paper_robust` when the base scenario's arm is not the paper's
+    (its bounding constants were measured on the paper's arm, `sim.arm.PAPER_ROBUST_REFUSAL`);
+    asked for by name, refused."""
+    if base is None or base.is_paper_arm or "paper_robust" not in controllers:
         return controllers
     if given != ",".join(default):
-        raise ValueError(
-            "--controllers: 'improved' designs its gain for the paper's arm only; leave it "
-            "out with the scenario's arm"
-        )
-    print("  (the improved law is for the paper's arm only: left out)")
-    return tuple(c for c in controllers if c != "improved")
+        from fjr_drake.sim.arm import PAPER_ROBUST_REFUSAL
+
+        raise ValueError(f"--controllers: {PAPER_ROBUST_REFUSAL}")
+    print("  (paper_robust keeps constants sized on the paper's arm: left out)")
+    return tuple(c for c in controllers if c != "paper_robust")

@@ -169,7 +169,7 @@ def _uncertainty_arm(scenario, arm, path):
                 f"{path}: its arm: differs from the scenario's; give the arm in one of them"
             )
         return scenario
-    if scenario.design or scenario.by_rule:
+    if scenario.design.file or scenario.design.overrides or scenario.by_rule:
         raise ValueError(f"{path}: arm: with a scenario that names a design; give arm: there")
     # the scenario's constants are the defaults (Scenario()) unless it set them
     given = {

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 
 import numpy as np
@@ -49,12 +50,15 @@ from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DEFAULT_STATE_WEIGHT, DesignSpec, diagonal_weights
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedConstants, ImprovedGains
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.model.params import ArmParams
 
 __all__ = [
     "MIN_DESIGN_PERIOD",
     "PERIOD_H_RANGE",
     "PERIOD_MARGIN",
     "SLOW_MODE_H_RANGE",
+    "arm_frequencies",
     "compressed_hji_worst",
     "design_for_period",
     "design_for_weight",
@@ -62,12 +66,18 @@ __all__ = [
     "improved_design",
     "improved_gain",
     "improved_gains",
+    "improved_record",
+    "link_frequencies",
+    "motor_frequencies",
     "period_design_spec",
+    "period_floor",
     "period_spec",
     "period_summary",
     "s_loop_modes",
     "s_loop_rates",
     "sampled_gamma",
+    "slow_mode_range",
+    "slow_mode_reach",
     "weight_for_slow_mode",
 ]
 
@@ -84,18 +94,65 @@ MIN_DESIGN_PERIOD = 1e-3
 #: which the rate no longer falls (held up by gamma and the Coriolis vertices).
 PERIOD_H_RANGE = (0.2, DEFAULT_STATE_WEIGHT)
 _PERIOD_BISECTIONS = 14
-#: Bisection range of h of `weight_for_slow_mode`: the paper's h = 10 up to 60, above
-#: which Clarabel ends some of the designs "AlmostSolved"; 14 steps fix h to ~3e-3.
-SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, 60.0)
+#: Bisection range of h of `weight_for_slow_mode`: the base design's own h up to this
+#: factor times it (the paper's h = 10 up to 60, above which Clarabel ended some of the
+#: designs "AlmostSolved" before the SDPs were solved in the arm's units); 14 steps fix h
+#: to ~3e-4 of the range.
+SLOW_MODE_H_FACTOR = 6.0
+#: How many times the range of h moves up (by SLOW_MODE_H_FACTOR) for an arm whose s-loop
+#: falls short at the top of the first range (the paper's reaches its target inside it).
+SLOW_MODE_EXTENSIONS = 3
+SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, SLOW_MODE_H_FACTOR * DEFAULT_STATE_WEIGHT)
 _SLOW_MODE_BISECTIONS = 14
 
 
-def design_period(period: float) -> float:
-    """The period the rule designs for: max(period, MIN_DESIGN_PERIOD); 0 is continuous."""
+def design_period(period: float, floor: float = MIN_DESIGN_PERIOD) -> float:
+    """The period the rule designs for: max(period, floor); 0 is continuous. `floor` is
+    MIN_DESIGN_PERIOD, or an arm's shorter `period_floor`."""
     period = float(period)
     if not (math.isfinite(period) and period >= 0.0):
         raise ValueError(f"the design period must be a finite number >= 0 s, got {period!r}")
-    return max(period, MIN_DESIGN_PERIOD)
+    return max(period, floor)
+
+
+def motor_frequencies(K, J) -> np.ndarray:
+    """rad/s, each motor's natural frequency against its spring with the link held,
+    sqrt(K_ii / J_ii) (any number of joints: K and J are the stiffness and motor-inertia
+    matrices of the model)."""
+    return np.sqrt(np.diag(np.asarray(K, float)) / np.diag(np.asarray(J, float)))
+
+
+def link_frequencies(M, K) -> np.ndarray:
+    """rad/s, each link's natural frequency against its spring with the motor and the other
+    joints held, sqrt(K_ii / M_ii), for the mass matrix M at a pose."""
+    return np.sqrt(np.diag(np.asarray(K, float)) / np.diag(np.asarray(M, float)))
+
+
+def arm_frequencies(arm: ArmParams) -> dict[str, list[float]]:
+    """The arm's motor frequencies and its link frequencies stretched out (q = 0, the
+    largest M_11), rad/s, from `model.dynamics`."""
+    q = np.zeros(2)
+    K = np.asarray(dyn.stiffness_matrix(arm), float)
+    J = np.diag(np.asarray(dyn.motor_inertia(arm), float))
+    M = np.asarray(dyn.mass_matrix(q, arm), float)
+    return {
+        "motor_rad_s": motor_frequencies(K, J).tolist(),
+        "link_rad_s": link_frequencies(M, K).tolist(),
+    }
+
+
+def period_floor(arm: ArmParams | None, alpha_ratio: float) -> float:
+    """The shortest period the rule designs for on `arm` (None: the paper's):
+    MIN_DESIGN_PERIOD, or the period at which the motor loops alpha = alpha_ratio beta / T
+    reach the arm's fastest motor frequency when a 1 kHz design would leave them slower
+    (a stiff spring on a light motor). Motor loops slower than the motor they drive ring:
+    on a 0.5 kg arm with 600 rad/s motors, 1 counted oscillation after the pulse at 1 ms
+    (alpha = 300 1/s), none at 0.5 ms (alpha = 600 1/s) or 0.25 ms (docs/improved.md). The
+    paper's arm (122.5 rad/s) keeps MIN_DESIGN_PERIOD."""
+    if arm is None:
+        return MIN_DESIGN_PERIOD
+    fastest = max(arm_frequencies(arm)["motor_rad_s"])
+    return min(MIN_DESIGN_PERIOD, alpha_ratio * PERIOD_MARGIN / fastest)
 
 
 def _input_weight(spec: DesignSpec) -> float:
@@ -140,35 +197,95 @@ def s_loop_modes(P, q2: float, spec: DesignSpec, compression: float = 0.0) -> np
 # --------------------------------------------------------------------------- #
 
 
-@functools.cache
-def design_for_weight(h: float) -> LmiDesign:
-    """The paper's design (D, gamma, speed box) with the state weight H = [h I; 0],
-    verified; the stored default design for the paper's h."""
-    if h == DEFAULT_STATE_WEIGHT:
-        return default_design()
-    return solve_design(DesignSpec.from_weights(h=h))
+#: The specs the cached functions below were called with, by their key (a spec is not
+#: hashable; its JSON is).
+_SPECS: dict[str, DesignSpec] = {}
+
+
+def _remember(base: DesignSpec | None) -> str:
+    """The cache key of `base` ("" for None, the paper's design)."""
+    if base is None:
+        return ""
+    key = json.dumps(base.to_dict(), sort_keys=True, default=float)
+    _SPECS.setdefault(key, base)
+    return key
+
+
+def _state_weight(spec: DesignSpec) -> float:
+    """h of H = [h I; 0] (the largest singular value of H)."""
+    return float(np.sqrt(np.max(np.linalg.eigvalsh(spec.H_matrix.T @ spec.H_matrix))))
+
+
+def _weighted(key: str, h: float, probe: bool) -> DesignSpec:
+    base = _SPECS[key]
+    spec = _with_state_weight(base, h)
+    return dataclasses.replace(spec, adversarial_starts=0) if probe else spec
+
+
+def design_for_weight(h: float, base: DesignSpec | None = None) -> LmiDesign:
+    """The design of `base` (default: the paper's, whose own h gives the stored design)
+    with the state weight H = [h I; 0], verified."""
+    return _design_for_weight(float(h), _remember(base))
 
 
 @functools.cache
-def _probe_P(h: float) -> np.ndarray:
+def _design_for_weight(h: float, key: str) -> LmiDesign:
+    if not key:
+        if h == DEFAULT_STATE_WEIGHT:
+            return default_design()
+        return solve_design(DesignSpec.from_weights(h=h))
+    return solve_design(_weighted(key, h, probe=False))
+
+
+@functools.cache
+def _probe_P(h: float, key: str) -> np.ndarray:
     """P of `design_for_weight(h)` for the bisection (its certificate without the
     adversarial search, which does not change P; the chosen h is verified in full)."""
-    if h == DEFAULT_STATE_WEIGHT:
-        return default_design().P
-    return solve_design(DesignSpec.from_weights(h=h, adversarial_starts=0)).P
+    if not key:
+        if h == DEFAULT_STATE_WEIGHT:
+            return default_design().P
+        return solve_design(DesignSpec.from_weights(h=h, adversarial_starts=0)).P
+    return solve_design(_weighted(key, h, probe=True)).P
+
+
+def slow_mode_range(base: DesignSpec | None = None) -> tuple[float, float]:
+    """The first bisection range of `weight_for_slow_mode`: from the base design's own
+    state weight h0 to SLOW_MODE_H_FACTOR h0 ((10, 60) on the paper's design)."""
+    h0 = DEFAULT_STATE_WEIGHT if base is None else _state_weight(base)
+    return h0, SLOW_MODE_H_FACTOR * h0
+
+
+def weight_for_slow_mode(
+    target: float, compression: float, q2: float, base: DesignSpec | None = None
+) -> float:
+    """The smallest h whose design (`base`, default the paper's: its D, gamma and speed box,
+    with H = [h I; 0]) has its slow s-loop mode at pose q2, compressed by c, >= target
+    (1/s), by bisection in `slow_mode_range(base)`; when even its upper end falls short,
+    the range moves up by SLOW_MODE_H_FACTOR, at most SLOW_MODE_EXTENSIONS times, and the
+    last upper end is returned if none reaches the target (`slow_mode_reach` says how far
+    it gets)."""
+    return _weight_for_slow_mode(float(target), float(compression), float(q2), _remember(base))
+
+
+def _slow_bracket(target: float, compression: float, q2: float, key: str):
+    """(lo, hi, slow) of the bisection: the range that brackets the target (or the last
+    one tried) and the slow mode as a function of h."""
+    spec = _SPECS[key] if key else DesignSpec()
+
+    def slow(h: float) -> float:
+        return float(s_loop_modes(_probe_P(h, key), q2, spec, compression)[0])
+
+    lo, hi = slow_mode_range(_SPECS[key] if key else None)
+    for _ in range(SLOW_MODE_EXTENSIONS):
+        if slow(hi) >= target:
+            break
+        lo, hi = hi, SLOW_MODE_H_FACTOR * hi
+    return lo, hi, slow
 
 
 @functools.cache
-def weight_for_slow_mode(target: float, compression: float, q2: float) -> float:
-    """The smallest h in SLOW_MODE_H_RANGE whose design (the paper's D, gamma and speed
-    box, H = [h I; 0]) has its slow s-loop mode at pose q2, compressed by c, >= target
-    (1/s), by bisection; the upper end of the range if none has."""
-    lo, hi = SLOW_MODE_H_RANGE
-    spec = DesignSpec()
-
-    def slow(h: float) -> float:
-        return float(s_loop_modes(_probe_P(h), q2, spec, compression)[0])
-
+def _weight_for_slow_mode(target: float, compression: float, q2: float, key: str) -> float:
+    lo, hi, slow = _slow_bracket(target, compression, q2, key)
     if slow(lo) >= target:
         return lo
     if slow(hi) < target:
@@ -177,6 +294,17 @@ def weight_for_slow_mode(target: float, compression: float, q2: float) -> float:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if slow(mid) >= target else (mid, hi)
     return float(hi)
+
+
+def slow_mode_reach(
+    target: float, compression: float, q2: float, base: DesignSpec | None = None
+) -> float:
+    """The slow s-loop mode (1/s, compressed by c, at pose q2) that `weight_for_slow_mode`
+    reaches for `target`: at its h."""
+    key = _remember(base)
+    h = _weight_for_slow_mode(float(target), float(compression), float(q2), key)
+    spec = _SPECS[key] if key else DesignSpec()
+    return float(s_loop_modes(_probe_P(h, key), q2, spec, compression)[0])
 
 
 # --------------------------------------------------------------------------- #
@@ -207,10 +335,15 @@ def period_spec(period: float, base: DesignSpec | None = None) -> tuple[DesignSp
     return _with_state_weight(base, lo), target
 
 
+def design_for_period(period: float, base: DesignSpec | None = None) -> LmiDesign:
+    """The verified design of the rate-bound rule (`period_spec`) for `period` (s), on the
+    design `base` (default: the paper's)."""
+    return _design_for_period(design_period(period), _remember(base))
+
+
 @functools.cache
-def design_for_period(period: float) -> LmiDesign:
-    """The verified design of the rate-bound rule (`period_spec`) for `period` (s)."""
-    spec, _ = period_spec(design_period(period))
+def _design_for_period(period: float, key: str) -> LmiDesign:
+    spec, _ = period_spec(period, _SPECS[key] if key else None)
     return solve_design(spec)
 
 
@@ -220,21 +353,53 @@ def design_for_period(period: float) -> LmiDesign:
 
 
 def improved_gains(
-    constants: ImprovedConstants | None = None, control_period: float = 0.0
+    constants: ImprovedConstants | None = None,
+    control_period: float = 0.0,
+    base: DesignSpec | None = None,
 ) -> ImprovedGains:
     """Every number of the improved law for a run whose control period is
-    `control_period` (s; 0: continuous), unless `constants.period` fixes the period."""
+    `control_period` (s; 0: continuous), unless `constants.period` fixes the period, on
+    the arm of the design `base` (default: the paper's). `improved_record` says what the
+    arm contributed."""
+    return _improved_rule(constants, control_period, base)[0]
+
+
+def improved_record(
+    constants: ImprovedConstants | None = None,
+    control_period: float = 0.0,
+    base: DesignSpec | None = None,
+) -> dict:
+    """What the period rule took from the arm: its frequencies, the period floor, the
+    slow s-loop mode asked for and the one reached (Lambda is lowered to reached / rho when
+    the arm's s-loop falls short)."""
+    return _improved_rule(constants, control_period, base)[1]
+
+
+def _improved_rule(constants, control_period, base):
     c = ImprovedConstants() if constants is None else constants
-    td = design_period(c.period if c.period > 0.0 else control_period)
+    arm = None if base is None else base.params
+    floor = period_floor(arm, c.alpha_ratio)
+    td = design_period(c.period if c.period > 0.0 else control_period, floor)
     omega = PERIOD_MARGIN / td
     alpha = c.alpha_ratio * omega
+    record = {"design_period": td, "period_floor": floor}
+    if arm is not None:
+        record.update(arm_frequencies(arm))
     if c.lmi_rule == "compress":
         compression = 1.0 / (c.s_loop_ratio * omega)
         lam = min(c.lam_max, 1.0 / (2.0 * c.rho * compression))
-        h = weight_for_slow_mode(c.rho * lam, compression, c.operating_q2)
+        target = c.rho * lam
+        h = weight_for_slow_mode(target, compression, c.operating_q2, base)
+        reach = slow_mode_reach(target, compression, c.operating_q2, base)
+        record.update(slow_mode_target=target, slow_mode_reached=reach, state_weight=h)
+        if reach < target:
+            # the arm's s-loop cannot give rho Lambda at the operating pose within the
+            # range of h: the e-loop is slowed to keep the cascade's order
+            lam = reach / c.rho
+        record["lam"] = lam
     else:
         compression, lam, h = 0.0, min(c.lam_max, alpha / (2.0 * c.rho)), 0.0
-    return ImprovedGains(
+    gains = ImprovedGains(
         design_period=td,
         omega_max=omega,
         lam=(lam, lam),
@@ -249,19 +414,20 @@ def improved_gains(
         lmi_rule=c.lmi_rule,
         state_weight=h,
     )
+    return gains, record
 
 
-def improved_design(gains: ImprovedGains) -> LmiDesign:
+def improved_design(gains: ImprovedGains, base: DesignSpec | None = None) -> LmiDesign:
     """The H-infinity design the improved law uses: the "compress" rule's state weight, or
-    the rate-bound rule's design."""
+    the rate-bound rule's design (of `base`, default the paper's)."""
     if gains.lmi_rule == "compress":
-        return design_for_weight(gains.state_weight)
-    return design_for_period(gains.design_period)
+        return design_for_weight(gains.state_weight, base)
+    return design_for_period(gains.design_period, base)
 
 
-def improved_gain(gains: ImprovedGains) -> HinfGain:
+def improved_gain(gains: ImprovedGains, base: DesignSpec | None = None) -> HinfGain:
     """What the improved law needs from its design (`improved_design`)."""
-    return HinfGain.from_design(improved_design(gains))
+    return HinfGain.from_design(improved_design(gains, base))
 
 
 def period_design_spec(

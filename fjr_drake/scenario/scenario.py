@@ -26,6 +26,7 @@ from fjr_drake.laws.baseline import BaselineConstants
 from fjr_drake.laws.improved import ImprovedConstants
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.arm import ArmSpec
+from fjr_drake.scenario.designs import DesignChoice, design_as_mapping
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.signals import DisturbanceSpec, TrajectorySpec
 from fjr_drake.scenario.yamlfile import read_yaml
@@ -61,6 +62,7 @@ TUNED_CONSTANTS = (
     "backstepping.alpha2",
     "backstepping.k1",
     "baseline.omega",
+    "improved.operating_q2",
 )
 
 
@@ -127,8 +129,11 @@ class Scenario:
     # The improved law: the inputs of its period rule (`design.period`). It designs its own
     # H-infinity gain from them; `design:` below is the other backstepping laws'.
     improved: ImprovedConstants = field(default_factory=ImprovedConstants)
-    # Path of an LMI design JSON (`fjr lmi`); empty: the design stored in the package.
-    design: str = ""
+    # The H-infinity design of the backstepping laws (`scenario.designs.DesignChoice`):
+    # `file:` an LMI design JSON (`fjr lmi`; the old form `design: FILE` still loads);
+    # empty: the design stored in the package, or on another arm the rules' design,
+    # which `gamma:`, `dq_max:` and `solver:` adjust.
+    design: DesignChoice = field(default_factory=DesignChoice)
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     # Sampled-data controller, torque limits, encoder and noise (fjr_drake.realism);
@@ -154,6 +159,14 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if isinstance(self.design, str | Path):  # the old form, a design file's path
+            self.design = DesignChoice(file=str(self.design))
+        if self.design.overrides and self.is_paper_arm:
+            raise ValueError(
+                f"design.{self.design.overrides[0]} adjusts the design computed for another "
+                "arm; the paper's arm uses its stored design (write another with `fjr lmi "
+                "--gamma G --solver S --out FILE` and give design.file: FILE)"
+            )
         self._fold_variant()
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
@@ -236,6 +249,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ValueError)."""
     path = Path(path)
     text, _ = read_yaml(path, "scenario file")
+    text = design_as_mapping(text)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text)
     except (RuntimeError, ValueError, TypeError) as exc:
@@ -302,8 +316,8 @@ def dump_scenario(scenario: Scenario) -> str:
 
 
 def scenario_from_yaml(text: str) -> Scenario:
-    """Inverse of `dump_scenario`."""
-    scenario = yaml_load_typed(schema=Scenario, data=text)
+    """Inverse of `dump_scenario` (also of a dump made when `design:` was a file's path)."""
+    scenario = yaml_load_typed(schema=Scenario, data=design_as_mapping(text))
     validate(scenario)
     return scenario
 

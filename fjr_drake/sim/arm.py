@@ -37,9 +37,10 @@ from fjr_drake.design.spec import DesignSpec
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.designs import DesignChoice
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_trajectory
-from fjr_drake.systems.arm_file import ArmModel, load_arm_model
+from fjr_drake.systems.arm_file import ArmModel, dropped_text, load_arm_model
 
 __all__ = [
     "DESIGN_CACHE_FORMAT",
@@ -57,7 +58,7 @@ __all__ = [
 ]
 
 #: Stored with each cached design; a change of the rules below changes it (and the hash).
-DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/1"
+DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/2"
 #: The speed bounds of the polytope cover the motion and the pulse's kick with this
 #: factor to spare: the paper arm's bounds (8, 12) rad/s cover its largest kick (9.0
 #: rad/s on joint 2 at mass x0.8) by 1.33 (spec.DEFAULT_DQ_MAX).
@@ -120,6 +121,11 @@ def tuned_constants(scenario: Scenario, arm: ArmParams | None = None) -> dict:
             f"{ROBUST_STIFFNESS_ERROR:g} k_max / J_min, the bound of J^-1 dK (theta - q) at "
             f"+-{100 * ROBUST_STIFFNESS_ERROR:g} % stiffness",
         ),
+        "improved.operating_q2": (
+            float(qf[1]),
+            "the trajectory's final q2, where the arm is held and loaded (the improved law's "
+            "slow s-loop mode is fitted there)",
+        ),
         "baseline.omega": (
             omega,
             "the bandwidth with the best least damping ratio of the linearised error "
@@ -155,11 +161,14 @@ def design_bounds(scenario: Scenario, arm: ArmParams | None = None) -> dict:
     M = np.asarray(dyn.mass_matrix(np.asarray(scenario.trajectory.qf, float), light), float)
     kick = np.abs(np.linalg.solve(M, impulse))
     dq_max = [float(math.ceil(SPEED_MARGIN * max(p, k))) for p, k in zip(peak, kick, strict=True)]
+    given = bool(scenario.design.dq_max)
     return {
-        "dq_max": dq_max,
+        "dq_max": list(scenario.design.dq_max) if given else dq_max,
         "q2_range": [-math.pi, math.pi],
         "motion_peak_rad_s": peak.tolist(),
         "pulse_kick_rad_s": kick.tolist(),
+        "rule_dq_max": dq_max,
+        "given": given,
     }
 
 
@@ -170,6 +179,8 @@ def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
         dq_max=list(bounds["dq_max"]),
         q2_range=list(bounds["q2_range"]),
         nominal_q2=float(scenario.trajectory.q0[1]),
+        solver=scenario.design.solver,
+        gamma=scenario.design.gamma,
     )
 
 
@@ -217,11 +228,17 @@ def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict
     say(f"designing the arm's H-infinity gain (cached as {path})")
     start = time.perf_counter()
     d = rules.input_weight_rule(arm)
-    probe = dataclasses.replace(base, **_weights(10.0, d), gamma=None, adversarial_starts=0)
+    probe = dataclasses.replace(
+        base, **_weights(rules.PROBE_TAU * d, d), gamma=None, adversarial_starts=0
+    )
     gamma_min = solve_design(probe).gamma_min
-    h_record = rules.state_weight_rule(arm, d, 2.0 * gamma_min, base=base)
+    given = scenario.design.gamma
+    h_record = rules.state_weight_rule(arm, d, given or 2.0 * gamma_min, base=base)
     h = h_record["h"]
-    g_record = rules.gamma_rule(arm, h, d, base=base)
+    if given is None:
+        g_record = rules.gamma_rule(arm, h, d, base=base)
+    else:
+        g_record = {"gamma": given, "gamma_min": gamma_min, "given": True}
     gamma = g_record["gamma"]
     design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
     record = {
@@ -259,16 +276,20 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
     design's record)."""
     if scenario.is_paper_arm:
         return scenario
+    if scenario.controller == "paper_robust":
+        raise ValueError(PAPER_ROBUST_REFUSAL)
     sc = scenario
     if sc.arm.model and not sc.arm.extracted:
         model = arm_model(sc)
         arm = dataclasses.replace(sc.arm, extracted=model.params.to_vector())
         sc = dataclasses.replace(sc, arm=arm)
-    if sc.controller == "improved":
-        raise ValueError(
-            "controller 'improved' designs its gain for the paper's arm only "
-            "(design.period); with arm: use controller proposed, paper_robust or baseline"
-        )
+        if record is not None:
+            record["arm_file"] = {
+                "path": model.path,
+                "sources": dict(model.sources),
+                "dropped": dict(model.dropped),
+                "text": dropped_text(model.dropped),
+            }
     arm = sc.nominal
     if record is not None:
         record["arm"] = arm.to_mapping()
@@ -277,8 +298,9 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
         sections = {
             "backstepping": sc.backstepping,
             "baseline": sc.baseline,
+            "improved": sc.improved,
         }
-        changes: dict[str, dict] = {"backstepping": {}, "baseline": {}}
+        changes: dict[str, dict] = {name: {} for name in sections}
         for name in sc.by_rule:
             section, key = name.split(".")
             changes[section][key] = constants[name][0]
@@ -289,9 +311,9 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 name: {"value": constants[name][0], "rule": constants[name][1]}
                 for name in scenario.by_rule
             }
-    if not sc.design:
+    if not sc.design.file:
         design, path, design_record = arm_design(sc, progress)
-        sc = dataclasses.replace(sc, design=str(path))
+        sc = dataclasses.replace(sc, design=DesignChoice(file=str(path)))
         if record is not None:
             c = design.certificate
             record["design"] = {
@@ -302,7 +324,72 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 "worst_sampled_eig": c.worst_sampled_eig,
                 "adversarial_eig": c.adversarial_eig,
             }
+    if sc.controller == "improved":
+        improved = arm_improved(sc, progress)
+        if record is not None:
+            record["improved"] = improved
     return sc
+
+
+#: Why `controller: paper_robust` is refused on another arm than the paper's.
+PAPER_ROBUST_REFUSAL = (
+    "controller 'paper_robust' (III.C as written) keeps bounding constants measured along "
+    "its own runs on the paper's arm (c11, d1, d2, k1, k3, eps1, eps2: docs/paper_robust.md); "
+    "on another arm nothing sizes them, so it is not run there: use controller proposed "
+    "(the paper's law with its constants by the rules) or improved"
+)
+#: 1/s: the slowest e-loop the improved law is run with. Its rule lowers Lambda when the
+#: arm's s-loop cannot reach rho Lambda; below this, an error of 0.1 rad (the paper's pulse
+#: throws the arm by 0.06 to 0.09 rad) would take more than the paper's perturbed recovery
+#: target, 0.6 s, to fall below 1e-3 rad: ln(100) / 0.6 = 7.7 1/s.
+IMPROVED_LAM_MIN = math.log(100.0) / 0.6
+
+
+def arm_improved(scenario: Scenario, progress=None) -> dict:
+    """The improved law's period rule on the scenario's (resolved) arm: its numbers and
+    what the arm gave them (`design.period.improved_record`), its design solved and
+    verified. Raises ValueError, one line in the arm's terms, where the rule cannot
+    design the law."""
+    from fjr_drake.design.period import improved_design, improved_gains, improved_record
+    from fjr_drake.errors import DesignError, one_line
+    from fjr_drake.scenario.designs import scenario_design
+
+    say = progress or (lambda _msg: None)
+    base = scenario_design(scenario).spec
+    args = (scenario.improved, scenario.realism.control_period, base)
+    start = time.perf_counter()
+    try:
+        gains = improved_gains(*args)
+        record = improved_record(*args)
+        say(
+            f"designing the improved law's gain (period rule, T_d = "
+            f"{1e3 * gains.design_period:.3g} ms)"
+        )
+        design = improved_design(gains, base)
+    except DesignError as exc:
+        raise ValueError(
+            f"controller 'improved': its period rule finds no design on this arm: {one_line(exc)}"
+        ) from None
+    lam = gains.lam[0]
+    if lam < IMPROVED_LAM_MIN:
+        raise ValueError(
+            f"controller 'improved': this arm's s-loop reaches a slow mode of only "
+            f"{record.get('slow_mode_reached', float('nan')):.3g} 1/s at q2 = "
+            f"{scenario.improved.operating_q2:.3g} rad (the rule asks rho Lambda = "
+            f"{record['slow_mode_target']:.3g} 1/s), so its e-loop would be Lambda = "
+            f"{lam:.3g} 1/s, below {IMPROVED_LAM_MIN:.3g} 1/s (a 0.1 rad error would take "
+            f"more than 0.6 s to recover): use controller proposed, or a shorter "
+            "improved.period"
+        )
+    record.update(
+        lam=lam,
+        operating_q2=scenario.improved.operating_q2,
+        alpha=gains.alpha1,
+        compression=gains.compression,
+        gain_norm=design.gain_norm,
+        seconds=time.perf_counter() - start,
+    )
+    return record
 
 
 def arm_summary(record: dict) -> str:
@@ -319,15 +406,41 @@ def arm_summary(record: dict) -> str:
     if design:
         b = design["bounds"]
         how = "computed" if design["computed"] else "reused from the cache"
+        box = f"({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) rad/s"
+        if b.get("given"):
+            box += " (design.dq_max)"
+        else:
+            box += f" = {SPEED_MARGIN:g} x max(motion peak, pulse kick)"
         lines += [
-            f"  design ({how}: {design['path']}): d = {design['d']:g}, h = {design['h']:g}, "
-            f"gamma = {design['gamma']:g} (smallest feasible {design['gamma_min']:.4g})",
+            f"  design ({how}: {design['path']}): d = {design['d']:.4g}, h = "
+            f"{design['h']:.4g}, gamma = {design['gamma']:g} (smallest feasible "
+            f"{design['gamma_min']:.4g})",
             f"    bounds: q2 in [{b['q2_range'][0]:.4g}, {b['q2_range'][1]:.4g}] rad, |dq| <= "
-            f"({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) rad/s = {SPEED_MARGIN:g} x max(motion "
-            f"peak ({b['motion_peak_rad_s'][0]:.3g}, {b['motion_peak_rad_s'][1]:.3g}), pulse "
-            f"kick ({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g})) rad/s",
+            f"{box}; motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
+            f"{b['motion_peak_rad_s'][1]:.3g}), pulse kick ({b['pulse_kick_rad_s'][0]:.3g}, "
+            f"{b['pulse_kick_rad_s'][1]:.3g}) rad/s",
             f"    gain norm {design['gain_norm']:.4g} (max over q2 {design['gain_norm_max']:.4g});"
             f" certificate: max vertex eigenvalue {design['max_vertex_eig']:.3e}, worst sampled "
             f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
         ]
+        h_rule = design.get("rules", {}).get("h", {})
+        if h_rule.get("bound_met") is False:
+            entry = h_rule["tried"][-1]["max_gain_entry"]
+            lines.append(
+                f"    the gain stays above {rules.MAX_GAIN_ENTRY:g} rad per rad/s at every h "
+                f"({entry:.3g} at the smallest): its floor at this speed box, taken"
+            )
+    file = record.get("arm_file")
+    if file:
+        lines.append(f"  model file: {file['path']}; left out by the planar model: {file['text']}")
+    improved = record.get("improved")
+    if improved:
+        freq = ", ".join(f"{w:.4g}" for w in improved.get("motor_rad_s", []))
+        lines.append(
+            f"  improved law (period rule): T_d = {1e3 * improved['design_period']:.3g} ms "
+            f"(floor {1e3 * improved['period_floor']:.3g} ms from the motor frequencies "
+            f"{freq} rad/s), alpha = {improved['alpha']:.4g}, Lambda = {improved['lam']:.4g} "
+            f"1/s, h = {improved['state_weight']:.4g} (slow s-loop mode asked "
+            f"{improved['slow_mode_target']:.4g} 1/s at q2 = {improved['operating_q2']:.3g})"
+        )
     return "\n".join(lines)

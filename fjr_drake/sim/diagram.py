@@ -18,22 +18,19 @@ improved law designs its own from its period rule (`improved_setup`, `load_gain`
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, Saturation, TrajectorySource, VectorLogSink
 
 from fjr_drake.codegen.tape import compiler
-from fjr_drake.design.period import improved_gain, improved_gains
-from fjr_drake.design.result import LmiDesign, default_design, load_design
 from fjr_drake.errors import CompilerNotFound
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedGains
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.designs import improved_rule, scenario_design
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_disturbance, make_trajectory
@@ -79,25 +76,12 @@ class DiagramParts:
     disturbance_log: VectorLogSink | None = None
 
 
-@functools.cache
-def _design_file(path: str) -> LmiDesign:
-    return load_design(path)
-
-
-def scenario_design(scenario: Scenario) -> LmiDesign:
-    """The H-infinity design a scenario uses: its `design:` file, or the package's."""
-    return (
-        _design_file(str(Path(scenario.design).resolve()))
-        if scenario.design
-        else (default_design())
-    )
-
-
 def improved_setup(scenario: Scenario) -> tuple[HinfGain, ImprovedGains]:
     """(gain, numbers) of the improved law: the period rule (`design.period`) applied to
-    the scenario's `improved` constants and its `realism.control_period` (0: continuous)."""
-    gains = improved_gains(scenario.improved, scenario.realism.control_period)
-    return improved_gain(gains), gains
+    the scenario's `improved` constants, its `realism.control_period` (0: continuous) and
+    its arm (`scenario.designs.improved_rule`)."""
+    gains, design = improved_rule(scenario)
+    return HinfGain.from_design(design), gains
 
 
 def load_gain(scenario: Scenario) -> HinfGain:

@@ -24,7 +24,7 @@ from fjr_drake.scenario.scenario import (
     paper_cases,
     scenario_from_yaml,
 )
-from fjr_drake.sim.arm import resolve_scenario
+from fjr_drake.sim.arm import arm_improved, resolve_scenario
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.pool import map_in_pool
@@ -62,10 +62,10 @@ def write_block_diagram(scenario: Scenario, out: Path) -> Path:
 
 
 #: The controllers of the experiment on an arm that is not the paper's: the paper's law
-#: and the baseline, both with constants by the tuning rules. III.C as written takes its
-#: bounding constants from runs on the paper's arm (docs/paper_robust.md) and the
-#: improved law its gain from the paper arm's period rule (design.period): left out.
-ARM_CONTROLLERS = ("proposed", "baseline")
+#: and the baseline with constants by the tuning rules, and the improved law by its period
+#: rule on the arm (design.period). III.C as written takes its bounding constants from runs
+#: on the paper's arm (docs/paper_robust.md): left out.
+ARM_CONTROLLERS = ("proposed", "baseline", "improved")
 
 
 def run_paper(
@@ -85,6 +85,8 @@ def run_paper(
     base = resolve_scenario(base, record=record)
     controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
     if not base.is_paper_arm:
+        if "improved" not in record:  # designed here once, before the workers need it
+            record["improved"] = arm_improved(replace(base, controller="improved"))
         (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
     scenarios = paper_cases(base, controllers=controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)

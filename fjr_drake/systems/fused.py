@@ -41,12 +41,12 @@ from fjr_drake.codegen.stepper import (
     disturbance_pieces,
     stepper_function,
 )
-from fjr_drake.design.period import improved_gains
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import initial_observer_state
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.designs import improved_rule
 from fjr_drake.scenario.scenario import Scenario
 
 __all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
@@ -54,11 +54,11 @@ __all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
 
 def _controller_constants(scenario: Scenario):
     """What the loop's controller is traced with: its constants, or the improved law's
-    numbers from its period rule (`design.period.improved_gains`)."""
+    numbers from its period rule (`scenario.designs.improved_rule`)."""
     if scenario.controller == "baseline":
         return scenario.baseline
     if scenario.controller == "improved":
-        return improved_gains(scenario.improved, scenario.realism.control_period)
+        return improved_rule(scenario)[0]
     return scenario.backstepping
 
 

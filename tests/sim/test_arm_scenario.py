@@ -18,6 +18,7 @@ from fjr_drake.analysis.targets import PERTURBED_TARGETS, target_failures
 from fjr_drake.design.tuning import lambda_rule
 from fjr_drake.errors import InputFileError
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.designs import improved_rule
 from fjr_drake.scenario.scenario import (
     TUNED_CONSTANTS,
     PlantSpec,
@@ -99,7 +100,7 @@ def test_arm_fields_in_yaml_give_the_nominal_and_the_true_plant(tmp_path, cache)
     assert resolved.backstepping.alpha1 == rules["backstepping.alpha1"][0]
     assert resolved.backstepping.k1 == rules["backstepping.k1"][0] == 0.2 * 1500.0 / 0.1
     assert resolved.baseline.omega == rules["baseline.omega"][0]
-    assert resolved.by_rule == [] and Path(resolved.design).is_file()
+    assert resolved.by_rule == [] and Path(resolved.design.file).is_file()
     assert set(record) == {"arm", "tuned", "design"}
     # the resolved scenario travels as YAML (to worker processes) unchanged
     assert dump_scenario(scenario_from_yaml(dump_scenario(resolved))) == dump_scenario(resolved)
@@ -132,10 +133,26 @@ def test_a_missing_model_file_is_refused_on_resolution(tmp_path):
         resolve_scenario(sc)
 
 
-def test_the_improved_law_is_refused_on_another_arm(tmp_path, cache):
-    sc = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "controller": "improved"}))
-    with pytest.raises(ValueError, match="paper's arm only"):
+def test_paper_robust_is_refused_on_another_arm(tmp_path, cache):
+    sc = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "controller": "paper_robust"}))
+    with pytest.raises(ValueError, match=r"'paper_robust' .* measured along its own runs on the "):
         resolve_scenario(sc)
+
+
+def test_the_improved_law_is_designed_on_another_arm(tmp_path, cache):
+    """Its period rule starts from the arm's own design and pose, not the paper arm's."""
+    data = {"arm": OTHER.to_mapping(), "controller": "improved"}
+    data["trajectory"] = {"q0": [0.0, 0.0], "qf": [1.0, 0.5], "duration": 2.0}
+    record: dict = {}
+    sc = resolve_scenario(load_scenario(_write(tmp_path, data)), record=record)
+    improved = record["improved"]
+    assert sc.improved.operating_q2 == improved["operating_q2"] == 0.5
+    assert improved["design_period"] == 1e-3 and improved["slow_mode_reached"] >= 80.0
+    gains, design = improved_rule(sc)
+    assert design.spec.params == OTHER and gains.lam == (20.0, 20.0)
+    base = sim_arm.load_design(sc.design.file).spec
+    assert design.spec.D == base.D and design.spec.dq_max == base.dq_max
+    assert design.spec.H[0][0] == improved["state_weight"] >= base.H[0][0]
 
 
 def test_the_design_bounds_come_from_the_trajectory_and_the_pulse():
@@ -155,8 +172,8 @@ def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
     sc = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping()}))
     first: dict = {}
     resolved = resolve_scenario(sc, record=first)
-    assert first["design"]["computed"] and Path(resolved.design).parent == cache / "designs"
-    assert list((cache / "designs").glob("*.json")) == [Path(resolved.design)]
+    assert first["design"]["computed"] and Path(resolved.design.file).parent == cache / "designs"
+    assert list((cache / "designs").glob("*.json")) == [Path(resolved.design.file)]
 
     # the second run reads the file: no SDP is solved
     def no_solve(*args, **kwargs):
@@ -164,7 +181,7 @@ def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
 
     monkeypatch.setattr(sim_arm, "solve_design", no_solve)
     second: dict = {}
-    assert resolve_scenario(sc, record=second).design == resolved.design
+    assert resolve_scenario(sc, record=second).design.file == resolved.design.file
     assert not second["design"]["computed"]
     assert second["design"]["gamma"] == first["design"]["gamma"]
     # another arm (or other bounds) is another design
@@ -173,7 +190,7 @@ def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
     with pytest.raises(AssertionError, match="recomputed"):
         resolve_scenario(other)
     longer = replace(sc, trajectory=replace(sc.trajectory, duration=1.0))
-    assert sim_arm.design_cache_path(longer) != Path(resolved.design)
+    assert sim_arm.design_cache_path(longer) != Path(resolved.design.file)
 
 
 def test_the_acrobot_design_is_cached_on_the_second_run(cache):
@@ -181,12 +198,15 @@ def test_the_acrobot_design_is_cached_on_the_second_run(cache):
     assert not sc.is_paper_arm and sc.by_rule == list(TUNED_CONSTANTS)
     first: dict = {}
     resolved = resolve_scenario(sc, record=first)
-    assert first["design"]["computed"] and Path(resolved.design).is_file()
-    mtime = Path(resolved.design).stat().st_mtime_ns
+    assert first["design"]["computed"] and Path(resolved.design.file).is_file()
+    mtime = Path(resolved.design.file).stat().st_mtime_ns
     second: dict = {}
-    assert resolve_scenario(load_scenario(ACROBOT_YAML), record=second).design == resolved.design
+    assert (
+        resolve_scenario(load_scenario(ACROBOT_YAML), record=second).design.file
+        == resolved.design.file
+    )
     assert not second["design"]["computed"]
-    assert Path(resolved.design).stat().st_mtime_ns == mtime
+    assert Path(resolved.design.file).stat().st_mtime_ns == mtime
     # the extracted arm: Drake's Acrobot.urdf with the file's stiffness and motor inertia
     arm = resolved.nominal
     assert (arm.m1, arm.m2, arm.l1, arm.l2, arm.lc1, arm.lc2) == pytest.approx(
@@ -253,7 +273,7 @@ def test_fjr_lmi_designs_for_the_arm(tmp_path, cache, capsys):
     design = sim_arm.load_design(out)
     assert design.spec.params == OTHER
     # the same design as the one the arm's runs use (cached by the first call)
-    cached = sim_arm.load_design(resolve_scenario(load_scenario(path)).design)
+    cached = sim_arm.load_design(resolve_scenario(load_scenario(path)).design.file)
     assert design.gamma == cached.gamma and design.spec.dq_max == cached.spec.dq_max
     paper = _write(tmp_path, {"name": "no arm"})
     assert cli.main(["lmi", "--arm", str(paper), "--no-compare", "--out", str(out)]) == 2
