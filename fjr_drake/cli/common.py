@@ -45,15 +45,21 @@ def out_file(path: str, option: str = "--out") -> Path:
     return out
 
 
-def load_scenario(path: str, say=print):
-    """(scenario, record): the file loaded and its arm resolved (`sim.arm.resolve_scenario`:
-    a model file's parameters, the tuned constants, the arm's cached design), with what
-    the arm brought printed; the paper's arm comes back as it is (record {})."""
+def load_scenario(path: str, say=print, adjust=None):
+    """(scenario, record): the file loaded, changed by `adjust(scenario) -> scenario` when
+    given (a command's flags), and its arm resolved (`sim.arm.resolve_scenario`: a model
+    file's parameters, the tuned constants, the arm's cached design), with what the arm
+    brought printed; the paper's arm comes back as it is (record {})."""
     from fjr_drake.errors import InputFileError, one_line
     from fjr_drake.scenario.scenario import load_scenario
     from fjr_drake.sim.arm import arm_summary, resolve_scenario
 
     scenario = load_scenario(path)
+    if adjust is not None:
+        try:
+            scenario = adjust(scenario)
+        except ValueError as exc:
+            raise InputFileError(f"{path}: {one_line(exc)}") from None
     record: dict = {}
     try:
         resolved = resolve_scenario(scenario, progress=say, record=record)

@@ -60,27 +60,10 @@ def command(args) -> int:
 
     start = time.perf_counter()
     spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
+    arm_design, gains = None, None
     if args.arm:
-        arm_scenario, _ = load_scenario(args.arm, say=lambda _msg: None)
-        if arm_scenario.is_paper_arm:
-            raise ValueError(f"--arm {args.arm}: the file has no `arm:` other than the paper's")
-        if args.period is not None:
-            raise ValueError("--period designs for the paper's arm only; leave out --arm")
-        if not args.scenario:
-            from fjr_drake.sim.arm import arm_design, design_bounds
-
-            # the rules' design for the arm (the one its runs use), then any override below
-            spec = arm_design(arm_scenario)[0].spec
-            b = design_bounds(arm_scenario)
-            print(
-                f"arm of {args.arm}: bounds |dq| <= ({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) "
-                f"rad/s from the motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
-                f"{b['motion_peak_rad_s'][1]:.3g}) and the pulse kick "
-                f"({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g}) rad/s"
-            )
-        else:
-            spec = dataclasses.replace(spec, params=arm_scenario.nominal)
-    if args.period is not None:
+        spec, arm_design, gains = _arm_spec(args, spec)
+    if args.period is not None and arm_design is None:
         from fjr_drake.design.period import period_design_spec
 
         spec = period_design_spec(args.period, args.rule, spec)
@@ -89,24 +72,73 @@ def command(args) -> int:
         changes.update(gamma=float(args.gamma), rule="max_lambda_min")
     if args.solver:
         changes["solver"] = args.solver
-    if changes:
+    if changes and arm_design is None:
         spec = dataclasses.replace(spec, **changes)
     out = out_file(args.out)
-    design = solve_design(spec, args.backend)  # a DesignError is reported by `main`
+    # a DesignError is reported by `main`; the arm's own designs were solved above (by its
+    # rules, with --gamma and --solver as its design.gamma and design.solver)
+    design = arm_design or solve_design(spec, args.backend)
     print(design.summary())
     if args.period is not None:
         from fjr_drake.design.period import period_summary
 
-        print(period_summary(design, args.period, args.rule))
+        print(period_summary(design, args.period, args.rule, gains))
     extra = {}
     if not args.no_compare:
         from fjr_drake.design.sdp import compare_polytopes
 
-        extra["polytope_comparison"] = compare_polytopes(spec, backend=args.backend)
+        extra["polytope_comparison"] = compare_polytopes(design.spec, backend=args.backend)
         print(polytope_table(extra["polytope_comparison"]))
     out = design.save(out, extra=extra)
     print(f"wrote {out} ({time.perf_counter() - start:.2f} s)")
     return 0
+
+
+def _arm_spec(args, spec):
+    """(spec, design or None, the period rule's numbers or None) for `--arm FILE`: with
+    `--scenario`, the scenario's design section on the arm; else the arm's own design by
+    the rules (the one its runs use, with --gamma and --solver as its design.gamma and
+    design.solver), or with `--period` the improved law's design for that period on it."""
+    import dataclasses
+
+    from fjr_drake.sim.arm import design_bounds
+
+    def adjust(sc):
+        if sc.is_paper_arm:
+            raise ValueError("--arm: the file has no `arm:` other than the paper's")
+        design = dataclasses.replace(
+            sc.design,
+            solver=args.solver or sc.design.solver,
+            gamma=sc.design.gamma if args.gamma is None else float(args.gamma),
+        )
+        sc = dataclasses.replace(sc, design=design)
+        if args.period is not None:
+            improved = dataclasses.replace(sc.improved, period=args.period, lmi_rule=args.rule)
+            sc = dataclasses.replace(sc, controller="improved", improved=improved)
+        return sc
+
+    arm_scenario, _ = load_scenario(args.arm, say=lambda _msg: None, adjust=adjust)
+    if args.scenario:
+        if args.period is not None:
+            raise ValueError(
+                "--period with --arm designs the arm's improved law from the arm's own "
+                "design: leave out --scenario"
+            )
+        return dataclasses.replace(spec, params=arm_scenario.nominal), None, None
+    from fjr_drake.scenario.designs import improved_rule, scenario_design
+
+    b = design_bounds(arm_scenario)
+    print(
+        f"arm of {args.arm}: bounds |dq| <= ({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) "
+        f"rad/s from the motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
+        f"{b['motion_peak_rad_s'][1]:.3g}) and the pulse kick "
+        f"({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g}) rad/s"
+    )
+    if args.period is None:
+        design = scenario_design(arm_scenario)
+        return design.spec, design, None
+    gains, design = improved_rule(arm_scenario)
+    return design.spec, design, gains
 
 
 def polytope_table(rows: list[dict]) -> str:

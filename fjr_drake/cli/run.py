@@ -50,4 +50,7 @@ def command(args) -> int:
         "peak_torque",
     ):
         print(f"  {key:24s} {row[key]}")
+    if "targets_met" in row:  # the paper's targets, the torque scaled to the arm
+        verdict = "met" if row["targets_met"] else "MISSED: " + "; ".join(row["target_failures"])
+        print(f"  {'targets':24s} {verdict}")
     return 0 if result.ok else 1

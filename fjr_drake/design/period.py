@@ -45,8 +45,8 @@ import numpy as np
 
 from fjr_drake.design.certificate import sample_states
 from fjr_drake.design.polytope import state_matrices
-from fjr_drake.design.result import LmiDesign, default_design
-from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.result import LmiDesign, default_design, load_design
+from fjr_drake.design.sdp import solve_design, solve_P
 from fjr_drake.design.spec import DEFAULT_STATE_WEIGHT, DesignSpec, diagonal_weights
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedConstants, ImprovedGains
@@ -239,13 +239,13 @@ def _design_for_weight(h: float, key: str) -> LmiDesign:
 
 @functools.cache
 def _probe_P(h: float, key: str) -> np.ndarray:
-    """P of `design_for_weight(h)` for the bisection (its certificate without the
-    adversarial search, which does not change P; the chosen h is verified in full)."""
+    """P of `design_for_weight(h)` for the bisection (`sdp.solve_P`: the same program, its
+    vertex LMIs checked; the chosen h is solved and verified in full)."""
     if not key:
         if h == DEFAULT_STATE_WEIGHT:
             return default_design().P
-        return solve_design(DesignSpec.from_weights(h=h, adversarial_starts=0)).P
-    return solve_design(_weighted(key, h, probe=True)).P
+        return solve_P(DesignSpec.from_weights(h=h, adversarial_starts=0))
+    return solve_P(_weighted(key, h, probe=True))
 
 
 def slow_mode_range(base: DesignSpec | None = None) -> tuple[float, float]:
@@ -322,7 +322,7 @@ def period_spec(period: float, base: DesignSpec | None = None) -> tuple[DesignSp
 
     def rate(h: float) -> float:
         spec = dataclasses.replace(_with_state_weight(base, h), adversarial_starts=0)
-        return float(np.max(s_loop_rates(solve_design(spec).P, base)))
+        return float(np.max(s_loop_rates(solve_P(spec), base)))
 
     lo, hi = PERIOD_H_RANGE
     if rate(hi) <= target:
@@ -389,8 +389,13 @@ def _improved_rule(constants, control_period, base):
         compression = 1.0 / (c.s_loop_ratio * omega)
         lam = min(c.lam_max, 1.0 / (2.0 * c.rho * compression))
         target = c.rho * lam
-        h = weight_for_slow_mode(target, compression, c.operating_q2, base)
-        reach = slow_mode_reach(target, compression, c.operating_q2, base)
+        if c.design:  # the rule's design given as a file: its h and its slow mode
+            given = load_design(c.design)
+            h = _state_weight(given.spec)
+            reach = float(s_loop_modes(given.P, c.operating_q2, given.spec, compression)[0])
+        else:
+            h = weight_for_slow_mode(target, compression, c.operating_q2, base)
+            reach = slow_mode_reach(target, compression, c.operating_q2, base)
         record.update(slow_mode_target=target, slow_mode_reached=reach, state_weight=h)
         if reach < target:
             # the arm's s-loop cannot give rho Lambda at the operating pose within the
@@ -442,9 +447,13 @@ def period_design_spec(
     return _with_state_weight(base, h)
 
 
-def period_summary(design: LmiDesign, period: float, rule: str = "compress") -> str:
-    """What the rule gives for `period`: the design's s-loop modes and the law's numbers."""
-    gains = improved_gains(ImprovedConstants(lmi_rule=rule, period=design_period(period)))
+def period_summary(
+    design: LmiDesign, period: float, rule: str = "compress", gains: ImprovedGains | None = None
+) -> str:
+    """What the rule gives for `period`: the design's s-loop modes and the law's numbers
+    (`gains`: the rule's numbers on another arm than the paper's, `improved_gains`)."""
+    if gains is None:
+        gains = improved_gains(ImprovedConstants(lmi_rule=rule, period=design_period(period)))
     td = gains.design_period
     rates = s_loop_rates(design.P, design.spec)
     c = gains.compression

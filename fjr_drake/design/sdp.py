@@ -48,7 +48,16 @@ from fjr_drake.design.spec import BACKENDS, MIN_GAMMA_SLACK, REFERENCE_STATE_TIM
 from fjr_drake.errors import InfeasibleDesign, SolverStatusError, VerificationError
 from fjr_drake.model.dynamics import mass_matrix, stiffness_matrix
 
-__all__ = ["compare_polytopes", "solve_design", "solve_design_cvxpy"]
+__all__ = [
+    "FALLBACK_ORDER",
+    "SdpUnits",
+    "compare_polytopes",
+    "sdp_units",
+    "solve_P",
+    "solve_design",
+    "solve_design_cvxpy",
+    "solver_order",
+]
 
 # Solver accuracy, far below lmi_margin. Clarabel at 1e-10 ends some of the
 # gain-bound problems "AlmostSolved" (which we refuse); 1e-9 solves them all.
@@ -594,6 +603,33 @@ def solve_design(spec: DesignSpec | None = None, backend: str = "drake") -> LmiD
     returns an unverified answer.
     """
     return _design(DesignSpec() if spec is None else spec, backend)
+
+
+def solve_P(spec: DesignSpec, backend: str = "drake") -> np.ndarray:
+    """P = Q^-1 of the max-lambda_min(Q) stage at the spec's fixed gamma, by the solvers of
+    `solver_order`, with the vertex LMIs (19) checked at it: for the searches over a weight
+    (`design.tuning`, `design.period`), whose chosen design `solve_design` then solves and
+    verifies in full. The same program as the last stage of `solve_design`, so the same P.
+    Raises InfeasibleDesign or SolverStatusError as `solve_design` does."""
+    if spec.gamma is None or spec.rule != "max_lambda_min":
+        raise ValueError("solve_P needs a fixed gamma and the rule max_lambda_min")
+    solve_stage = _stage_solver(backend)
+    vertices = build_vertices(spec)
+    stage = _Stage("t", 1.0 / spec.gamma**2, None)
+    r = solve_stage(
+        spec, vertices, stage, accept=lambda r: _vertex_check(spec, vertices, stage, r)[1]
+    )
+    _check(r, "max-lambda_min(Q)", spec)
+    if r.outcome == "infeasible":
+        raise InfeasibleDesign(
+            "gamma_below_minimum",
+            f"gamma = {spec.gamma:.6g} is below the smallest feasible gamma for these bounds "
+            f"(q2 in {spec.q2_range} rad, |dq| <= {spec.dq_max} rad/s)",
+            "increase gamma, or shrink dq_max / the q2 range",
+        )
+    Q = 0.5 * (r.Q + r.Q.T)
+    P = np.linalg.inv(Q)
+    return 0.5 * (P + P.T)
 
 
 def solve_design_cvxpy(spec: DesignSpec | None = None) -> LmiDesign:

@@ -37,7 +37,8 @@ import math
 
 import numpy as np
 
-from fjr_drake.design.sdp import solve_design
+from fjr_drake.design.polytope import controller_gain
+from fjr_drake.design.sdp import solve_design, solve_P
 from fjr_drake.design.spec import REFERENCE_STATE_TIME, DesignSpec
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
@@ -99,14 +100,24 @@ def _spec(arm: ArmParams, h: float, d: float, gamma, base: DesignSpec | None) ->
     return dataclasses.replace(base, params=arm, H=H, D=D, gamma=gamma, adversarial_starts=0)
 
 
+def _gain(spec: DesignSpec) -> np.ndarray:
+    """The gain (D^T D)^-1 B2^T P at the nominal pose of the spec's design (its P by
+    `solve_P`: the rules compare candidates; the chosen one is solved and verified)."""
+    return controller_gain(solve_P(spec), spec.nominal_q2, spec)
+
+
+def _gain_norm(spec: DesignSpec) -> float:
+    return float(np.linalg.norm(_gain(spec), 2))
+
+
 def gamma_rule(arm: ArmParams, h: float, d: float, base: DesignSpec | None = None) -> dict:
     """gamma by its rule, with the record: the candidates tried and their gains."""
     reference = solve_design(_spec(arm, h, d, None, base))
     gamma_min = reference.gamma_min
-    limit = solve_design(_spec(arm, h, d, _GAMMA_LIMIT_FACTOR * gamma_min, base)).gain_norm
+    limit = _gain_norm(_spec(arm, h, d, _GAMMA_LIMIT_FACTOR * gamma_min, base))
     tried = []
     for gamma in one_two_five(gamma_min * (1 + 1e-9), _GAMMA_LIMIT_FACTOR * gamma_min):
-        gain = solve_design(_spec(arm, h, d, gamma, base)).gain_norm
+        gain = _gain_norm(_spec(arm, h, d, gamma, base))
         tried.append({"gamma": gamma, "gain_norm": gain, "above_limit": gain / limit - 1.0})
         if gain <= (1.0 + GAIN_SLACK) * limit:
             return {"gamma": gamma, "gamma_min": gamma_min, "gain_limit": limit, "tried": tried}
@@ -125,8 +136,7 @@ def state_weight_rule(
 
     def entry(k: int) -> float:
         h = d * series[k]
-        design = solve_design(_spec(arm, h, d, gamma, base))
-        value = float(np.max(np.abs(design.gain)))
+        value = float(np.max(np.abs(_gain(_spec(arm, h, d, gamma, base)))))
         tried.append({"h": h, "max_gain_entry": value})
         return value
 

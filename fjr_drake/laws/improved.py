@@ -160,8 +160,15 @@ class ImprovedConstants:
     # design whose fastest s-loop mode is <= omega_max (a lower state weight; its slow
     # modes are then 6 to 16 1/s and it misses targets: docs/improved.md).
     lmi_rule: str = "compress"
+    # A design file (`fjr lmi --period T [--arm FILE] --out FILE`) for the "compress" rule's
+    # state weight, used instead of solving it: its H gives h (and its P the slow mode).
+    # On another arm than the paper's the loader writes the rule's own design here (cached,
+    # so that worker processes do not solve it again); empty: solved by the rule.
+    design: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.design, str):
+            raise ValueError(f"improved.design must be a design file's path, got {self.design!r}")
         if not (math.isfinite(self.period) and self.period >= 0.0):
             raise ValueError(f"improved.period must be >= 0 s (0: auto), got {self.period!r}")
         for name in (

@@ -139,7 +139,9 @@ def improved_base(scenario) -> DesignSpec | None:
 def improved_rule(scenario) -> tuple[ImprovedGains, LmiDesign]:
     """(numbers, design) of the improved law: the period rule (`design.period`) applied to
     the scenario's `improved` constants, its `realism.control_period` (0: continuous) and
-    its arm (`improved_base`)."""
+    its arm (`improved_base`); its design is the file `improved.design` names, if any."""
     base = improved_base(scenario)
     gains = improved_gains(scenario.improved, scenario.realism.control_period, base)
+    if scenario.improved.design and gains.lmi_rule == "compress":
+        return gains, _design_file(str(Path(scenario.improved.design).resolve()))
     return gains, improved_design(gains, base)

@@ -34,6 +34,7 @@ from fjr_drake.design import tuning as rules
 from fjr_drake.design.result import LmiDesign, load_design
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
+from fjr_drake.errors import DesignError, one_line
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
@@ -51,6 +52,7 @@ __all__ = [
     "arm_design",
     "arm_model",
     "arm_summary",
+    "box_text",
     "design_bounds",
     "design_cache_path",
     "resolve_scenario",
@@ -172,6 +174,22 @@ def design_bounds(scenario: Scenario, arm: ArmParams | None = None) -> dict:
     }
 
 
+def box_text(bounds: dict) -> str:
+    """The speed box of `design_bounds` in the arm's terms: what set each joint's bound."""
+    box = f"the box |dq| <= ({bounds['dq_max'][0]:g}, {bounds['dq_max'][1]:g}) rad/s"
+    if bounds.get("given"):
+        return box + " (design.dq_max)"
+    why = []
+    for j, (peak, kick) in enumerate(
+        zip(bounds["motion_peak_rad_s"], bounds["pulse_kick_rad_s"], strict=True)
+    ):
+        if kick > peak:
+            why.append(f"the pulse kicks link {j + 1} to {kick:.3g} rad/s")
+        else:
+            why.append(f"the motion moves link {j + 1} at up to {peak:.3g} rad/s")
+    return f"{box} ({SPEED_MARGIN:g} x the larger of: {'; '.join(why)})"
+
+
 def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
     return dataclasses.replace(
         DesignSpec(),
@@ -228,19 +246,33 @@ def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict
     say(f"designing the arm's H-infinity gain (cached as {path})")
     start = time.perf_counter()
     d = rules.input_weight_rule(arm)
-    probe = dataclasses.replace(
-        base, **_weights(rules.PROBE_TAU * d, d), gamma=None, adversarial_starts=0
-    )
-    gamma_min = solve_design(probe).gamma_min
     given = scenario.design.gamma
-    h_record = rules.state_weight_rule(arm, d, given or 2.0 * gamma_min, base=base)
-    h = h_record["h"]
-    if given is None:
-        g_record = rules.gamma_rule(arm, h, d, base=base)
-    else:
-        g_record = {"gamma": given, "gamma_min": gamma_min, "given": True}
-    gamma = g_record["gamma"]
-    design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
+    try:
+        probe = dataclasses.replace(
+            base, **_weights(rules.PROBE_TAU * d, d), gamma=None, adversarial_starts=0
+        )
+        gamma_min = solve_design(probe).gamma_min
+        if given is not None and given <= gamma_min:
+            raise ValueError(
+                f"the arm's H-infinity design: design.gamma = {given:g} is not above "
+                f"{gamma_min:.4g}, the smallest gamma (19) allows on {box_text(bounds)}: "
+                f"raise design.gamma above {gamma_min:.3g} (or remove it: the rule picks "
+                "one), or lower the stiffness ratio k_max / k_min, which sets the bound"
+            )
+        h_record = rules.state_weight_rule(arm, d, given or 2.0 * gamma_min, base=base)
+        h = h_record["h"]
+        if given is None:
+            g_record = rules.gamma_rule(arm, h, d, base=base)
+        else:
+            g_record = {"gamma": given, "gamma_min": gamma_min, "given": True}
+        gamma = g_record["gamma"]
+        design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
+    except DesignError as exc:
+        raise ValueError(
+            f"the arm's H-infinity design failed on {box_text(bounds)}: {one_line(exc)}; "
+            "lower disturbance.amplitude, set design.dq_max (rad/s), raise design.gamma or "
+            "choose design.solver"
+        ) from None
     record = {
         "format": DESIGN_CACHE_FORMAT,
         "d": d,
@@ -325,7 +357,7 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 "adversarial_eig": c.adversarial_eig,
             }
     if sc.controller == "improved":
-        improved = arm_improved(sc, progress)
+        sc, improved = arm_improved(sc, progress)
         if record is not None:
             record["improved"] = improved
     return sc
@@ -345,40 +377,68 @@ PAPER_ROBUST_REFUSAL = (
 IMPROVED_LAM_MIN = math.log(100.0) / 0.6
 
 
-def arm_improved(scenario: Scenario, progress=None) -> dict:
-    """The improved law's period rule on the scenario's (resolved) arm: its numbers and
-    what the arm gave them (`design.period.improved_record`), its design solved and
-    verified. Raises ValueError, one line in the arm's terms, where the rule cannot
-    design the law."""
-    from fjr_drake.design.period import improved_design, improved_gains, improved_record
-    from fjr_drake.errors import DesignError, one_line
+def arm_improved(scenario: Scenario, progress=None) -> tuple[Scenario, dict]:
+    """(scenario, record): the improved law's period rule on the scenario's (resolved) arm,
+    its design solved, verified and cached (`improved.design` of the returned scenario
+    names the file), and what the arm gave the rule (`design.period.improved_record`).
+    Raises ValueError, one line in the arm's terms, where the rule cannot design the law."""
+    from fjr_drake.design.period import improved_design, improved_gains
     from fjr_drake.scenario.designs import scenario_design
 
     say = progress or (lambda _msg: None)
     base = scenario_design(scenario).spec
-    args = (scenario.improved, scenario.realism.control_period, base)
+    constants = scenario.improved
+    if constants.design or constants.lmi_rule != "compress":  # a given design, or no cache
+        return scenario, _improved_summary(scenario, base, None)
+    key = {
+        "format": DESIGN_CACHE_FORMAT,
+        "base": base.to_dict(),
+        "improved": dataclasses.asdict(constants),
+        "control_period": scenario.realism.control_period,
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=float).encode()).hexdigest()
+    path = cache_dir() / "designs" / f"improved_{digest[:20]}.json"
     start = time.perf_counter()
-    try:
-        gains = improved_gains(*args)
-        record = improved_record(*args)
-        say(
-            f"designing the improved law's gain (period rule, T_d = "
-            f"{1e3 * gains.design_period:.3g} ms)"
-        )
-        design = improved_design(gains, base)
-    except DesignError as exc:
-        raise ValueError(
-            f"controller 'improved': its period rule finds no design on this arm: {one_line(exc)}"
-        ) from None
+    computed = not path.exists()
+    if computed:
+        try:
+            gains = improved_gains(constants, scenario.realism.control_period, base)
+            say(
+                f"designing the improved law's gain (period rule, T_d = "
+                f"{1e3 * gains.design_period:.3g} ms; cached as {path})"
+            )
+            design = improved_design(gains, base)
+        except DesignError as exc:
+            raise ValueError(
+                f"controller 'improved': its period rule finds no design on this arm: "
+                f"{one_line(exc)}"
+            ) from None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{time.time_ns()}.tmp")
+        tmp.write_text(design.to_json())
+        tmp.replace(path)  # atomic, as the arm's design
+    sc = dataclasses.replace(scenario, improved=dataclasses.replace(constants, design=str(path)))
+    record = _improved_summary(sc, base, time.perf_counter() - start)
+    return sc, {**record, "computed": computed, "path": str(path)}
+
+
+def _improved_summary(scenario: Scenario, base: DesignSpec, seconds) -> dict:
+    """The record of the improved law's rule on the arm; refuses (ValueError) a Lambda
+    below IMPROVED_LAM_MIN."""
+    from fjr_drake.design.period import improved_record
+    from fjr_drake.scenario.designs import improved_rule
+
+    gains, design = improved_rule(scenario)
+    record = improved_record(scenario.improved, scenario.realism.control_period, base)
     lam = gains.lam[0]
     if lam < IMPROVED_LAM_MIN:
         raise ValueError(
             f"controller 'improved': this arm's s-loop reaches a slow mode of only "
             f"{record.get('slow_mode_reached', float('nan')):.3g} 1/s at q2 = "
             f"{scenario.improved.operating_q2:.3g} rad (the rule asks rho Lambda = "
-            f"{record['slow_mode_target']:.3g} 1/s), so its e-loop would be Lambda = "
-            f"{lam:.3g} 1/s, below {IMPROVED_LAM_MIN:.3g} 1/s (a 0.1 rad error would take "
-            f"more than 0.6 s to recover): use controller proposed, or a shorter "
+            f"{record.get('slow_mode_target', float('nan')):.3g} 1/s), so its e-loop would be "
+            f"Lambda = {lam:.3g} 1/s, below {IMPROVED_LAM_MIN:.3g} 1/s (a 0.1 rad error would "
+            "take more than 0.6 s to recover): use controller proposed, or a shorter "
             "improved.period"
         )
     record.update(
@@ -387,8 +447,9 @@ def arm_improved(scenario: Scenario, progress=None) -> dict:
         alpha=gains.alpha1,
         compression=gains.compression,
         gain_norm=design.gain_norm,
-        seconds=time.perf_counter() - start,
     )
+    if seconds is not None:
+        record["seconds"] = seconds
     return record
 
 

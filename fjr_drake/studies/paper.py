@@ -85,8 +85,9 @@ def run_paper(
     base = resolve_scenario(base, record=record)
     controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
     if not base.is_paper_arm:
-        if "improved" not in record:  # designed here once, before the workers need it
-            record["improved"] = arm_improved(replace(base, controller="improved"))
+        # the improved law designed here once (and cached): the workers read its file
+        designed, record["improved"] = arm_improved(replace(base, controller="improved"))
+        base = replace(base, improved=designed.improved)
         (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
     scenarios = paper_cases(base, controllers=controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
