@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from fjr_drake.model import dynamics as dyn
-from fjr_drake.model.params import ArmParams
+from fjr_drake.design.tuning import torque_scale
 
 __all__ = [
     "CORNER_TARGETS",
@@ -39,22 +36,8 @@ NOMINAL_TARGETS = {
 #: small offset allowed.
 PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.01}
 #: N m, every run on the paper's arm: what a motor of this arm's class delivers. On
-#: another arm it scales with the arm (`torque_scale`).
+#: another arm it scales with the arm (`design.tuning.torque_scale`).
 PEAK_TORQUE_LIMIT = 300.0
-
-
-def _largest_gravity_torque(arm: ArmParams) -> float:
-    q = np.zeros(2)  # stretched out horizontally (q = 0): the largest gravity torques
-    return float(np.max(np.abs(np.asarray(dyn.gravity(q, arm), dtype=float))))
-
-
-def torque_scale(arm: ArmParams) -> float:
-    """The factor by which the paper's torques scale on `arm`: its largest gravity torque
-    (stretched out horizontally) over the paper arm's, 26.5 N m, the factor by which a
-    scenario sized for the arm scales the paper's pulse (scenarios/acrobot_flexible.yaml).
-    1 on the paper's arm; the arm with every mass, inertia and stiffness multiplied by f
-    has f."""
-    return _largest_gravity_torque(arm) / _largest_gravity_torque(ArmParams())
 
 
 #: Issue 12, the improved law under a constant load (100 N m step on both joints, on the

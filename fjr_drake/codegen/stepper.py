@@ -140,6 +140,7 @@ _DRIVER = r"""
 #define NPAR {n_par}
 #define NEXT {n_ext}
 #define LOGW {log_w}
+#define NX (LOGW - 2)         /* the plant's state (a log sample is it and tau) */
 #define EXTW {ext_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
 #define S_T 0                 /* time reached */
@@ -215,15 +216,18 @@ static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, d
         }}
         fjr_eval(c, tk, xk, piece, xdot, tau); ++evals;
         double* row = lg + *logged * LOGW;
-        for (int i = 0; i < 8; ++i) row[i] = xk[i];
+        for (int i = 0; i < NX; ++i) row[i] = xk[i];
         row[8] = tau[0]; row[9] = tau[1];
         ++*logged; ++*next;
     }}
     return evals;
 }}
 
+/* the divergence bound (rad, rad/s) holds the plant's state, not the controller's, whose
+   estimates are torques that scale with the arm */
 static int fjr_bad(const double* x, double bound) {{
-    for (int i = 0; i < W; ++i) if (!(fabs(x[i]) <= bound)) return 1;
+    for (int i = 0; i < NX; ++i) if (!(fabs(x[i]) <= bound)) return 1;
+    for (int i = NX; i < W; ++i) if (!isfinite(x[i])) return 1;
     return 0;
 }}
 

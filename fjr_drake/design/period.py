@@ -48,6 +48,7 @@ from fjr_drake.design.polytope import state_matrices
 from fjr_drake.design.result import LmiDesign, default_design, load_design
 from fjr_drake.design.sdp import solve_design, solve_P
 from fjr_drake.design.spec import DEFAULT_STATE_WEIGHT, DesignSpec, diagonal_weights
+from fjr_drake.design.tuning import torque_scale
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.improved import ImprovedConstants, ImprovedGains
 from fjr_drake.model import dynamics as dyn
@@ -96,12 +97,12 @@ PERIOD_H_RANGE = (0.2, DEFAULT_STATE_WEIGHT)
 _PERIOD_BISECTIONS = 14
 #: Bisection range of h of `weight_for_slow_mode`: the base design's own h up to this
 #: factor times it (the paper's h = 10 up to 60, above which Clarabel ended some of the
-#: designs "AlmostSolved" before the SDPs were solved in the arm's units); 14 steps fix h
-#: to ~3e-4 of the range.
+#: designs "AlmostSolved" before the SDPs were solved in the arm's units). The gain grows
+#: with h, so the range also bounds the torque the law asks for: an arm whose s-loop falls
+#: short at its top gets a slower e-loop instead (`improved_gains`; on the Acrobot, h up to
+#: 36 h0 reaches the slow mode but raises the peak torque from 198 to 295 N m). 14 steps
+#: fix h to ~3e-4 of the range.
 SLOW_MODE_H_FACTOR = 6.0
-#: How many times the range of h moves up (by SLOW_MODE_H_FACTOR) for an arm whose s-loop
-#: falls short at the top of the first range (the paper's reaches its target inside it).
-SLOW_MODE_EXTENSIONS = 3
 SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, SLOW_MODE_H_FACTOR * DEFAULT_STATE_WEIGHT)
 _SLOW_MODE_BISECTIONS = 14
 
@@ -249,8 +250,8 @@ def _probe_P(h: float, key: str) -> np.ndarray:
 
 
 def slow_mode_range(base: DesignSpec | None = None) -> tuple[float, float]:
-    """The first bisection range of `weight_for_slow_mode`: from the base design's own
-    state weight h0 to SLOW_MODE_H_FACTOR h0 ((10, 60) on the paper's design)."""
+    """The bisection range of `weight_for_slow_mode`: from the base design's own state
+    weight h0 to SLOW_MODE_H_FACTOR h0 ((10, 60) on the paper's design)."""
     h0 = DEFAULT_STATE_WEIGHT if base is None else _state_weight(base)
     return h0, SLOW_MODE_H_FACTOR * h0
 
@@ -258,34 +259,21 @@ def slow_mode_range(base: DesignSpec | None = None) -> tuple[float, float]:
 def weight_for_slow_mode(
     target: float, compression: float, q2: float, base: DesignSpec | None = None
 ) -> float:
-    """The smallest h whose design (`base`, default the paper's: its D, gamma and speed box,
-    with H = [h I; 0]) has its slow s-loop mode at pose q2, compressed by c, >= target
-    (1/s), by bisection in `slow_mode_range(base)`; when even its upper end falls short,
-    the range moves up by SLOW_MODE_H_FACTOR, at most SLOW_MODE_EXTENSIONS times, and the
-    last upper end is returned if none reaches the target (`slow_mode_reach` says how far
-    it gets)."""
+    """The smallest h in `slow_mode_range(base)` whose design (`base`, default the paper's:
+    its D, gamma and speed box, with H = [h I; 0]) has its slow s-loop mode at pose q2,
+    compressed by c, >= target (1/s), by bisection; the upper end of the range if none
+    has (`slow_mode_reach` says how far it gets)."""
     return _weight_for_slow_mode(float(target), float(compression), float(q2), _remember(base))
 
 
-def _slow_bracket(target: float, compression: float, q2: float, key: str):
-    """(lo, hi, slow) of the bisection: the range that brackets the target (or the last
-    one tried) and the slow mode as a function of h."""
+@functools.cache
+def _weight_for_slow_mode(target: float, compression: float, q2: float, key: str) -> float:
+    lo, hi = slow_mode_range(_SPECS[key] if key else None)
     spec = _SPECS[key] if key else DesignSpec()
 
     def slow(h: float) -> float:
         return float(s_loop_modes(_probe_P(h, key), q2, spec, compression)[0])
 
-    lo, hi = slow_mode_range(_SPECS[key] if key else None)
-    for _ in range(SLOW_MODE_EXTENSIONS):
-        if slow(hi) >= target:
-            break
-        lo, hi = hi, SLOW_MODE_H_FACTOR * hi
-    return lo, hi, slow
-
-
-@functools.cache
-def _weight_for_slow_mode(target: float, compression: float, q2: float, key: str) -> float:
-    lo, hi, slow = _slow_bracket(target, compression, q2, key)
     if slow(lo) >= target:
         return lo
     if slow(hi) < target:
@@ -413,7 +401,9 @@ def _improved_rule(constants, control_period, base):
         k_filter=c.filter_ratio * alpha,
         k_release=c.release_ratio * alpha,
         k_onset=c.onset_ratio * lam,
-        switch_width=c.switch_width,
+        # N m: the paper arm's width, on another arm scaled with its torques (1 N m is 1 %
+        # of the paper's loads; on an arm 100x lighter it would make the estimate linear)
+        switch_width=c.switch_width * (1.0 if arm is None else torque_scale(arm)),
         storage_weight=c.storage_weight,
         compression=compression,
         lmi_rule=c.lmi_rule,

@@ -65,9 +65,10 @@ __all__ = [
 _CLARABEL_TOL = 1e-9
 _SCS_EPS = 1e-8
 _SCS_MAX_ITERS = 200_000
-# SCS as a fallback: ~1e4 iterations per second on these programs, so a fallback that
-# does not converge costs seconds, not the minutes of _SCS_MAX_ITERS.
-_SCS_FALLBACK_ITERS = 30_000
+# SCS as a fallback, or on the degenerate smallest-gamma problem: ~3e3 to 1e4 iterations
+# per second on these programs, so an attempt that does not converge costs a second or
+# two, not the minutes of _SCS_MAX_ITERS (the regular stages converge within ~1e4).
+_SCS_FALLBACK_ITERS = 10_000
 
 
 @dataclass(frozen=True)
@@ -331,9 +332,18 @@ _BACKENDS: dict[str, Callable[..., _StageResult]] = {
 }
 
 
-def solver_order(spec: DesignSpec, backend: str = "drake", fallback: bool = True) -> tuple:
+#: The solvers that follow `spec.solver` on the degenerate reference problem (the smallest
+#: gamma, whose optimum has Q at its floor): the interior-point ones only. SCS stops short
+#: there and on the bisection that replaces it, seconds to tens of seconds per SDP near the
+#: boundary (93 s for one arm's smallest gamma, measured), where Clarabel takes 0.02 s; as
+#: the first solver it gets its short budget there.
+REFERENCE_FALLBACK = ("clarabel", "csdp")
+
+
+def solver_order(spec: DesignSpec, backend: str = "drake", fallback=True) -> tuple:
     """The solvers a stage goes to, in order: `spec.solver`, then (with `fallback` and
-    `spec.solver_fallback`) the others of FALLBACK_ORDER the back end has."""
+    `spec.solver_fallback`) the others of FALLBACK_ORDER the back end has; `fallback` may
+    also be the tuple of the solvers allowed to follow."""
     available = _BACKEND_SOLVERS[backend]
     if spec.solver not in available:
         raise ValueError(
@@ -341,7 +351,9 @@ def solver_order(spec: DesignSpec, backend: str = "drake", fallback: bool = True
         )
     if not (fallback and spec.solver_fallback):
         return (spec.solver,)
-    return (spec.solver, *(s for s in FALLBACK_ORDER if s in available and s != spec.solver))
+    allowed = FALLBACK_ORDER if fallback is True else fallback
+    others = (s for s in FALLBACK_ORDER if s in available and s in allowed and s != spec.solver)
+    return (spec.solver, *others)
 
 
 def _vertex_check(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage, r: _StageResult):
@@ -369,18 +381,20 @@ def _vertex_check(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage, r
 
 
 def _stage_solver(backend: str):
-    """solve_stage(spec, vertices, stage, accept=None, fallback=True) -> _StageResult: the
-    stage by each solver of `solver_order` until one solves it or proves it infeasible
-    (`fallback` False: by `spec.solver` only). An "almost"
+    """solve_stage(spec, vertices, stage, accept=None, fallback=True, short=False) ->
+    _StageResult: the stage by each solver of `solver_order` until one solves it or proves
+    it infeasible (`fallback` False: by `spec.solver` only; `short`: SCS's fallback budget
+    for the first solver too). An "almost"
     answer counts as solved only if `_vertex_check` passes; `accept(result)` (None, or a
     reason to reject) is asked of every solved answer (the final stage's full certificate).
     The status of the result names every solver tried when more than one was."""
     solve = _BACKENDS[backend]
 
-    def solve_stage(spec, vertices, stage, accept=None, fallback=True) -> _StageResult:
+    def solve_stage(spec, vertices, stage, accept=None, fallback=True, short=False):
         tried: list[_StageResult] = []
         for name in solver_order(spec, backend, fallback):
-            r = solve(spec, vertices, stage, name, fallback=bool(tried))
+            # a fallback solver (and, with `short`, the first too) gets a short budget
+            r = solve(spec, vertices, stage, name, fallback=short or bool(tried))
             if r.outcome == "almost":
                 ok, why = _vertex_check(spec, vertices, stage, r)
                 if ok:
@@ -502,10 +516,12 @@ def _design(spec: DesignSpec, backend: str) -> LmiDesign:
         )
 
     # gamma_min: the smallest gamma with Q >= q_floor I (degenerate: Q -> floor),
-    # reported as the reference, and used when gamma is to be chosen. A solver that stops
-    # short on it is not asked again (nor the others): the bisection below is the
-    # well-posed way to the same number.
-    first = solve_stage(spec, vertices, _Stage("mu", None, None), fallback=False)
+    # reported as the reference, and used when gamma is to be chosen. When the solver
+    # stops short on it, the interior-point ones are asked (REFERENCE_FALLBACK), then the
+    # bisection below, the well-posed way to the same number.
+    first = solve_stage(
+        spec, vertices, _Stage("mu", None, None), fallback=REFERENCE_FALLBACK, short=True
+    )
     results.append(first)
     if first.outcome == "failed":
         # The reference problem is degenerate (its optimum has Q at the floor) and a

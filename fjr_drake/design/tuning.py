@@ -56,6 +56,7 @@ __all__ = [
     "link_modes",
     "one_two_five",
     "state_weight_rule",
+    "torque_scale",
 ]
 
 #: rad of motor angle per rad/s of s: the largest gain entry the H-infinity term may
@@ -76,6 +77,21 @@ LAMBDA_STEP = 10.0
 PROBE_TAU = REFERENCE_STATE_TIME
 #: The "infinite" gamma of the gain's limit, as a multiple of the smallest feasible gamma.
 _GAMMA_LIMIT_FACTOR = 100.0
+
+
+def _largest_gravity_torque(arm: ArmParams) -> float:
+    q = np.zeros(2)  # stretched out horizontally (q = 0): the largest gravity torques
+    return float(np.max(np.abs(np.asarray(dyn.gravity(q, arm), dtype=float))))
+
+
+def torque_scale(arm: ArmParams) -> float:
+    """The factor by which the paper's torques scale on `arm`: its largest gravity torque
+    (stretched out horizontally) over the paper arm's, 26.5 N m, the factor by which a
+    scenario sized for the arm scales the paper's pulse (scenarios/acrobot_flexible.yaml).
+    1 on the paper's arm; the arm with every mass, inertia and stiffness multiplied by f
+    has f. The torque limit of the targets (`analysis.targets`) and the improved law's
+    switch width (`design.period`) scale by it."""
+    return _largest_gravity_torque(arm) / _largest_gravity_torque(ArmParams())
 
 
 def one_two_five(lo: float, hi: float) -> list[float]:

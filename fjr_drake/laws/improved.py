@@ -150,7 +150,8 @@ class ImprovedConstants:
     onset_ratio: float = 1.0
     # N m, the width w of the smooth switch between onset and release: sigma =
     # (1 - x / sqrt(x^2 + w^4)) / 2 with x = d_hat (d_f - d_hat). 1 N m is ~3x the
-    # estimate's noise with the realistic sensors and 1 % of the loads of interest.
+    # estimate's noise with the realistic sensors and 1 % of the loads of interest. On
+    # another arm the rule scales it with the arm's torques (`design.tuning.torque_scale`).
     switch_width: float = 1.0
     # c_E of V (0: auto = 1 / lambda_max(D^T D)), as in the paper's law.
     storage_weight: float = 0.0

@@ -100,3 +100,69 @@ def test_infeasible_through_cvxpy_too():
     with pytest.raises(InfeasibleDesign) as info:
         solve_design_cvxpy(DesignSpec(q_floor=0.05, dq_max=[100.0, 100.0]))
     assert info.value.condition == "speed_bounds_vs_floor"
+
+
+def _marked(monkeypatch, transform):
+    """Wrap the Drake back end: each stage result passes through transform(result, stage,
+    solver); returns the list of (solver, stage.maximise) calls."""
+    real = sdp._BACKENDS["drake"]
+    calls = []
+
+    def wrapped(spec, vertices, stage, name, fallback=False):
+        calls.append(name)
+        return transform(real(spec, vertices, stage, name, fallback), stage, name)
+
+    monkeypatch.setitem(sdp._BACKENDS, "drake", wrapped)
+    return calls
+
+
+def _final(stage) -> bool:
+    return stage.maximise == "t" and stage.mu == pytest.approx(1.0 / DesignSpec().gamma ** 2)
+
+
+def test_an_almost_solved_answer_is_used_when_its_certificate_holds(monkeypatch):
+    reference = solve_design(DesignSpec())
+
+    def almost(r, stage, name):
+        return dataclasses.replace(r, outcome="almost") if _final(stage) else r
+
+    calls = _marked(monkeypatch, almost)
+    d = solve_design(DesignSpec())
+    assert set(calls) == {"clarabel"}  # no other solver was asked
+    assert "vertex LMIs hold" in d.solver_status and d.status == "solved"
+    np.testing.assert_array_equal(d.P, reference.P)  # the point itself, certified in full
+
+
+def test_an_almost_solved_answer_that_fails_its_certificate_is_not_used(monkeypatch):
+    def wrong(r, stage, name):  # clarabel's final point made infeasible, called almost solved
+        if name == "clarabel" and _final(stage):
+            return dataclasses.replace(r, outcome="almost", Q=50.0 * r.Q)
+        return r
+
+    calls = _marked(monkeypatch, wrong)
+    d = solve_design(DesignSpec())
+    # refused at the vertices, then the next solver of the fallback solved it
+    assert calls.count("csdp") == 1 and d.solver == "csdp"
+    assert "clarabel: " in d.solver_status
+    assert "rejected: vertex LMI (19) violated" in d.solver_status
+    assert d.certificate.max_vertex_eig <= d.spec.tol
+    # without the fallback the design refuses
+    with pytest.raises(SolverStatusError, match=r"rejected: vertex LMI \(19\) violated"):
+        solve_design(DesignSpec(solver_fallback=False))
+
+
+def test_the_solvers_are_tried_in_order():
+    assert sdp.solver_order(DesignSpec()) == ("clarabel", "csdp", "scs")
+    assert sdp.solver_order(DesignSpec(solver="scs")) == ("scs", "clarabel", "csdp")
+    assert sdp.solver_order(DesignSpec(solver="csdp", solver_fallback=False)) == ("csdp",)
+    assert sdp.solver_order(DesignSpec(), "cvxpy") == ("clarabel", "scs")  # no CSDP there
+    with pytest.raises(ValueError, match="no 'csdp' interface"):
+        solve_design(DesignSpec(solver="csdp"), backend="cvxpy")
+
+
+def test_solve_p_is_the_designs_p():
+    """The searches over a weight solve only P: the program of the design's last stage."""
+    spec = DesignSpec.from_weights(h=20.0)
+    np.testing.assert_array_equal(sdp.solve_P(spec), solve_design(spec).P)
+    with pytest.raises(ValueError, match="fixed gamma"):
+        sdp.solve_P(DesignSpec(gamma=None))

@@ -147,9 +147,10 @@ def test_the_improved_law_is_designed_on_another_arm(tmp_path, cache):
     sc = resolve_scenario(load_scenario(_write(tmp_path, data)), record=record)
     improved = record["improved"]
     assert sc.improved.operating_q2 == improved["operating_q2"] == 0.5
-    assert improved["design_period"] == 1e-3 and improved["slow_mode_reached"] >= 80.0
+    assert improved["design_period"] == 1e-3 and improved["slow_mode_target"] == 80.0
     gains, design = improved_rule(sc)
-    assert design.spec.params == OTHER and gains.lam == (20.0, 20.0)
+    lam = min(20.0, improved["slow_mode_reached"] / 4.0)  # lowered when the s-loop falls short
+    assert design.spec.params == OTHER and gains.lam == pytest.approx((lam, lam))
     base = sim_arm.load_design(sc.design.file).spec
     assert design.spec.D == base.D and design.spec.dq_max == base.dq_max
     assert design.spec.H[0][0] == improved["state_weight"] >= base.H[0][0]
@@ -298,3 +299,123 @@ def test_fjr_paper_on_the_acrobot(tmp_path, cache):
     again = tmp_path / "again"
     assert cli.main(["paper", "--scenario", str(ACROBOT_YAML), "--out", str(again)]) == 0
     assert not json.loads((again / "arm.json").read_text())["design"]["computed"]
+
+
+def test_the_speed_box_is_set_in_yaml(tmp_path, cache):
+    """design.dq_max (or its other name speed_bound) replaces the speed-bound rule."""
+    record: dict = {}
+    path = _write(tmp_path, {"arm": OTHER.to_mapping(), "design": {"dq_max": [10.0, 20.0]}})
+    resolved = resolve_scenario(load_scenario(path), record=record)
+    assert sim_arm.load_design(resolved.design.file).spec.dq_max == [10.0, 20.0]
+    bounds = record["design"]["bounds"]
+    assert bounds["given"] and bounds["rule_dq_max"] != [10.0, 20.0]
+    assert "(design.dq_max)" in sim_arm.arm_summary(record)
+    alias = load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "design": {
+        "speed_bound": [10.0, 20.0]}}))  # fmt: skip
+    assert alias.design.dq_max == [10.0, 20.0]
+    assert sim_arm.design_cache_path(alias) == Path(resolved.design.file)
+    with pytest.raises(InputFileError, match=r"design\.dq_max and design\.speed_bound are one key"):
+        load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "design": {
+            "dq_max": [1.0, 2.0], "speed_bound": [3.0, 4.0]}}))  # fmt: skip
+
+
+def test_the_design_section_keeps_its_old_form(tmp_path):
+    """`design: FILE` (a file's path, the form before the mapping) still loads."""
+    sc = load_scenario(_write(tmp_path, {"design": "some/design.json"}))
+    assert sc.design.file == "some/design.json" and not sc.design.overrides
+    assert load_scenario(ROOT / "scenarios" / "nominal.yaml").design.file == ""
+    assert Scenario(design="x.json").design.file == "x.json"  # in Python too
+    # the rules' overrides are for another arm: the paper's keeps its stored design
+    with pytest.raises(InputFileError, match=r"design\.gamma adjusts the design computed"):
+        load_scenario(_write(tmp_path, {"design": {"gamma": 5.0}}))
+    with pytest.raises(InputFileError, match=r"design\.file names a finished design"):
+        load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping(), "design": {
+            "file": "d.json", "gamma": 5.0}}))  # fmt: skip
+
+
+def test_a_gamma_the_box_does_not_allow_is_refused_in_one_line(tmp_path, cache):
+    data = {"arm": OTHER.to_mapping(), "design": {"gamma": 0.5}}
+    with pytest.raises(ValueError) as info:
+        resolve_scenario(load_scenario(_write(tmp_path, data)))
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith("the arm's H-infinity design: design.gamma = 0.5 is not above ")
+    assert "the box |dq| <= (6, " in message and "the pulse kicks link 2 to " in message
+    assert "raise design.gamma above" in message
+
+
+def test_a_design_no_solver_solves_is_refused_in_the_arms_terms(tmp_path, cache, monkeypatch):
+    from fjr_drake.design import sdp
+
+    def stops_short(spec, vertices, stage, name, fallback=False):
+        return sdp._StageResult("failed", "kSolverSpecificError (InsufficientProgress)",
+                                None, None, 0.0, name)  # fmt: skip
+
+    monkeypatch.setitem(sdp._BACKENDS, "drake", stops_short)
+    with pytest.raises(ValueError) as info:
+        resolve_scenario(load_scenario(_write(tmp_path, {"arm": OTHER.to_mapping()})))
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith("the arm's H-infinity design failed on the box |dq| <= (6, ")
+    assert "clarabel: " in message and "csdp: " in message and "scs: " in message
+    assert message.endswith(
+        "lower disturbance.amplitude, set design.dq_max (rad/s), raise design.gamma or choose "
+        "design.solver"
+    )
+
+
+@pytest.mark.parametrize(
+    "solver",
+    [pytest.param("scs", marks=pytest.mark.slow), "csdp"],  # SCS: ~20 s on 2 cores
+)
+def test_fjr_lmi_honours_the_solver_on_an_arm(tmp_path, cache, capsys, solver):
+    from fjr_drake import cli
+
+    path = _write(tmp_path, {"arm": OTHER.to_mapping()})
+    out = tmp_path / "d.json"
+    args = ["lmi", "--arm", str(path), "--solver", solver, "--no-compare", "--out", str(out)]
+    assert cli.main(args) == 0
+    assert f"solver   {solver} via drake: solved" in capsys.readouterr().out
+    design = sim_arm.load_design(out)
+    assert design.solver == solver and design.spec.solver == solver
+    assert design.spec.params == OTHER
+
+
+def test_fjr_lmi_designs_the_arms_improved_law_for_a_period(tmp_path, cache, capsys):
+    from fjr_drake import cli
+
+    path = _write(tmp_path, {"arm": OTHER.to_mapping()})
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--arm", str(path), "--period", "2e-3", "--no-compare",
+                     "--out", str(out)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "period rule (compress): T = 0.002 s -> design period T_d = 0.002 s" in text
+    design = sim_arm.load_design(out)
+    improved = replace(load_scenario(path), controller="improved")
+    improved = replace(improved, improved=replace(improved.improved, period=2e-3))
+    gains, used = improved_rule(resolve_scenario(improved))
+    assert design.spec.params == OTHER and design.spec.H == used.spec.H
+    assert f"Lambda = {gains.lam[0]:.4g}, alpha1 = alpha2 = {gains.alpha1:.4g}" in text
+
+
+def test_a_stiff_arm_gets_a_shorter_design_period(tmp_path, cache):
+    """The improved law's motor loops are not left slower than the arm's motors."""
+    stiff = replace(OTHER, J1=1e-3, J2=1e-3)  # motors at sqrt(1500 / 1e-3) = 1225 rad/s
+    record: dict = {}
+    data = {"arm": stiff.to_mapping(), "controller": "improved"}
+    sc = resolve_scenario(load_scenario(_write(tmp_path, data)), record=record)
+    fastest = max(math.sqrt(stiff.k1 / stiff.J1), math.sqrt(stiff.k2 / stiff.J2))
+    assert record["improved"]["design_period"] == pytest.approx(0.4 * 0.75 / fastest)
+    gains, _ = improved_rule(sc)
+    assert gains.alpha1 == pytest.approx(fastest) and gains.design_period < 1e-3
+
+
+def test_the_acrobot_improved_law_slows_its_e_loop_to_its_s_loop(acrobot):
+    """The Acrobot's s-loop reaches only ~40 1/s of the 80 asked at its final pose within
+    the range of h: Lambda = reached / rho, below the paper arm's 20."""
+    record: dict = {}
+    resolve_scenario(replace(acrobot, controller="improved"), record=record)
+    improved = record["improved"]
+    assert improved["slow_mode_reached"] < improved["slow_mode_target"] == 80.0
+    assert improved["lam"] == pytest.approx(improved["slow_mode_reached"] / 4.0)
+    assert 8.0 < improved["lam"] < 20.0
