@@ -25,6 +25,17 @@ def test_fjr_run_cli(tmp_path, run_python):
     assert (tmp_path / "o" / "runs" / "baseline_short.npz").exists()
 
 
+def test_fjr_run_says_whether_the_targets_are_met(tmp_path, capsys):
+    """A run that goes but misses its targets is flagged on the command line."""
+    scenario = tmp_path / "late.yaml"
+    # the pulse at 2.3 s, the run ends at 2.5 s: the arm has not settled yet
+    scenario.write_text("name: late\ncontroller: proposed\nengine: fused\nt_end: 2.5\n")
+    assert cli.main(["run", "--scenario", str(scenario), "--out", str(tmp_path / "o")]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("  targets ")]
+    assert lines and lines[0].split() == ["targets", "MISSED:", "final_error", "=", "0.0001812",
+                                          ">", "0.0001"]  # fmt: skip
+
+
 def test_fjr_run_rejects_unknown_keys(tmp_path, run_python):
     scenario = tmp_path / "bad.yaml"
     scenario.write_text("t_end: 0.2\nbackstepping:\n  alpah1: 3.0\n")

@@ -495,7 +495,9 @@ def arm_summary(record: dict) -> str:
     if file:
         lines.append(f"  model file: {file['path']}; left out by the planar model: {file['text']}")
     improved = record.get("improved")
-    if improved:
+    if improved and "refused" in improved:
+        lines.append(f"  improved law: refused ({improved['refused']})")
+    elif improved:
         freq = ", ".join(f"{w:.4g}" for w in improved.get("motor_rad_s", []))
         lines.append(
             f"  improved law (period rule): T_d = {1e3 * improved['design_period']:.3g} ms "

@@ -85,9 +85,16 @@ def run_paper(
     base = resolve_scenario(base, record=record)
     controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
     if not base.is_paper_arm:
-        # the improved law designed here once (and cached): the workers read its file
-        designed, record["improved"] = arm_improved(replace(base, controller="improved"))
-        base = replace(base, improved=designed.improved)
+        # the improved law designed here once (and cached): the workers read its file;
+        # where its rule refuses the arm, the others run and the reason is recorded
+        try:
+            designed, record["improved"] = arm_improved(replace(base, controller="improved"))
+            base = replace(base, improved=designed.improved)
+        except ValueError as exc:
+            record["improved"] = {"refused": str(exc)}
+            controllers = tuple(c for c in controllers if c != "improved")
+            if progress:
+                print(f"  (improved left out: {exc})")
         (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
     scenarios = paper_cases(base, controllers=controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)

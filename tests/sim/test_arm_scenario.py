@@ -283,7 +283,8 @@ def test_fjr_lmi_designs_for_the_arm(tmp_path, cache, capsys):
 @pytest.mark.slow
 def test_fjr_paper_on_the_acrobot(tmp_path, cache):
     """`fjr paper --scenario scenarios/acrobot_flexible.yaml`: the five cases of the
-    proposed law and the baseline, arm.json, the figures; a second run reuses the design."""
+    proposed law, the baseline and the improved law, arm.json, the figures; a second run
+    reuses the designs."""
     import json
 
     from fjr_drake import cli
@@ -291,14 +292,15 @@ def test_fjr_paper_on_the_acrobot(tmp_path, cache):
     out = tmp_path / "acrobot"
     assert cli.main(["paper", "--scenario", str(ACROBOT_YAML), "--out", str(out)]) == 0
     rows = json.loads((out / "metrics.json").read_text())
-    assert sorted({r["controller"] for r in rows}) == ["baseline", "proposed"]
-    assert len(rows) == 10 and all(r["ok"] for r in rows)
+    assert sorted({r["controller"] for r in rows}) == ["baseline", "improved", "proposed"]
+    assert len(rows) == 15 and all(r["ok"] for r in rows)
     record = json.loads((out / "arm.json").read_text())
     assert record["design"]["computed"] and record["tuned"]["backstepping.lam"]["value"] == [20, 20]
     assert (out / "fig1_angles.png").is_file()
     again = tmp_path / "again"
     assert cli.main(["paper", "--scenario", str(ACROBOT_YAML), "--out", str(again)]) == 0
-    assert not json.loads((again / "arm.json").read_text())["design"]["computed"]
+    again_record = json.loads((again / "arm.json").read_text())
+    assert not again_record["design"]["computed"] and not again_record["improved"]["computed"]
 
 
 def test_the_speed_box_is_set_in_yaml(tmp_path, cache):

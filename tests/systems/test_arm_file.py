@@ -420,3 +420,73 @@ def test_the_acrobot_scenario_example_loads():
     assert (params.k1, params.k2, params.J1, params.J2) == (1400.0, 2000.0, 0.3, 0.1)
     assert params.l2 == pytest.approx(2.1, rel=1e-12)  # the "hand" frame
     assert max(cross_check(arm, samples=50).values()) < 1e-12
+
+
+def _double_pendulum(tmp_path) -> Path:
+    """example-robot-data's double_pendulum_continuous.urdf (a SolidWorks export) as a
+    user brings it: the base welded to the world, the meshes (package://example-robot-data
+    URIs) stripped. Skipped when the package is not installed (the `test` extra has it)."""
+    import importlib.metadata
+    import re
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed (pip install example-robot-data)")
+    source = Path(dist.locate_file(
+        "cmeel.prefix/share/example-robot-data/robots/double_pendulum_description/urdf/"
+        "double_pendulum_continuous.urdf"
+    ))  # fmt: skip
+    if not source.is_file():
+        pytest.skip(f"example-robot-data has no {source.name} here")
+    text = source.read_text()
+    text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", text, flags=re.S)
+    text = text.replace(
+        '<link\n    name="base_link">',
+        '<link name="world"/><joint name="weld" type="fixed"><parent link="world"/>'
+        '<child link="base_link"/></joint>\n  <link\n    name="base_link">',
+    )
+    path = tmp_path / "double_pendulum.urdf"
+    path.write_text(text)
+    return path
+
+
+def test_a_cad_export_loads_with_the_default_tolerance(tmp_path):
+    """Its link 1's centre of mass is 2.17 um off the line of a 0.1 m link (2.2e-5 of its
+    length): the default tolerance takes its projection, records what it left out, and the
+    model stays within the cross-check's limit of the file's plant."""
+    path = _double_pendulum(tmp_path)
+    arm = load_arm_model(path, stiffness=[20.0, 10.0], motor_inertia=[1e-3, 3e-4], l2=0.2)
+    assert arm.params.l1 == pytest.approx(0.1) and arm.params.m2 == pytest.approx(0.33238)
+    assert arm.dropped["com1_off_line_m"] == pytest.approx(2.1727e-6, rel=1e-4)
+    assert arm.dropped["com1_off_line"] == pytest.approx(2.1727e-5, rel=1e-4)
+    assert max(arm.dropped[f"model_error_{n}"] for n in ("M", "Cdq", "G")) < 1e-4
+    assert "centre of mass 1 2.17e-06 m off its line" in arm.describe()
+    # the tolerance it needs: a tighter one is refused with the key and the value to give
+    with pytest.raises(
+        ModelFileError,
+        match=r"within arm\.tolerance = 1e-06 of the length; raise arm\.tolerance to 5e-05",
+    ):
+        load_arm_model(
+            path, stiffness=[20.0, 10.0], motor_inertia=[1e-3, 3e-4], l2=0.2, tolerance=1e-6
+        )
+    # without geometry (the meshes were stripped) link 2's length is asked for by its key
+    with pytest.raises(ModelFileError, match=r"give arm\.l2 \(m, joint 2 to the tip\) or arm\.tip"):
+        load_arm_model(path, stiffness=[20.0, 10.0], motor_inertia=[1e-3, 3e-4])
+
+
+def test_what_the_planar_model_left_out_is_recorded(tmp_path, monkeypatch):
+    """resolve_scenario records it (fjr paper writes it to arm.json, every command prints it)."""
+    from fjr_drake.scenario.scenario import load_scenario
+    from fjr_drake.sim.arm import arm_summary, resolve_scenario
+
+    monkeypatch.setenv("FJR_CACHE_DIR", str(tmp_path / "cache"))
+    path = _double_pendulum(tmp_path)
+    arm = {"model": str(path), "stiffness": [20.0, 10.0], "motor_inertia": [1e-3, 3e-4]}
+    data = {"arm": {**arm, "l2": 0.2}, "disturbance": {"amplitude": 2.8}}
+    (tmp_path / "dp.yaml").write_text(yaml.safe_dump(data))
+    record: dict = {}
+    resolve_scenario(load_scenario(tmp_path / "dp.yaml"), record=record)
+    dropped = record["arm_file"]["dropped"]
+    assert dropped["com1_off_line_m"] == pytest.approx(2.1727e-6, rel=1e-4)
+    assert "left out by the planar model: centre of mass 1 2.17e-06 m" in arm_summary(record)
