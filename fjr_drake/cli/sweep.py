@@ -235,7 +235,7 @@ def command(args) -> int:
     else:
         print(f"{args.db}: all {done.samples} samples were already done")
     _, _, rows = sweep_report.load_sweep(args.db)
-    summary = sweep_report.summarize(rows)
+    summary = sweep_report.summarize(rows, sweep_report.arm_scale(config))
     print(f"success: {sweep_report.rate_text(summary)}  [{config.uncertainty.describe()}]")
     if done.lost:
         raise SweepClusterError(

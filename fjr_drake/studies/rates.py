@@ -46,6 +46,7 @@ import numpy as np
 
 from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures
+from fjr_drake.design.tuning import torque_scale
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.plotting import STYLES
 from fjr_drake.output.report import fmt
@@ -107,8 +108,9 @@ def rate_scenarios(
     return runs
 
 
-def stability(t, q, q_desired, tau, ok: bool, error: str = "") -> tuple[bool, str]:
-    """(stable, why not) of a logged run; see the module docstring for the definition."""
+def stability(t, q, q_desired, tau, ok: bool, error: str = "", scale: float = 1.0):
+    """(stable, why not) of a logged run; see the module docstring for the definition
+    (`scale`: the arm's torque scale, `design.tuning.torque_scale`, for the torque bound)."""
     if not ok:
         return False, f"run failed: {error}" if error else "run failed"
     t = np.asarray(t, float)
@@ -119,20 +121,20 @@ def stability(t, q, q_desired, tau, ok: bool, error: str = "") -> tuple[bool, st
         return False, "non-finite log"
     if e.max() > STABLE_ERROR_BOUND:
         return False, f"error {e.max():.3g} rad > {STABLE_ERROR_BOUND:g} in the last window"
-    if u.max() > PEAK_TORQUE_LIMIT:
-        return False, f"torque {u.max():.3g} N m > {PEAK_TORQUE_LIMIT:g} in the last window"
+    if u.max() > PEAK_TORQUE_LIMIT * scale:
+        limit = PEAK_TORQUE_LIMIT * scale
+        return False, f"torque {u.max():.3g} N m > {limit:g} in the last window"
     return True, ""
 
 
-def judge_run(row: dict, run_npz: str | Path) -> dict:
+def judge_run(row: dict, run_npz: str | Path, scale: float = 1.0) -> dict:
     """The study's row of one run: its metrics (from `analysis.evaluate`), the stable
-    flag from its log, and the perturbed-case targets."""
+    flag from its log, and the perturbed-case targets (the torque scaled by `scale`)."""
     with np.load(run_npz) as log:
-        stable, why = stability(
-            log["t"], log["x"][0:2], log["q_desired"], log["tau"], row["ok"], row["error"]
-        )
+        t, q, q_d, tau = log["t"], log["x"][0:2], log["q_desired"], log["tau"]
+        stable, why = stability(t, q, q_d, tau, row["ok"], row["error"], scale)
     metrics = {k: row.get(k, math.nan) for k in METRIC_NAMES}
-    failures = target_failures(metrics, nominal=False) if stable else [why]
+    failures = target_failures(metrics, False, scale) if stable else [why]
     return {
         "stable": stable,
         "unstable_reason": why,
@@ -180,10 +182,11 @@ def run_rates(
     scenarios = rate_scenarios(base, rates, cases, controllers)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
     by_label = {row["label"]: row for row in rows}
+    scale = torque_scale(scenarios[0].nominal) if scenarios else 1.0
     results: dict = {c: {} for c in controllers}
     for sc in scenarios:
         case, rate = sc.name.rsplit("_", 1)
-        run = judge_run(by_label[sc.label], out / "runs" / f"{sc.label}.npz")
+        run = judge_run(by_label[sc.label], out / "runs" / f"{sc.label}.npz", scale)
         results[sc.controller].setdefault(rate.removesuffix("hz"), {})[case] = run
     sensors = asdict(RealismSpec.realistic_sensors(1.0, base.realism.torque_limit))
     del sensors["control_period"]

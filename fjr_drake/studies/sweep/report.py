@@ -23,6 +23,7 @@ import numpy as np
 
 from fjr_drake.analysis.metrics import METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, target_failures
+from fjr_drake.design.tuning import torque_scale
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.uncertainty import FACTORS
 from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, STORED_METRICS
@@ -59,8 +60,9 @@ COLORS = {"proposed": "tab:blue", "baseline": "tab:red", "improved": "tab:purple
 # --------------------------------------------------------------------------- #
 
 
-def judge(row: dict) -> list[str]:
-    """Why a sample is not a success (empty: success).
+def judge(row: dict, scale: float = 1.0) -> list[str]:
+    """Why a sample is not a success (empty: success); `scale` is the sweep arm's torque
+    scale (`design.tuning.torque_scale`, 1 on the paper's arm) for the torque limit.
 
     Success: the run finished, every metric of the metric table (docs/paper.md) is finite, and
     the perturbed-case targets of the paper's experiment hold
@@ -75,7 +77,7 @@ def judge(row: dict) -> list[str]:
         for k in METRIC_NAMES
         if not (isinstance(metrics.get(k), int | float) and math.isfinite(metrics[k]))
     ]
-    for failure in target_failures(metrics, nominal=False):
+    for failure in target_failures(metrics, False, scale):
         if failure not in failures:
             failures.append(failure)
     return failures
@@ -105,13 +107,14 @@ def _reason_kind(reason: str) -> str:
     return re.sub(r" = \S+", "", reason)
 
 
-def summarize(rows: list[dict]) -> dict:
-    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep.
+def summarize(rows: list[dict], scale: float = 1.0) -> dict:
+    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep
+    (`scale` as in `judge`).
 
     `lost` rows (their Dask worker kept dying: no result) are left out and counted apart."""
     lost = sum(row["status"] == STATUS_LOST for row in rows)
     rows = [row for row in rows if row["status"] != STATUS_LOST]
-    judged = [(row, judge(row)) for row in rows]
+    judged = [(row, judge(row, scale)) for row in rows]
     n = len(rows)
     ok = sum(row["status"] == STATUS_OK for row in rows)
     successes = sum(not failures for _, failures in judged)
@@ -371,12 +374,17 @@ def plot_scatter(rows: list[dict], path: Path, title: str) -> Path:
     return path
 
 
+def arm_scale(config) -> float:
+    """The torque scale of the sweep's arm (`design.tuning.torque_scale`)."""
+    return torque_scale(config.scenario.nominal)
+
+
 def write_report(db: str | Path, out: str | Path) -> dict:
     """Write summary.md, summary.json, metrics_hist.png and metrics_vs_params.png; return
     the summary."""
     db, out = Path(db), Path(out)
     config, meta, rows = load_sweep(db)
-    summary = summarize(rows)
+    summary = summarize(rows, arm_scale(config))
     rows = [row for row in rows if row["status"] != STATUS_LOST]
     if not rows:
         raise ValueError(f"{db} holds no finished sample yet")
