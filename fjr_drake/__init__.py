@@ -23,6 +23,15 @@ first use, so that `import fjr_drake.model` stays free of `pydrake.systems`.
 from __future__ import annotations
 
 import importlib
+import os
+
+# Every matrix of the package is small (2 x 2 to 8 x 8, or stacks of them), where a
+# multi-threaded BLAS only adds the hand-offs between its threads: on 2 shared cores
+# OpenBLAS's threads made the design's adversarial search (scipy's L-BFGS-B, 24 starts)
+# 25 to 40 times slower than one thread (1.5 to 3.4 s against 0.06 to 0.09 s, measured
+# under a load of 5.5), and `fjr paper`'s numbers are the same with one thread. Set before
+# numpy is loaded (it reads it then); a value the user set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __all__ = [
     "ArmParams",

@@ -35,7 +35,7 @@ arm:
   tip_frame: hand
   # optional: damping: [b1, b2] (motor side) replaces the file's joint damping;
   # gravity: [0.0, 0.0, -9.81] (the file's world frame, Drake's default); l2 (m) when
-  # the file has neither a tip frame nor geometry; tolerance: 1.0e-06.
+  # the file has neither a tip frame nor geometry; tolerance: 1.0e-03 (relative).
 # The paper's scenario (docs/paper.md) scaled to this arm.
 controller: proposed
 trajectory:

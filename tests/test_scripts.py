@@ -104,3 +104,13 @@ def test_improved_law_scripts_run_quick(script, tmp_path, run_python):
     assert path.is_file() and f"wrote {path}" in proc.stdout
     rows = json.loads(path.read_text())
     assert rows and "|---" in proc.stdout
+
+
+def test_arm_table_script_quick(tmp_path, run_python):
+    """scripts/arm_table.py (docs/arm.md's table): one arm, a short horizon."""
+    proc = run_python("scripts/arm_table.py", "--quick", "--out", tmp_path)
+    entries = json.loads((tmp_path / "table.json").read_text())
+    assert len(entries) == 1 and set(entries[0]["controllers"]) == {
+        "proposed", "improved", "baseline"
+    }  # fmt: skip
+    assert entries[0]["arm"] in proc.stdout and (tmp_path / "table.md").is_file()

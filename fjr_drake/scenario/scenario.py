@@ -261,6 +261,13 @@ def load_scenario(path: str | Path) -> Scenario:
     except ValueError as exc:
         raise InputFileError(f"{path}: {one_line(exc)}") from None
     scenario.by_rule = _by_rule(text, scenario)
+    model = scenario.arm.model
+    if model and "://" not in model and not Path(model).is_absolute():
+        # a model file's path is read relative to the scenario file when it is there
+        # (scenarios/arms/*.yaml name their files so), else relative to the working folder
+        beside = path.parent / model
+        if beside.is_file():
+            scenario.arm.model = str(beside.resolve())
     return scenario
 
 
