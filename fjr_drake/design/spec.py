@@ -46,10 +46,11 @@ __all__ = [
 # Defaults of the design, with the reasons. Change them here only.
 # --------------------------------------------------------------------------
 
-#: d of D = [[0], [d I]]: the power of ten nearest sqrt(k1 k2) = 1342 N m/rad
-#: (docs/tuning.md), so that K (D^T D)^-1 K = diag(2.25, 1.44) is of order one like
-#: the other blocks of (19). The smallest feasible gamma is then about d / k_min =
-#: 0.83 (at dq = 0 (19) needs 1/gamma^2 < lambda_min(K (D^T D)^-1 K)).
+#: d of D = [[0], [d I]] of the paper's stored design: the power of ten nearest
+#: sqrt(k1 k2) = 1342 N m/rad (docs/tuning.md), so that K (D^T D)^-1 K = diag(2.25, 1.44)
+#: is of order one like the other blocks of (19). The smallest feasible gamma is then about
+#: d / k_min = 0.83 (at dq = 0 (19) needs 1/gamma^2 < lambda_min(K (D^T D)^-1 K)). The
+#: rule for another arm takes sqrt(k1 k2) itself (`design.tuning.input_weight_rule`).
 DEFAULT_INPUT_WEIGHT = 1000.0
 #: s, h / d of the paper's weights (10 / 1000): the state weight in the arm's own units
 #: (z = [h s; d u], so h / d is a time). The SDPs take their unit of Q from it
