@@ -107,6 +107,13 @@ SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, SLOW_MODE_H_FACTOR * DEFAULT_STATE_WE
 _SLOW_MODE_BISECTIONS = 14
 
 
+#: alpha <= this times the arm's slowest motor frequency sqrt(k_i / J_i) on another arm than
+#: the paper's. The motor loops' stiffness J alpha^2 then stays within 9 times the spring's:
+#: the torque they ask grows like alpha^2, and past ~2.5 motor frequencies (the paper arm's
+#: 300 1/s against 110 and 122 rad/s) a faster loop damps nothing more (docs/arm.md).
+MOTOR_ALPHA_RATIO = 3.0
+
+
 def design_period(period: float, floor: float = MIN_DESIGN_PERIOD) -> float:
     """The period the rule designs for: max(period, floor); 0 is continuous. `floor` is
     MIN_DESIGN_PERIOD, or an arm's shorter `period_floor`."""
@@ -370,11 +377,20 @@ def _improved_rule(constants, control_period, base):
     td = design_period(c.period if c.period > 0.0 else control_period, floor)
     omega = PERIOD_MARGIN / td
     alpha = c.alpha_ratio * omega
+    # the cap of the s-loop, a fixed fraction of the motor loops' rate (s_loop_ratio /
+    # alpha_ratio = 1/1.2), so that the cascade keeps its order when alpha is capped
+    cap = c.s_loop_ratio * omega
     record = {"design_period": td, "period_floor": floor}
     if arm is not None:
-        record.update(arm_frequencies(arm))
+        frequencies = arm_frequencies(arm)
+        record.update(frequencies)
+        motor_cap = MOTOR_ALPHA_RATIO * min(frequencies["motor_rad_s"])
+        if motor_cap < alpha:
+            cap *= motor_cap / alpha
+            alpha = motor_cap
+        record["alpha_motor_cap"] = motor_cap
     if c.lmi_rule == "compress":
-        compression = 1.0 / (c.s_loop_ratio * omega)
+        compression = 1.0 / cap
         lam = min(c.lam_max, 1.0 / (2.0 * c.rho * compression))
         target = c.rho * lam
         if c.design:  # the rule's design given as a file: its h and its slow mode

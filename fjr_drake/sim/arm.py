@@ -499,11 +499,14 @@ def arm_summary(record: dict) -> str:
         lines.append(f"  improved law: refused ({improved['refused']})")
     elif improved:
         freq = ", ".join(f"{w:.4g}" for w in improved.get("motor_rad_s", []))
+        capped = improved.get("alpha_motor_cap", float("inf")) <= improved["alpha"]
         lines.append(
             f"  improved law (period rule): T_d = {1e3 * improved['design_period']:.3g} ms "
             f"(floor {1e3 * improved['period_floor']:.3g} ms from the motor frequencies "
-            f"{freq} rad/s), alpha = {improved['alpha']:.4g}, Lambda = {improved['lam']:.4g} "
-            f"1/s, h = {improved['state_weight']:.4g} (slow s-loop mode asked "
-            f"{improved['slow_mode_target']:.4g} 1/s at q2 = {improved['operating_q2']:.3g})"
+            f"{freq} rad/s), alpha = {improved['alpha']:.4g}"
+            + (" (3 x the slowest motor)" if capped else "")
+            + f", Lambda = {improved['lam']:.4g} 1/s, h = {improved['state_weight']:.4g} (slow "
+            f"s-loop mode asked {improved['slow_mode_target']:.4g} 1/s, reached "
+            f"{improved['slow_mode_reached']:.4g} at q2 = {improved['operating_q2']:.3g})"
         )
     return "\n".join(lines)

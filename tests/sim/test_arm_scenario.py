@@ -421,3 +421,17 @@ def test_the_acrobot_improved_law_slows_its_e_loop_to_its_s_loop(acrobot):
     assert improved["slow_mode_reached"] < improved["slow_mode_target"] == 80.0
     assert improved["lam"] == pytest.approx(improved["slow_mode_reached"] / 4.0)
     assert 8.0 < improved["lam"] < 20.0
+
+
+def test_heavy_motors_get_slower_motor_loops(tmp_path, cache):
+    """alpha is capped at 3 times the slowest motor frequency, and the cascade below it (the
+    s-loop's cap 1/c, the observers) follows: the torque grows like J alpha^2."""
+    heavy = replace(OTHER, J1=1.0, J2=1.0)  # motors at sqrt(1000 / 1) = 31.6 rad/s (joint 2)
+    record: dict = {}
+    data = {"arm": heavy.to_mapping(), "controller": "improved"}
+    gains, _ = improved_rule(resolve_scenario(load_scenario(_write(tmp_path, data)), record=record))
+    slowest = min(math.sqrt(heavy.k1 / heavy.J1), math.sqrt(heavy.k2 / heavy.J2))
+    assert gains.alpha1 == gains.alpha2 == pytest.approx(3.0 * slowest)
+    assert 1.0 / gains.compression == pytest.approx(gains.alpha1 / 1.2)
+    assert gains.k_filter == gains.k_release == gains.alpha1
+    assert gains.design_period == 1e-3 and gains.omega_max == 750.0  # the period is not changed
