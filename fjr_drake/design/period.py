@@ -99,9 +99,10 @@ _PERIOD_BISECTIONS = 14
 #: factor times it (the paper's h = 10 up to 60, above which Clarabel ended some of the
 #: designs "AlmostSolved" before the SDPs were solved in the arm's units). The gain grows
 #: with h, so the range also bounds the torque the law asks for: an arm whose s-loop falls
-#: short at its top gets a slower e-loop instead (`improved_gains`; on the Acrobot h = 15.3
-#: h0 reaches the slow mode, but its peak torque at mass x0.8 is then 295 N m, against 119
-#: with the slower e-loop and a limit of 278). 14 steps fix h to ~3e-4 of the range.
+#: short at its top gets a slower e-loop instead (`improved_gains`; on the Acrobot, with
+#: alpha = 300 1/s, h = 15.3 h0 reached the slow mode, but its peak torque at mass x0.8 was
+#: then 295 N m, against 119 with the slower e-loop and a limit of 278). 14 steps fix h to
+#: ~3e-4 of the range.
 SLOW_MODE_H_FACTOR = 6.0
 SLOW_MODE_H_RANGE = (DEFAULT_STATE_WEIGHT, SLOW_MODE_H_FACTOR * DEFAULT_STATE_WEIGHT)
 _SLOW_MODE_BISECTIONS = 14
