@@ -97,15 +97,21 @@ def out_file(path: str, option: str = "--out") -> Path:
     return out
 
 
-def load_scenario(path: str, say=print):
-    """(scenario, record): the file loaded and its arm resolved (`sim.arm.resolve_scenario`:
-    a model file's parameters, the tuned constants, the arm's cached design), with what
-    the arm brought printed; the paper's arm comes back as it is (record {})."""
+def load_scenario(path: str, say=print, adjust=None):
+    """(scenario, record): the file loaded, changed by `adjust(scenario) -> scenario` when
+    given (a command's flags), and its arm resolved (`sim.arm.resolve_scenario`: a model
+    file's parameters, the tuned constants, the arm's cached design), with what the arm
+    brought printed; the paper's arm comes back as it is (record {})."""
     from fjr_drake.errors import InputFileError, one_line
     from fjr_drake.scenario.scenario import load_scenario
     from fjr_drake.sim.arm import arm_summary, resolve_scenario
 
     scenario = load_scenario(path)
+    if adjust is not None:
+        try:
+            scenario = adjust(scenario)
+        except ValueError as exc:
+            raise InputFileError(f"{path}: {one_line(exc)}") from None
     record: dict = {}
     try:
         resolved = resolve_scenario(scenario, progress=say, record=record)
@@ -117,14 +123,14 @@ def load_scenario(path: str, say=print):
 
 
 def arm_controllers(base, controllers: tuple, given: str, default: tuple) -> tuple:
-    """`controllers` without the improved law when the base scenario's arm is not the
-    paper's (its gain comes from the paper arm's period rule); asked for by name, refused."""
-    if base is None or base.is_paper_arm or "improved" not in controllers:
+    """`controllers` without `paper_robust` when the base scenario's arm is not the paper's
+    (its bounding constants were measured on the paper's arm, `sim.arm.PAPER_ROBUST_REFUSAL`);
+    asked for by name, refused."""
+    if base is None or base.is_paper_arm or "paper_robust" not in controllers:
         return controllers
     if given != ",".join(default):
-        raise ValueError(
-            "--controllers: 'improved' designs its gain for the paper's arm only; leave it "
-            "out with the scenario's arm"
-        )
-    print("  (the improved law is for the paper's arm only: left out)")
-    return tuple(c for c in controllers if c != "improved")
+        from fjr_drake.sim.arm import PAPER_ROBUST_REFUSAL
+
+        raise ValueError(f"--controllers: {PAPER_ROBUST_REFUSAL}")
+    print("  (paper_robust keeps constants sized on the paper's arm: left out)")
+    return tuple(c for c in controllers if c != "paper_robust")

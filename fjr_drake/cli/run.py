@@ -99,7 +99,7 @@ def _clear_previous(out: Path, keep: Path) -> list[str]:
 
 def command(args) -> int:
     from fjr_drake.analysis.evaluate import evaluate
-    from fjr_drake.analysis.targets import targets_for
+    from fjr_drake.analysis.targets import targets_for, torque_scale
     from fjr_drake.output.jsonio import jsonable
     from fjr_drake.output.plotting import run_figure
     from fjr_drake.output.report import run_summary
@@ -151,7 +151,7 @@ def command(args) -> int:
         from fjr_drake.output.animation import write_animation
 
         written.append(write_animation(path, out / "animation.html", arm=arm_model(scenario)))
-    targets = targets_for(nominal=scenario.plant == PlantSpec())
+    targets = targets_for(scenario.plant == PlantSpec(), torque_scale(scenario.nominal))
     plant_kind = "nominal" if scenario.plant == PlantSpec() else "perturbed"
     print(f"metrics (targets: the paper's experiment, {plant_kind} plant):")
     print(run_summary(row, targets, judged="targets_met" in row))

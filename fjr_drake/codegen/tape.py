@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.codegen import cache
-from fjr_drake.codegen.cache import cache_dir
+from fjr_drake import cache
+from fjr_drake.cache import cache_dir
 from fjr_drake.errors import CompilerNotFound, EnvironmentFault, one_line
 
 __all__ = [
@@ -219,7 +219,7 @@ def build_library(
     """Build the C source `src` into `cache_dir()/[subdir/]{name}_{digest}.so` (once;
     `digest` defaults to `source_digest(src)`) and return the library's path.
 
-    A cached library is used only after `codegen.cache.verified` has checked it (owner,
+    A cached library is used only after `cache.verified` has checked it (owner,
     mode, manifest, content digest); a bad one is removed and rebuilt, with one line."""
     folder = cache.cache_subdir(subdir) if subdir else cache.cache_dir()
     lib = folder / f"{name}_{source_digest(src) if digest is None else digest}.so"

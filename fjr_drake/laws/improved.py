@@ -150,7 +150,8 @@ class ImprovedConstants:
     onset_ratio: float = 1.0
     # N m, the width w of the smooth switch between onset and release: sigma =
     # (1 - x / sqrt(x^2 + w^4)) / 2 with x = d_hat (d_f - d_hat). 1 N m is ~3x the
-    # estimate's noise with the realistic sensors and 1 % of the loads of interest.
+    # estimate's noise with the realistic sensors and 1 % of the loads of interest. On
+    # another arm the rule scales it with the arm's torques (`design.tuning.torque_scale`).
     switch_width: float = 1.0
     # c_E of V (0: auto = 1 / lambda_max(D^T D)), as in the paper's law.
     storage_weight: float = 0.0
@@ -160,8 +161,15 @@ class ImprovedConstants:
     # design whose fastest s-loop mode is <= omega_max (a lower state weight; its slow
     # modes are then 6 to 16 1/s and it misses targets: docs/improved.md).
     lmi_rule: str = "compress"
+    # A design file (`fjr lmi --period T [--arm FILE] --out FILE`) for the "compress" rule's
+    # state weight, used instead of solving it: its H gives h (and its P the slow mode).
+    # On another arm than the paper's the loader writes the rule's own design here (cached,
+    # so that worker processes do not solve it again); empty: solved by the rule.
+    design: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.design, str):
+            raise ValueError(f"improved.design must be a design file's path, got {self.design!r}")
         if not (math.isfinite(self.period) and self.period >= 0.0):
             raise ValueError(f"improved.period must be >= 0 s (0: auto), got {self.period!r}")
         for name in (

@@ -29,18 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.codegen import cache
-from fjr_drake.codegen.cache import cache_dir, cache_subdir
+from fjr_drake import cache
+from fjr_drake.cache import cache_dir, cache_subdir
 from fjr_drake.design import tuning as rules
 from fjr_drake.design.result import LmiDesign
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
+from fjr_drake.errors import DesignError, one_line
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.designs import DesignChoice
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_trajectory
-from fjr_drake.systems.arm_file import ArmModel, load_arm_model
+from fjr_drake.systems.arm_file import ArmModel, dropped_text, load_arm_model
 
 __all__ = [
     "DESIGN_CACHE_FORMAT",
@@ -51,6 +53,7 @@ __all__ = [
     "arm_design",
     "arm_model",
     "arm_summary",
+    "box_text",
     "design_bounds",
     "design_cache_path",
     "resolve_scenario",
@@ -58,7 +61,7 @@ __all__ = [
 ]
 
 #: Stored with each cached design; a change of the rules below changes it (and the hash).
-DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/1"
+DESIGN_CACHE_FORMAT = "fjr_drake.arm_design/2"
 #: The speed bounds of the polytope cover the motion and the pulse's kick with this
 #: factor to spare: the paper arm's bounds (8, 12) rad/s cover its largest kick (9.0
 #: rad/s on joint 2 at mass x0.8) by 1.33 (spec.DEFAULT_DQ_MAX).
@@ -121,6 +124,11 @@ def tuned_constants(scenario: Scenario, arm: ArmParams | None = None) -> dict:
             f"{ROBUST_STIFFNESS_ERROR:g} k_max / J_min, the bound of J^-1 dK (theta - q) at "
             f"+-{100 * ROBUST_STIFFNESS_ERROR:g} % stiffness",
         ),
+        "improved.operating_q2": (
+            float(qf[1]),
+            "the trajectory's final q2, where the arm is held and loaded (the improved law's "
+            "slow s-loop mode is fitted there)",
+        ),
         "baseline.omega": (
             omega,
             "the bandwidth with the best least damping ratio of the linearised error "
@@ -156,12 +164,31 @@ def design_bounds(scenario: Scenario, arm: ArmParams | None = None) -> dict:
     M = np.asarray(dyn.mass_matrix(np.asarray(scenario.trajectory.qf, float), light), float)
     kick = np.abs(np.linalg.solve(M, impulse))
     dq_max = [float(math.ceil(SPEED_MARGIN * max(p, k))) for p, k in zip(peak, kick, strict=True)]
+    given = bool(scenario.design.dq_max)
     return {
-        "dq_max": dq_max,
+        "dq_max": list(scenario.design.dq_max) if given else dq_max,
         "q2_range": [-math.pi, math.pi],
         "motion_peak_rad_s": peak.tolist(),
         "pulse_kick_rad_s": kick.tolist(),
+        "rule_dq_max": dq_max,
+        "given": given,
     }
+
+
+def box_text(bounds: dict) -> str:
+    """The speed box of `design_bounds` in the arm's terms: what set each joint's bound."""
+    box = f"the box |dq| <= ({bounds['dq_max'][0]:g}, {bounds['dq_max'][1]:g}) rad/s"
+    if bounds.get("given"):
+        return box + " (design.dq_max)"
+    why = []
+    for j, (peak, kick) in enumerate(
+        zip(bounds["motion_peak_rad_s"], bounds["pulse_kick_rad_s"], strict=True)
+    ):
+        if kick > peak:
+            why.append(f"the pulse kicks link {j + 1} to {kick:.3g} rad/s")
+        else:
+            why.append(f"the motion moves link {j + 1} at up to {peak:.3g} rad/s")
+    return f"{box} ({SPEED_MARGIN:g} x the larger of: {'; '.join(why)})"
 
 
 def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
@@ -171,6 +198,8 @@ def _base_spec(scenario: Scenario, arm: ArmParams, bounds: dict) -> DesignSpec:
         dq_max=list(bounds["dq_max"]),
         q2_range=list(bounds["q2_range"]),
         nominal_q2=float(scenario.trajectory.q0[1]),
+        solver=scenario.design.solver,
+        gamma=scenario.design.gamma,
     )
 
 
@@ -221,13 +250,33 @@ def arm_design(scenario: Scenario, progress=None) -> tuple[LmiDesign, Path, dict
     say(f"designing the arm's H-infinity gain (cached as {path})")
     start = time.perf_counter()
     d = rules.input_weight_rule(arm)
-    probe = dataclasses.replace(base, **_weights(10.0, d), gamma=None, adversarial_starts=0)
-    gamma_min = solve_design(probe).gamma_min
-    h_record = rules.state_weight_rule(arm, d, 2.0 * gamma_min, base=base)
-    h = h_record["h"]
-    g_record = rules.gamma_rule(arm, h, d, base=base)
-    gamma = g_record["gamma"]
-    design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
+    given = scenario.design.gamma
+    try:
+        probe = dataclasses.replace(
+            base, **_weights(rules.PROBE_TAU * d, d), gamma=None, adversarial_starts=0
+        )
+        gamma_min = solve_design(probe).gamma_min
+        if given is not None and given <= gamma_min:
+            raise ValueError(
+                f"the arm's H-infinity design: design.gamma = {given:g} is not above "
+                f"{gamma_min:.4g}, the smallest gamma (19) allows on {box_text(bounds)}: "
+                f"raise design.gamma above {gamma_min:.3g} (or remove it: the rule picks "
+                "one), or lower the stiffness ratio k_max / k_min, which sets the bound"
+            )
+        h_record = rules.state_weight_rule(arm, d, given or 2.0 * gamma_min, base=base)
+        h = h_record["h"]
+        if given is None:
+            g_record = rules.gamma_rule(arm, h, d, base=base)
+        else:
+            g_record = {"gamma": given, "gamma_min": gamma_min, "given": True}
+        gamma = g_record["gamma"]
+        design = solve_design(dataclasses.replace(base, **_weights(h, d), gamma=gamma))
+    except DesignError as exc:
+        raise ValueError(
+            f"the arm's H-infinity design failed on {box_text(bounds)}: {one_line(exc)}; "
+            "lower disturbance.amplitude, set design.dq_max (rad/s), raise design.gamma or "
+            "choose design.solver"
+        ) from None
     record = {
         "format": DESIGN_CACHE_FORMAT,
         "d": d,
@@ -261,16 +310,20 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
     design's record)."""
     if scenario.is_paper_arm:
         return scenario
+    if scenario.controller == "paper_robust":
+        raise ValueError(PAPER_ROBUST_REFUSAL)
     sc = scenario
     if sc.arm.model and not sc.arm.extracted:
         model = arm_model(sc)
         arm = dataclasses.replace(sc.arm, extracted=model.params.to_vector())
         sc = dataclasses.replace(sc, arm=arm)
-    if sc.controller == "improved":
-        raise ValueError(
-            "controller 'improved' designs its gain for the paper's arm only "
-            "(design.period); with arm: use controller proposed, paper_robust or baseline"
-        )
+        if record is not None:
+            record["arm_file"] = {
+                "path": model.path,
+                "sources": dict(model.sources),
+                "dropped": dict(model.dropped),
+                "text": dropped_text(model.dropped),
+            }
     arm = sc.nominal
     if record is not None:
         record["arm"] = arm.to_mapping()
@@ -279,8 +332,9 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
         sections = {
             "backstepping": sc.backstepping,
             "baseline": sc.baseline,
+            "improved": sc.improved,
         }
-        changes: dict[str, dict] = {"backstepping": {}, "baseline": {}}
+        changes: dict[str, dict] = {name: {} for name in sections}
         for name in sc.by_rule:
             section, key = name.split(".")
             changes[section][key] = constants[name][0]
@@ -291,9 +345,9 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 name: {"value": constants[name][0], "rule": constants[name][1]}
                 for name in scenario.by_rule
             }
-    if not sc.design:
+    if not sc.design.file:
         design, path, design_record = arm_design(sc, progress)
-        sc = dataclasses.replace(sc, design=str(path))
+        sc = dataclasses.replace(sc, design=DesignChoice(file=str(path)))
         if record is not None:
             c = design.certificate
             record["design"] = {
@@ -304,7 +358,100 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
                 "worst_sampled_eig": c.worst_sampled_eig,
                 "adversarial_eig": c.adversarial_eig,
             }
+    if sc.controller == "improved":
+        sc, improved = arm_improved(sc, progress)
+        if record is not None:
+            record["improved"] = improved
     return sc
+
+
+#: Why `controller: paper_robust` is refused on another arm than the paper's.
+PAPER_ROBUST_REFUSAL = (
+    "controller 'paper_robust' (III.C as written) keeps bounding constants measured along "
+    "its own runs on the paper's arm (c11, d1, d2, k1, k3, eps1, eps2: docs/paper_robust.md); "
+    "on another arm nothing sizes them, so it is not run there: use controller proposed "
+    "(the paper's law with its constants by the rules) or improved"
+)
+#: 1/s: the slowest e-loop the improved law is run with. Its rule lowers Lambda when the
+#: arm's s-loop cannot reach rho Lambda; below this, an error of 0.1 rad (the paper's pulse
+#: throws the arm by 0.06 to 0.09 rad) would take more than the paper's perturbed recovery
+#: target, 0.6 s, to fall below 1e-3 rad: ln(100) / 0.6 = 7.7 1/s.
+IMPROVED_LAM_MIN = math.log(100.0) / 0.6
+
+
+def arm_improved(scenario: Scenario, progress=None) -> tuple[Scenario, dict]:
+    """(scenario, record): the improved law's period rule on the scenario's (resolved) arm,
+    its design solved, verified and cached (`improved.design` of the returned scenario
+    names the file), and what the arm gave the rule (`design.period.improved_record`).
+    Raises ValueError, one line in the arm's terms, where the rule cannot design the law."""
+    from fjr_drake.design.period import improved_design, improved_gains
+    from fjr_drake.scenario.designs import scenario_design
+
+    say = progress or (lambda _msg: None)
+    base = scenario_design(scenario).spec
+    constants = scenario.improved
+    if constants.design or constants.lmi_rule != "compress":  # a given design, or no cache
+        return scenario, _improved_summary(scenario, base, None)
+    key = {
+        "format": DESIGN_CACHE_FORMAT,
+        "base": base.to_dict(),
+        "improved": dataclasses.asdict(constants),
+        "control_period": scenario.realism.control_period,
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=float).encode()).hexdigest()
+    path = cache_subdir("designs") / f"improved_{digest[:20]}.json"
+    start = time.perf_counter()
+    # absent, or bad (then removed, with one line): computed again
+    computed = cache.verified(path, digest[:20]) is None
+    if computed:
+        try:
+            gains = improved_gains(constants, scenario.realism.control_period, base)
+            say(
+                f"designing the improved law's gain (period rule, T_d = "
+                f"{1e3 * gains.design_period:.3g} ms; cached as {path})"
+            )
+            design = improved_design(gains, base)
+        except DesignError as exc:
+            raise ValueError(
+                f"controller 'improved': its period rule finds no design on this arm: "
+                f"{one_line(exc)}"
+            ) from None
+        # atomic, with its manifest, as the arm's design
+        cache.publish(path, design.to_json().encode(), digest[:20])
+    sc = dataclasses.replace(scenario, improved=dataclasses.replace(constants, design=str(path)))
+    record = _improved_summary(sc, base, time.perf_counter() - start)
+    return sc, {**record, "computed": computed, "path": str(path)}
+
+
+def _improved_summary(scenario: Scenario, base: DesignSpec, seconds) -> dict:
+    """The record of the improved law's rule on the arm; refuses (ValueError) a Lambda
+    below IMPROVED_LAM_MIN."""
+    from fjr_drake.design.period import improved_record
+    from fjr_drake.scenario.designs import improved_rule
+
+    gains, design = improved_rule(scenario)
+    record = improved_record(scenario.improved, scenario.realism.control_period, base)
+    lam = gains.lam[0]
+    if lam < IMPROVED_LAM_MIN:
+        raise ValueError(
+            f"controller 'improved': this arm's s-loop reaches a slow mode of only "
+            f"{record.get('slow_mode_reached', float('nan')):.3g} 1/s at q2 = "
+            f"{scenario.improved.operating_q2:.3g} rad (the rule asks rho Lambda = "
+            f"{record.get('slow_mode_target', float('nan')):.3g} 1/s), so its e-loop would be "
+            f"Lambda = {lam:.3g} 1/s, below {IMPROVED_LAM_MIN:.3g} 1/s (a 0.1 rad error would "
+            "take more than 0.6 s to recover): use controller proposed, or a shorter "
+            "improved.period"
+        )
+    record.update(
+        lam=lam,
+        operating_q2=scenario.improved.operating_q2,
+        alpha=gains.alpha1,
+        compression=gains.compression,
+        gain_norm=design.gain_norm,
+    )
+    if seconds is not None:
+        record["seconds"] = seconds
+    return record
 
 
 def arm_summary(record: dict) -> str:
@@ -321,15 +468,46 @@ def arm_summary(record: dict) -> str:
     if design:
         b = design["bounds"]
         how = "computed" if design["computed"] else "reused from the cache"
+        box = f"({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) rad/s"
+        if b.get("given"):
+            box += " (design.dq_max)"
+        else:
+            box += f" = {SPEED_MARGIN:g} x max(motion peak, pulse kick)"
         lines += [
-            f"  design ({how}: {design['path']}): d = {design['d']:g}, h = {design['h']:g}, "
-            f"gamma = {design['gamma']:g} (smallest feasible {design['gamma_min']:.4g})",
+            f"  design ({how}: {design['path']}): d = {design['d']:.4g}, h = "
+            f"{design['h']:.4g}, gamma = {design['gamma']:g} (smallest feasible "
+            f"{design['gamma_min']:.4g})",
             f"    bounds: q2 in [{b['q2_range'][0]:.4g}, {b['q2_range'][1]:.4g}] rad, |dq| <= "
-            f"({b['dq_max'][0]:g}, {b['dq_max'][1]:g}) rad/s = {SPEED_MARGIN:g} x max(motion "
-            f"peak ({b['motion_peak_rad_s'][0]:.3g}, {b['motion_peak_rad_s'][1]:.3g}), pulse "
-            f"kick ({b['pulse_kick_rad_s'][0]:.3g}, {b['pulse_kick_rad_s'][1]:.3g})) rad/s",
+            f"{box}; motion peak ({b['motion_peak_rad_s'][0]:.3g}, "
+            f"{b['motion_peak_rad_s'][1]:.3g}), pulse kick ({b['pulse_kick_rad_s'][0]:.3g}, "
+            f"{b['pulse_kick_rad_s'][1]:.3g}) rad/s",
             f"    gain norm {design['gain_norm']:.4g} (max over q2 {design['gain_norm_max']:.4g});"
             f" certificate: max vertex eigenvalue {design['max_vertex_eig']:.3e}, worst sampled "
             f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
         ]
+        h_rule = design.get("rules", {}).get("h", {})
+        if h_rule.get("bound_met") is False:
+            entry = h_rule["tried"][-1]["max_gain_entry"]
+            lines.append(
+                f"    the gain stays above {rules.MAX_GAIN_ENTRY:g} rad per rad/s at every h "
+                f"({entry:.3g} at the smallest): its floor at this speed box, taken"
+            )
+    file = record.get("arm_file")
+    if file:
+        lines.append(f"  model file: {file['path']}; left out by the planar model: {file['text']}")
+    improved = record.get("improved")
+    if improved and "refused" in improved:
+        lines.append(f"  improved law: refused ({improved['refused']})")
+    elif improved:
+        freq = ", ".join(f"{w:.4g}" for w in improved.get("motor_rad_s", []))
+        capped = improved.get("alpha_motor_cap", float("inf")) <= improved["alpha"]
+        lines.append(
+            f"  improved law (period rule): T_d = {1e3 * improved['design_period']:.3g} ms "
+            f"(floor {1e3 * improved['period_floor']:.3g} ms from the motor frequencies "
+            f"{freq} rad/s), alpha = {improved['alpha']:.4g}"
+            + (" (3 x the slowest motor)" if capped else "")
+            + f", Lambda = {improved['lam']:.4g} 1/s, h = {improved['state_weight']:.4g} (slow "
+            f"s-loop mode asked {improved['slow_mode_target']:.4g} 1/s, reached "
+            f"{improved['slow_mode_reached']:.4g} at q2 = {improved['operating_q2']:.3g})"
+        )
     return "\n".join(lines)

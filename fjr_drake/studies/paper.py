@@ -25,7 +25,7 @@ from fjr_drake.scenario.scenario import (
     scenario_from_yaml,
     scenario_json,
 )
-from fjr_drake.sim.arm import resolve_scenario
+from fjr_drake.sim.arm import arm_improved, resolve_scenario
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.pool import map_in_pool
@@ -70,17 +70,15 @@ def _with_dot(path: Path) -> list[Path]:
 
 
 #: The controllers of the experiment on an arm that is not the paper's: the paper's law
-#: and the baseline, both with constants by the tuning rules. III.C as written takes its
-#: bounding constants from runs on the paper's arm (docs/paper_robust.md) and the
-#: improved law its gain from the paper arm's period rule (design.period): left out.
-ARM_CONTROLLERS = ("proposed", "baseline")
+#: and the baseline with constants by the tuning rules, and the improved law by its period
+#: rule on the arm (design.period). III.C as written takes its bounding constants from runs
+#: on the paper's arm (docs/paper_robust.md): left out.
+ARM_CONTROLLERS = ("proposed", "baseline", "improved")
 #: Why the controllers of PAPER_CONTROLLERS that are not in ARM_CONTROLLERS are left out
 #: on another arm (said in its metrics.md).
 ARM_LEFT_OUT = {
     "paper_robust": "on an arm other than the paper's it is left out, because its bounding "
     "constants were measured along runs on the paper's arm (docs/paper_robust.md)",
-    "improved": "on an arm other than the paper's it is left out, because its gain comes "
-    "from the period rule of the paper's arm (docs/improved.md)",
 }
 
 
@@ -108,6 +106,16 @@ def run_paper(
     base = resolve_scenario(base, record=record)
     controllers = PAPER_CONTROLLERS if base.is_paper_arm else ARM_CONTROLLERS
     if not base.is_paper_arm:
+        # the improved law designed here once (and cached): the workers read its file;
+        # where its rule refuses the arm, the others run and the reason is recorded
+        try:
+            designed, record["improved"] = arm_improved(replace(base, controller="improved"))
+            base = replace(base, improved=designed.improved)
+        except ValueError as exc:
+            record["improved"] = {"refused": str(exc)}
+            controllers = tuple(c for c in controllers if c != "improved")
+            if progress:
+                print(f"  (improved left out: {exc})")
         (out / "arm.json").write_text(json.dumps(jsonable(record), indent=2))
         files.append(out / "arm.json")
     elif (out / "arm.json").is_file():  # an earlier run on another arm in the same `out`
@@ -118,7 +126,9 @@ def run_paper(
     order = {sc.label: i for i, sc in enumerate(scenarios)}
     rows.sort(key=lambda r: order[r["label"]])
     (out / "metrics.json").write_text(json.dumps(jsonable(rows), indent=2))
-    left_out = {c: ARM_LEFT_OUT[c] for c in PAPER_CONTROLLERS if c not in controllers}
+    refused = record.get("improved", {}).get("refused", "")
+    reasons = {**ARM_LEFT_OUT, "improved": f"its period rule refused this arm: {refused}"}
+    left_out = {c: reasons[c] for c in PAPER_CONTROLLERS if c not in controllers}
     (out / "metrics.md").write_text(report.metrics_markdown(rows, left_out=left_out))
     files += [out / "metrics.json", out / "metrics.md"]
     files += plotting.paper_figures(out / "runs", out)

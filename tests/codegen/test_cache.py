@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_drake.codegen import cache
+from fjr_drake import cache
 from fjr_drake.codegen.tape import Tape, compile_tape
 from fjr_drake.errors import CacheError
 from fjr_drake.sim import diagram
