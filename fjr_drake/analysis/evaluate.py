@@ -1,23 +1,100 @@
-"""One run's row: its metrics, its empirical L2 gain beside gamma, and the targets' verdict."""
+"""One run's row: its metrics, its empirical L2 gain beside gamma, and the targets' verdict.
+
+The chattering measure (`analysis.metrics.torque_variation_ratio`) needs the nominal
+run's torque variation: `reference_scenario` says which run that is, and
+`reference_variation` simulates it (once per process and reference); a study that runs
+the reference anyway hands its value to `evaluate`.
+"""
 
 from __future__ import annotations
+
+import functools
+import math
+from dataclasses import replace
 
 import numpy as np
 
 from fjr_drake.analysis.certified import certificate_fields
 from fjr_drake.analysis.l2gain import empirical_l2_gain, performance_signals
-from fjr_drake.analysis.metrics import METRIC_NAMES, compute_metrics
+from fjr_drake.analysis.metrics import (
+    METRIC_NAMES,
+    compute_metrics,
+    saturated_fraction,
+    torque_variation,
+    torque_variation_ratio,
+)
 from fjr_drake.analysis.targets import target_failures
+from fjr_drake.design.period import improved_gains
 from fjr_drake.laws.backstepping import LAWS, HinfGain
-from fjr_drake.scenario.scenario import PlantSpec
+from fjr_drake.scenario.realism import RealismSpec
+from fjr_drake.scenario.scenario import PlantSpec, Scenario, dump_scenario, scenario_from_yaml
 from fjr_drake.sim.diagram import scenario_design
 from fjr_drake.sim.results import SimResult
+from fjr_drake.sim.simulate import simulate
 
-__all__ = ["evaluate"]
+__all__ = ["evaluate", "is_reference", "reference_scenario", "reference_variation"]
 
 
-def evaluate(result: SimResult) -> dict:
-    """Metrics, empirical L2 gain and target check of one run, as a JSON-able row."""
+def reference_scenario(scenario: Scenario) -> Scenario:
+    """The nominal run of `scenario`: the same controller, trajectory, disturbance and
+    engine on the nominal plant, continuous and ideal (no realism), whose torque moves
+    only as much as the task needs. A sampled improved law keeps its design period (its
+    gains are those of its rate)."""
+    improved = scenario.improved
+    if scenario.realism.sampled and improved.period == 0.0:
+        period = improved_gains(improved, scenario.realism.control_period).design_period
+        improved = replace(improved, period=period)
+    return replace(
+        scenario, name="reference", plant=PlantSpec(), realism=RealismSpec(), improved=improved,
+        seed=0,
+    )  # fmt: skip
+
+
+def is_reference(scenario: Scenario) -> bool:
+    """Whether `scenario` is its own nominal run (`reference_scenario`)."""
+    own = replace(scenario, name="reference", seed=0)
+    return dump_scenario(own) == dump_scenario(reference_scenario(scenario))
+
+
+@functools.cache
+def _variation_of(reference_yaml: str) -> float:
+    result = simulate(scenario_from_yaml(reference_yaml))
+    if not result.ok:
+        return math.nan
+    return torque_variation(result.t, result.tau)
+
+
+def reference_variation(scenario: Scenario) -> float:
+    """The torque variation (N m/s) of the nominal run of `scenario` (simulated once per
+    process; nan if that run fails)."""
+    return _variation_of(dump_scenario(reference_scenario(scenario)))
+
+
+def chatter_fields(result: SimResult, variation: float, reference: float | None) -> dict:
+    """`saturated_fraction` and `torque_variation_ratio` of a run (`reference`: the nominal
+    run's torque variation; None: found by `reference_variation`)."""
+    sc = result.scenario
+    if not result.ok:  # a failed run has no measures (and needs no nominal run)
+        return dict.fromkeys(
+            ("saturated_fraction", "torque_variation_ratio", "reference_torque_variation"),
+            math.nan,
+        )
+    if reference is None:
+        reference = variation if is_reference(sc) else reference_variation(sc)
+    limit = sc.realism.torque_limit or [math.inf] * result.tau.shape[0]
+    return {
+        "saturated_fraction": saturated_fraction(result.tau, limit),
+        "torque_variation_ratio": torque_variation_ratio(variation, reference),
+        "reference_torque_variation": float(reference),
+    }
+
+
+def evaluate(result: SimResult, reference: float | None = None) -> dict:
+    """Metrics, empirical L2 gain and target check of one run, as a JSON-able row.
+
+    `reference` is the torque variation of the run's nominal run (`reference_variation`),
+    when the caller has it; None: taken from the run itself if it is its own nominal run,
+    else simulated."""
     sc = result.scenario
     row = {
         "controller": sc.controller,
@@ -39,6 +116,7 @@ def evaluate(result: SimResult) -> dict:
         metrics["max_error_motion"] = float(np.max(np.abs(result.q - result.q_desired)))
     else:  # a failed (diverged) run has no meaningful metrics; keep the row, mark it
         metrics = dict.fromkeys(METRIC_NAMES, float("nan"))
+    metrics.update(chatter_fields(result, metrics["torque_variation"], reference))
     row.update(metrics)
     design = scenario_design(sc)
     # Where the run went against the box the design is certified on (every controller:

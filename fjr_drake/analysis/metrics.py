@@ -22,6 +22,15 @@ The functions implement the metric table of docs/paper.md:
 ``torque_variation``        ``sum |delta tau| / duration`` (chattering measure)
 ==========================  ==================================================
 
+Beyond the table, two measures of a torque that rides its limit or chatters, which every
+run's targets read (`analysis.targets`): ``saturated_fraction`` (the fraction of the
+samples at which some joint's torque is at its limit, ``|tau_j| >= (1 - 1e-9)
+limit_j``; 0 without a limit) and ``torque_variation_ratio`` (``torque_variation``
+against the nominal run's: the same controller on the nominal plant, continuous and
+ideal, whose torque moves only as much as the motion and the disturbance need;
+`analysis.evaluate.reference_scenario`). A bang-bang loop at its limit can meet every
+tracking target; these two see it.
+
 Beyond the table, for the load-rejection targets of the improved law (issue 12):
 ``settle_time`` (the time after ``t_dist`` from which ``max_j |e_j(t)| <= tol``
 for good: the *absolute* error, so a steady offset never settles) and
@@ -66,6 +75,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = [
+    "CHATTER_METRICS",
     "DEFAULT_TOL",
     "DEFAULT_T_DIST",
     "METRIC_NAMES",
@@ -78,8 +88,10 @@ __all__ = [
     "peak_torque",
     "recovery_time",
     "rms_error",
+    "saturated_fraction",
     "settle_time",
     "torque_variation",
+    "torque_variation_ratio",
     "tracking_error",
 ]
 
@@ -94,6 +106,13 @@ METRIC_NAMES = (
     "peak_torque",
     "torque_variation",
 )
+
+#: The measures of a torque at its limit or chattering (`saturated_fraction`,
+#: `torque_variation_ratio`), beside the table's.
+CHATTER_METRICS = ("saturated_fraction", "torque_variation_ratio")
+#: Relative margin under which a torque counts as at its limit (the saturation's output
+#: equals the limit to round-off).
+LIMIT_TOL = 1e-9
 
 #: Paper scenario: the disturbance pulse starts at 2.3 s.
 DEFAULT_T_DIST = 2.3  # s
@@ -379,6 +398,33 @@ def torque_variation(t: ArrayLike, tau: ArrayLike) -> float:
     with np.errstate(over="ignore"):  # finite but huge torques give inf, not a warning
         total = float(np.sum(np.abs(np.diff(tau, axis=1))))
     return total / float(t[-1] - t[0])
+
+
+def saturated_fraction(tau: ArrayLike, limit) -> float:
+    """Fraction of the samples at which some joint's torque is at its limit,
+    ``|tau_j| >= (1 - LIMIT_TOL) limit_j`` (``limit`` per joint; ``inf``: unlimited).
+
+    0.0 when no joint has a finite limit; ``nan`` if ``tau`` has a non-finite sample."""
+    tau = _as_signal(tau, "tau")
+    limit = np.broadcast_to(np.asarray(limit, dtype=float), (tau.shape[0],))
+    if np.any(np.isnan(limit)) or np.any(limit <= 0.0):
+        raise ValueError(f"limit must be > 0 per joint (inf: unlimited), got {limit}")
+    if not np.all(np.isfinite(tau)):
+        return math.nan
+    finite = np.isfinite(limit)
+    if not finite.any():
+        return 0.0
+    at = np.abs(tau[finite]) >= (1.0 - LIMIT_TOL) * limit[finite, None]
+    return float(np.mean(np.any(at, axis=0)))
+
+
+def torque_variation_ratio(variation: float, reference: float) -> float:
+    """``torque_variation`` of a run against the nominal run's (module docstring); ``nan``
+    if either is not finite or the reference is not positive."""
+    variation, reference = float(variation), float(reference)
+    if not (math.isfinite(variation) and math.isfinite(reference) and reference > 0.0):
+        return math.nan
+    return variation / reference
 
 
 def compute_metrics(

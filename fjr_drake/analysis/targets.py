@@ -2,7 +2,8 @@
 
 The paper's experiment sets them for the proposed law: the nominal plant must
 track exactly and recover without oscillation; the perturbed plants may keep
-a small offset. Every controller and study (the sweeps, the rate study) uses
+a small offset. Every run must also keep its torque off its limit and free of
+chattering (`CHATTER_TARGETS`). Every controller and study (the sweeps, the rate study) uses
 these same numbers; nothing loosens them.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 import math
 
 __all__ = [
+    "CHATTER_TARGETS",
     "CORNER_TARGETS",
     "NOMINAL_TARGETS",
     "PEAK_TORQUE_LIMIT",
@@ -34,6 +36,17 @@ NOMINAL_TARGETS = {
 PERTURBED_TARGETS = {"oscillations": 2, "recovery_time": 0.6, "final_error": 0.01}
 #: N m, every run: what a motor of this arm's class delivers.
 PEAK_TORQUE_LIMIT = 300.0
+#: Every run: a torque that rides its limit or chatters is not a result, whatever the
+#: tracking (`analysis.metrics.saturated_fraction`, `torque_variation_ratio`).
+#: - saturated_fraction <= 1 %: the paper's pulse lasts 10 ms, 0.25 % of its 4 s run; a
+#:   loop may use its limit while a disturbance acts and shortly after, up to four times
+#:   as long, not for good (the paper's law at 1 kHz with a 120 N m limit sits at it for
+#:   15 to 20 % of the run, 70 to 98 % of its first 0.5 s, while its tracking targets
+#:   hold);
+#: - torque_variation_ratio <= 100: two orders of magnitude more torque motion than the
+#:   same controller needs on the nominal plant in the ideal loop is chattering, not
+#:   control (that law, banging at its limit: 700).
+CHATTER_TARGETS = {"saturated_fraction": 0.01, "torque_variation_ratio": 100.0}
 
 
 #: Issue 12, the improved law under a constant load (100 N m step on both joints, on the
@@ -66,6 +79,7 @@ def targets_for(nominal: bool) -> dict[str, float]:
     arm is judged as perturbed, and any run on the nominal plant as nominal."""
     targets = dict(NOMINAL_TARGETS if nominal else PERTURBED_TARGETS)
     targets["peak_torque"] = PEAK_TORQUE_LIMIT
+    targets.update(CHATTER_TARGETS)
     return targets
 
 

@@ -13,6 +13,10 @@ Input layouts:
   improved:     [x (8), reference (10), z (8), applied tau (2), weight (1)]
                 -> [tau (2), dz/dt (8)]; weight 1: the motor observer integrates the
                 applied torque, 0: the law's own
+  discrete:     [y (ny), reference (10), w (nw)] -> [u (2), w_next (nw)]: one sample of
+                the discrete-time controller (`laws.discrete.discrete_step`; ny and nw
+                from `measurement_size` and `state_layout`)
+  initial:      [y (ny), reference (10)] -> w_0 (nw) (`laws.discrete.initial_state`)
   loop:         [x (8), z (nz), reference (10), tau_ext (2), tau_motor (2), params (15)]
                 -> [xdot (8), zdot (nz), tau (2)]; z is the controller's state
                 (`controller_state_size`: the baseline's integral, the improved law's
@@ -34,6 +38,13 @@ import numpy as np
 from fjr_drake.codegen.tape import Compiled, Tape, compile_tape
 from fjr_drake.laws.backstepping import BacksteppingConstants, HinfGain, backstepping_torque
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.discrete import (
+    DiscreteLaw,
+    discrete_step,
+    initial_state,
+    measurement_size,
+    state_layout,
+)
 from fjr_drake.laws.improved import IMPROVED_STATE_SIZE, ImprovedGains, improved_law
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
@@ -46,6 +57,8 @@ __all__ = [
     "baseline_function",
     "cache_key",
     "controller_state_size",
+    "discrete_function",
+    "discrete_tapes",
     "improved_function",
     "loop_function",
     "loop_tape",
@@ -114,6 +127,32 @@ def improved_function(nominal: ArmParams, gain: HinfGain, gains: ImprovedGains) 
         weight = tape.inputs(1)[0]
         tau, zdot, _ = improved_law(x, ref, z, nominal, gain, gains, applied, weight)
         _CACHE[key] = compile_tape(tape, np.concatenate([tau, zdot]), "fjr_improved")
+    return _CACHE[key]
+
+
+def discrete_tapes(law: DiscreteLaw):
+    """The traced discrete-time controller: ((step tape, its outputs [u, w_next]),
+    (initial tape, its outputs w_0)), layouts "discrete" and "initial" above."""
+    ny, nw = measurement_size(law), state_layout(law).size
+    step = Tape()
+    y, ref, w = step.inputs(ny), step.inputs(REFERENCE_SIZE), step.inputs(nw)
+    u, w_next = discrete_step(law, y, ref, w)
+    init = Tape()
+    y0, ref0 = init.inputs(ny), init.inputs(REFERENCE_SIZE)
+    w0 = initial_state(law, y0, ref0)
+    return (step, [*u, *w_next]), (init, list(w0))
+
+
+def discrete_function(law: DiscreteLaw) -> tuple[Compiled, Compiled]:
+    """The discrete-time controller compiled: (step, initial) (layouts above)."""
+    key = "dt" + cache_key(law.controller, law.nominal, law.constants, law.sampling)
+    key += cache_key(law.gain) if law.gain is not None else ""
+    if key not in _CACHE:
+        (step, step_out), (init, init_out) = discrete_tapes(law)
+        _CACHE[key] = (
+            compile_tape(step, step_out, "fjr_step"),
+            compile_tape(init, init_out, "fjr_initial"),
+        )
     return _CACHE[key]
 
 

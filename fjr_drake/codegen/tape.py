@@ -139,6 +139,10 @@ class Sym:
     def sqrt(self):
         return self.tape.emit(f"sqrt({self.name})")
 
+    def clip_to(self, lo, hi):
+        """min(max(self, lo), hi), as C99's fmin and fmax (`laws.discrete.clip`)."""
+        return self.tape.emit(f"fmin(fmax({self.name}, {_c(lo)}), {_c(hi)})")
+
 
 class Compiled:
     """A traced function compiled to C: call(inputs) -> outputs, single or batched."""

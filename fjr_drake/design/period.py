@@ -243,6 +243,8 @@ def improved_gains(
         k_filter=c.filter_ratio * alpha,
         k_release=c.release_ratio * alpha,
         k_onset=c.onset_ratio * lam,
+        k_reference=c.reference_ratio * c.onset_ratio * lam,
+        k_smooth=c.smooth_ratio * alpha,
         switch_width=c.switch_width,
         storage_weight=c.storage_weight,
         compression=compression,

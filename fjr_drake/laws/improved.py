@@ -16,10 +16,17 @@ What changes against the paper's law:
    the filtered disturbance d_f' = k_f (d - d_f) without an acceleration measurement.
 
 2. The estimate d_hat the law uses follows d_f through an asymmetric filter: slowly
-   (k_on) while |d_hat| grows, fast (k_rel) while it falls, switched smoothly on the
-   sign of d_hat (d_f - d_hat). A linear loop that removes a constant load with zero
-   steady error answers a pulse with an error that integrates to zero: a kick-back of
-   the same area; the fast release removes it, the slow onset still removes a step.
+   (k_on) while it moves away from a slow linear reference d_ref of d_f (rate k_ref <
+   k_on: where the load was before a transient), fast (k_rel) while it moves back
+   towards it, switched smoothly on the sign of (d_hat - d_ref) (d_f - d_hat). A linear
+   loop that removes a constant load with zero steady error answers a pulse with an
+   error that integrates to zero: a kick-back of the same area; the fast release removes
+   it, the slow onset still removes a step. The switch is odd in the deviations from the
+   load (d_hat, d_ref and d_f all minus the load), so zero-mean noise on d_f leaves the
+   estimate unbiased; a switch on the sign of d_hat (d_f - d_hat), towards zero instead
+   of towards d_ref, turns the noise into a bias towards zero (of the order of the noise
+   of d_f, k_f M times the speed noise) and answers a pulse against the load
+   differently from one along it.
 
 3. The estimates enter where the paper's certainty-equivalence terms are:
 
@@ -41,7 +48,8 @@ What changes against the paper's law:
 5. No robust terms of III.C: the observers estimate the mismatch those terms bound.
 
 `improved_law` is a pure function of the measured state, the reference and the
-controller state z = [zeta (2), d_hat (2), zeta_m (2), d_hat_m (2)], generic over
+controller state z = [zeta (2), d_hat (2), zeta_m (2), d_hat_m (2), d_ref (2),
+d_ref_m (2)], generic over
 float, AutoDiffXd, Expression, Jet and numpy batches, and traceable by `codegen`
 (straight-line arithmetic: +, -, *, /, sqrt and the jets' sin, cos).
 """
@@ -74,8 +82,9 @@ __all__ = [
     "storage_weight",
 ]
 
-#: Entries of the controller state z = [zeta, d_hat, zeta_m, d_hat_m].
-IMPROVED_STATE_SIZE = 8
+#: Entries of the controller state z = [zeta, d_hat, zeta_m, d_hat_m, d_ref, d_ref_m, d_s,
+#: d_s_m].
+IMPROVED_STATE_SIZE = 16
 #: How the s-loop is fitted to the period (`ImprovedConstants.lmi_rule`).
 LMI_RULES = ("compress", "rate_bound")
 
@@ -94,6 +103,7 @@ class ImprovedConstants:
         s-loop, slow mode       >= rho Lambda at the operating pose            (80 1/s)
         e-loop                  Lambda = min(lam_max, 1 / (2 rho c))           (20 1/s)
         estimate onset          k_on = onset_ratio Lambda                      (20 1/s)
+        estimate's reference    k_ref = reference_ratio k_on                   (5 1/s)
 
     The state weight h of the H-infinity design is the smallest h >= 10 (the paper's)
     that gives the slow s-loop mode its rho Lambda (29.95 at 1 kHz).
@@ -148,9 +158,22 @@ class ImprovedConstants:
     # below 1e-3 rad after ln(330) / 20 = 0.29 s), and a 10 ms pulse is mostly left to
     # the H-infinity loop (d_hat reaches 1 - exp(-k_on 0.01) = 18 % of it).
     onset_ratio: float = 1.0
+    # k_ref = reference_ratio * k_on: the rate of the linear reference d_ref that the
+    # estimate is released towards (where the load was before a transient). Below 1, so
+    # that a pulse moves d_hat (onset) more than d_ref and is released; a quarter: a 10 ms
+    # pulse moves d_ref by 1 - exp(-k_ref 0.01) = 5 % of it, and a change of the load is
+    # followed within ~1/k_ref = 0.2 s, before the paper's pulse, which comes 0.3 s after
+    # the motion ends (docs/improved.md).
+    reference_ratio: float = 0.1
+    # k_s = smooth_ratio * alpha: a second filter on the observers' output, d_s' = k_s
+    # (d_f - d_s), which the estimate and its reference follow. d_f passes the speed
+    # noise with the gain k_f M (white, 2 N m at 1e-2 rad/s on the first link); the
+    # switch of the estimate must see the noise well below its width, or the noise picks
+    # onset and release at random. 0: none (d_s = d_f).
+    smooth_ratio: float = 1.0
     # N m, the width w of the smooth switch between onset and release: sigma =
-    # (1 - x / sqrt(x^2 + w^4)) / 2 with x = d_hat (d_f - d_hat). 1 N m is ~3x the
-    # estimate's noise with the realistic sensors and 1 % of the loads of interest.
+    # (1 - x / sqrt(x^2 + w^4)) / 2 with x = (d_hat - d_ref) (d_f - d_hat). 1 N m: 1 %
+    # of the loads of interest.
     switch_width: float = 1.0
     # c_E of V (0: auto = 1 / lambda_max(D^T D)), as in the paper's law.
     storage_weight: float = 0.0
@@ -172,11 +195,16 @@ class ImprovedConstants:
             "rho",
             "lam_max",
             "onset_ratio",
+            "reference_ratio",
             "switch_width",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"improved.{name} must be > 0, got {v!r}")
+        if not (math.isfinite(self.smooth_ratio) and self.smooth_ratio >= 0.0):
+            raise ValueError(
+                f"improved.smooth_ratio must be >= 0 (0: none), got {self.smooth_ratio!r}"
+            )
         if not math.isfinite(self.operating_q2):
             raise ValueError(f"improved.operating_q2 must be finite, got {self.operating_q2!r}")
         if self.lmi_rule not in LMI_RULES:
@@ -195,8 +223,10 @@ class ImprovedGains:
     alpha1: float
     alpha2: float
     k_filter: float  # k_f, the observers' bandwidth
-    k_release: float  # k_rel, the estimate's fast side (|d_hat| falling)
-    k_onset: float  # k_on, its slow side (|d_hat| growing)
+    k_release: float  # k_rel, the estimate's fast side (moving back towards d_ref)
+    k_onset: float  # k_on, its slow side (moving away from d_ref)
+    k_reference: float  # k_ref, the rate of the estimate's reference d_ref
+    k_smooth: float  # k_s, the second filter on the observers' output (0: none)
     switch_width: float  # N m
     storage_weight: float  # c_E (0: auto)
     compression: float  # s, c of the s-loop compression; 0: none
@@ -238,17 +268,28 @@ def storage_weight(gain: HinfGain, gains: ImprovedGains) -> float:
     return float(np.min(np.linalg.eigvalsh(gain.dtd_inv)))
 
 
-def asymmetric_rate(d_hat, d_f, g: ImprovedGains):
-    """d/dt d_hat = k (d_f - d_hat), k = k_on while |d_hat| grows, k_rel while it falls.
+def asymmetric_rate(d_hat, d_f, d_ref, g: ImprovedGains):
+    """d/dt d_hat = k (d_f - d_hat), k = k_on while d_hat moves away from its reference
+    d_ref, k_rel while it moves back towards it.
 
-    Per joint, x = d_hat (d_f - d_hat) < 0 means the estimate is moving towards zero (it
-    exceeds the load); sigma = (1 - x / sqrt(x^2 + w^4)) / 2 switches smoothly."""
+    Per joint, x = (d_hat - d_ref) (d_f - d_hat) < 0 means the estimate is moving towards
+    d_ref (it has overshot the load, as after a pulse); sigma = (1 - x / sqrt(x^2 + w^4))
+    / 2 switches smoothly. x is odd in the deviations of d_hat, d_f and d_ref from the
+    load, so zero-mean noise on d_f does not bias d_hat (module docstring)."""
     nu = d_f - d_hat
-    x = d_hat * nu
+    x = (d_hat - d_ref) * nu
     w4 = g.switch_width**4
     sigma = 0.5 * (1.0 - x / dyn.sqrt(x * x + w4))
     k = g.k_onset + (g.k_release - g.k_onset) * sigma
     return k * nu
+
+
+def _smoothed(d_f, d_s, g: ImprovedGains):
+    """(the smoothed observer output, its rate): d_s and k_s (d_f - d_s), or d_f itself
+    (and a zero rate) without the second filter."""
+    if g.k_smooth == 0.0:
+        return d_f, 0.0 * d_s
+    return d_s, g.k_smooth * (d_f - d_s)
 
 
 def improved_fictitious_control(
@@ -289,12 +330,13 @@ def initial_observer_state(x, p: ArmParams, g: ImprovedGains):
     d_f(0) = d_hat(0); the motor estimate starts at 0 (the torque that held the motors
     before the start is not known) with d_f_m(0) = 0. Then u_f1(0) = theta(0) at rest on
     the reference: the law starts with e1 = 0 instead of kicking the motors towards the
-    nominal deflection K^-1 G."""
+    nominal deflection K^-1 G. The references start at the estimates."""
     q, theta, dq, dtheta = dyn.split_state(x)
     d0 = dyn.gravity(q, p) - dyn.ew(dyn.stiffness(p), theta - q)
     zeta = dyn.matvec(dyn.mass_matrix(q, p), dq) - d0 / g.k_filter
     zeta_m = dyn.ew(dyn.motor_inertia(p), dtheta)
-    return np.concatenate([zeta, d0, zeta_m, 0.0 * zeta_m])
+    zero = 0.0 * zeta_m
+    return np.concatenate([zeta, d0, zeta_m, zero, d0, zero, d0, zero])
 
 
 def improved_law(
@@ -305,7 +347,8 @@ def improved_law(
     Parameters
     ----------
     x : the measured 8-vector state; ref : the 10-vector (q_d .. d4q_d); z : the
-        8-vector controller state [zeta, d_hat, zeta_m, d_hat_m]. Any scalar type, batches.
+        12-vector controller state [zeta, d_hat, zeta_m, d_hat_m, d_ref, d_ref_m]. Any
+        scalar type, batches.
     p : the controller's nominal model; gain : P and (D^T D)^-1 of the rule's design
         (`design.period.improved_gain`); g : the rule's numbers (`ImprovedGains`).
     tau_applied : the torque the motor receives (e.g. the held, saturated torque of a
@@ -320,6 +363,7 @@ def improved_law(
     r = split_reference(ref)
     z = np.asarray(z)
     zeta, d_hat, zeta_m, d_hat_m = z[0:2], z[2:4], z[4:6], z[6:8]
+    d_ref, d_ref_m, d_s, d_s_m = z[8:10], z[10:12], z[12:14], z[14:16]
     k = dyn.stiffness(p)
     J = dyn.motor_inertia(p)
     B = dyn.damping(p)
@@ -330,7 +374,9 @@ def improved_law(
     C = dyn.coriolis_matrix(q, dq, p)
     d_f = g.k_filter * (dyn.matvec(M, dq) - zeta)
     dzeta = spring + dyn.matvec_t(C, dq) - dyn.gravity(q, p) + d_f
-    dd_hat = asymmetric_rate(d_hat, d_f, g)
+    d_s, dd_s = _smoothed(d_f, d_s, g)
+    dd_hat = asymmetric_rate(d_hat, d_s, d_ref, g)
+    dd_ref = g.k_reference * (d_s - d_ref)
 
     # Jets of u_f1 along the nominal model with the load estimate (held constant).
     a = dyn.link_acceleration(q, dq, theta, p, d_hat)
@@ -364,9 +410,11 @@ def improved_law(
         used = tau + dyn.smul(weight, np.asarray(tau_applied) - tau)
     d_f_m = g.k_filter * (dyn.ew(J, dtheta) - zeta_m)
     dzeta_m = used - dyn.ew(B, dtheta) - spring + d_f_m
-    dd_hat_m = asymmetric_rate(d_hat_m, d_f_m, g)
+    d_s_m, dd_s_m = _smoothed(d_f_m, d_s_m, g)
+    dd_hat_m = asymmetric_rate(d_hat_m, d_s_m, d_ref_m, g)
+    dd_ref_m = g.k_reference * (d_s_m - d_ref_m)
 
-    zdot = np.concatenate([dzeta, dd_hat, dzeta_m, dd_hat_m])
+    zdot = np.concatenate([dzeta, dd_hat, dzeta_m, dd_hat_m, dd_ref, dd_ref_m, dd_s, dd_s_m])
     diagnostics = ImprovedDiagnostics(
         s=value(f.s), e1=e1, e2=e2, u_f1=u_f1, u_f2=u_f2, du_f1=du_f1, du_f2=du_f2,
         u_r=value(f.u_r), d_f=d_f, d_hat=d_hat, d_f_m=d_f_m, d_hat_m=d_hat_m,

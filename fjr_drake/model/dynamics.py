@@ -69,7 +69,12 @@ def sin(x):
 
 
 def sqrt(x):
-    return x.sqrt() if hasattr(x, "sqrt") else np.sqrt(x)
+    if hasattr(x, "sqrt"):
+        return x.sqrt()
+    if isinstance(x, np.ndarray) and x.dtype == object:
+        # entries of mixed types (the tracer folds constant entries to plain floats)
+        return np.array([sqrt(v) for v in x.ravel()], dtype=object).reshape(x.shape)
+    return np.sqrt(x)
 
 
 def matvec(m, v):

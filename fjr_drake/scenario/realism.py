@@ -2,34 +2,36 @@
 
 `RealismSpec` (the scenario's `realism:` section) switches on, each on its own:
 
-- a sampled-data controller: the controller's torque is sampled every
-  `control_period` seconds and held (`SampleAndHold`, a Drake periodic
-  discrete update, i.e. a zero-order hold);
-- torque saturation per joint (`pydrake.systems.primitives.Saturation`);
+- a discrete-time controller (`control_period` T > 0): the law runs as the drive runs
+  it (`laws.discrete`, the Drake wrapper `systems.controllers.DiscreteController`): at
+  t_k = k T it reads the measurement y(t_k) and the reference r(t_k), updates every
+  state it has (speed estimate, observers, integral) by a stated discretisation, and
+  holds its torque until the next sample; nothing inside it integrates between samples;
+- where its speeds come from (`speed`): "sensor" (measured speeds, with their noise) or
+  "difference" (the backward difference of the quantised angles, through a first-order
+  filter of cutoff `speed_filter`);
+- a computation delay (`delay_samples`): 0, the torque from y(t_k) is applied from t_k;
+  1, from t_k+1;
+- torque saturation per joint: the drive clips its own output (so its observer knows the
+  torque the motor receives), and the actuator (`pydrake.systems.primitives.Saturation`)
+  clips what reaches the plant (the same torque, for a sampled controller; for a
+  continuous one, the only clip);
 - encoder quantisation of the four measured angles (`EncoderQuantizer`);
 - seeded Gaussian noise on the measured angles and speeds (`SensorNoise`).
 
 All are off by default, and then `sim.diagram.build_diagram` adds none of these
 systems: the paper's runs are unchanged bit for bit. With them on, the
-closed loop is (`sim.diagram.ApplyRealismConfig` wires it; the systems are in
-`systems.realism`)
+closed loop is (`sim.diagram.ApplySensorConfig`, `ApplyActuatorConfig`; the systems are
+in `systems.realism`)
 
     plant.state -> (+ SensorNoise) -> EncoderQuantizer -> controller.state
-    controller.tau -> SampleAndHold -> Saturation -> plant.tau (and the "tau" log)
+    controller.tau (held) -> Saturation -> plant.tau (and the "tau" log)
 
-Timing. At t_k = k T the hold latches the controller's output, computed
-from the measurement y(t_k) and the reference r(t_k), and the plant receives
-it on [t_k, t_k + T): zero computation delay. For the proposed controller,
-which is static (direct feedthrough, no state), this is exactly the
-discrete-time law tau_k = f(y_k, r_k). The baseline's integral of the
-motor-angle error stays a continuous state driven by the (noisy, quantised)
-measurement, i.e. an exact integrator rather than the forward-Euler sum of
-a digital PID. The two differ by a phase of about w T / 2 at frequency w,
-and the integral term matters only below its corner Ki / Kp = omega / 10 =
-5.25 rad/s, 1.8 decades below the slowest rate studied (50 Hz = 314 rad/s):
-0.05 rad there at 50 Hz, 0.013 rad at 200 Hz. Its proportional, derivative
-and feedforward terms are sampled and held like the proposed law's
-(tests/sim/test_realism_diagram.py runs both at 10 kHz against the continuous loop).
+Timing. The encoder and the noise are read by the controller only at its samples: its
+periodic update at t_k evaluates the measured port once, with the plant's state at t_k
+(a drive latches its encoder counts at the sample instant and differences them). The
+held torque changes exactly at the samples. A continuous-time controller with a torque
+limit (control_period 0) keeps the continuous law, with the saturation after it.
 
 Noise. Sample k of the noise (one per control period, held in between: the
 band-limited white noise a sampled sensor delivers) is row k of a table of
@@ -45,9 +47,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fjr_drake.design.period import MIN_DESIGN_PERIOD
+from fjr_drake.laws.discrete import DELAYS, SPEED_SOURCES, Sampling
 from fjr_drake.model.dynamics import N_STATE
 
 __all__ = [
+    "DRIVE_SPEED_FILTER_RATIO",
     "ENCODER_COUNTS",
     "N_ANGLES",
     "RealismSpec",
@@ -58,6 +63,13 @@ __all__ = [
 
 #: Encoder of the realistic sensor set: 2^17 counts per revolution (17-bit absolute encoder).
 ENCODER_COUNTS = 2**17
+#: The cutoff of the speed filter of `RealismSpec.realistic_drive`, times the period the
+#: improved law is designed for, max(T, 1 ms) (500 1/s at 1 kHz and faster): above its motor
+#: loops (alpha = 0.3 / T_d), so that the filter's lag stays out of them, and no faster at a
+#: faster rate, where the difference is noisier (resolution / T). Measured at 1 kHz on the
+#: 16 corners of +-20 % (seed 0): 300 1/s leaves 3 oscillations at the heavy, soft corners,
+#: 500 1/s at most 1, 1000 1/s at most 1 with twice the torque variation (docs/improved.md).
+DRIVE_SPEED_FILTER_RATIO = 0.5
 #: The four measured angles q1, q2, theta1, theta2 in the state (the package's order); the
 #: speeds dq1 .. dtheta2 are the other four.
 N_ANGLES = 4
@@ -78,6 +90,16 @@ class RealismSpec:
     angle_noise_std: float = 0.0
     # rad/s, standard deviation of the Gaussian noise on each measured speed.
     speed_noise_std: float = 0.0
+    # Where a sampled controller's speeds come from: "sensor" (the measured speeds, with
+    # speed_noise_std) or "difference" (the backward difference of the measured angles,
+    # (a_k - a_k-1) / T, filtered as below; a drive with encoders only).
+    speed: str = "sensor"
+    # 1/s, the cutoff of the first-order low-pass filter on the angle difference
+    # (speed: difference), discretised exactly for the sampled input; 0: no filter.
+    speed_filter: float = 0.0
+    # Samples between the measurement and its torque: 0, the torque computed from y(t_k)
+    # is applied from t_k; 1, from t_k+1 (the drive computes during the period).
+    delay_samples: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_period) and self.control_period >= 0.0):
@@ -102,6 +124,24 @@ class RealismSpec:
                 "realism.encoder_resolution and the noise need realism.control_period > 0: "
                 "the sensor models act on the samples a sampled-data controller takes"
             )
+        if self.speed not in SPEED_SOURCES:
+            raise ValueError(f"realism.speed must be one of {SPEED_SOURCES}, got {self.speed!r}")
+        if not (math.isfinite(self.speed_filter) and self.speed_filter >= 0.0):
+            raise ValueError(
+                f"realism.speed_filter must be a cutoff >= 0 1/s (0: no filter), "
+                f"got {self.speed_filter!r}"
+            )
+        if self.delay_samples not in DELAYS:
+            raise ValueError(
+                f"realism.delay_samples must be one of {DELAYS}, got {self.delay_samples!r}"
+            )
+        if self.control_period == 0.0 and (
+            self.speed != "sensor" or self.speed_filter > 0.0 or self.delay_samples
+        ):
+            raise ValueError(
+                "realism.speed: difference, realism.speed_filter and realism.delay_samples "
+                "need realism.control_period > 0: they describe a sampled controller"
+            )
 
     @property
     def sampled(self) -> bool:
@@ -124,6 +164,16 @@ class RealismSpec:
         """Whether any model is on (off: the ideal continuous loop of the paper)."""
         return self.sampled or self.limited or self.sensors
 
+    def sampling(self) -> Sampling:
+        """How a sampled controller samples (`laws.discrete.Sampling`); needs `sampled`."""
+        return Sampling(
+            period=self.control_period,
+            speed=self.speed,
+            speed_filter=self.speed_filter,
+            delay_samples=self.delay_samples,
+            torque_limit=tuple(self.torque_limit),
+        )
+
     def noise_std(self) -> np.ndarray:
         """Per-state standard deviations: angles (rad) then speeds (rad/s)."""
         return np.repeat([self.angle_noise_std, self.speed_noise_std], N_ANGLES)
@@ -140,6 +190,22 @@ class RealismSpec:
             encoder_resolution=2.0 * math.pi / ENCODER_COUNTS,
             angle_noise_std=1e-5,
             speed_noise_std=1e-3,
+        )
+
+    @classmethod
+    def realistic_drive(cls, control_period: float, torque_limit=()) -> "RealismSpec":
+        """A drive with encoders only (the rate study's default): the encoder and angle
+        noise of `realistic_sensors`, speeds from the backward difference of the angles
+        (filter cutoff `DRIVE_SPEED_FILTER_RATIO / max(control_period, 1 ms)`), and one
+        sample of computation delay."""
+        return cls(
+            control_period=control_period,
+            torque_limit=list(torque_limit),
+            encoder_resolution=2.0 * math.pi / ENCODER_COUNTS,
+            angle_noise_std=1e-5,
+            speed="difference",
+            speed_filter=DRIVE_SPEED_FILTER_RATIO / max(control_period, MIN_DESIGN_PERIOD),
+            delay_samples=1,
         )
 
 

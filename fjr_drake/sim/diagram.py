@@ -11,6 +11,11 @@ port downstream parts connect to), in the manner of Drake's
 `ApplySimulatorConfig`; `build_diagram` is the one factory, and
 `sim.simulate` the one `simulate`.
 
+With `realism.control_period` > 0 the controller is the discrete-time one a drive runs
+(`systems.controllers.DiscreteController` over `laws.discrete`, `discrete_law`): it
+samples the measured state and the reference at t_k = k T and holds its torque; two
+more loggers then record, once per sample, the measurement and the reference it read.
+
 Which H-infinity design a scenario uses is decided here, once
 (`scenario_design`): its `design:` file, or the design stored in the package; the
 improved law designs its own from its period rule (`improved_setup`, `load_gain`).
@@ -31,6 +36,7 @@ from fjr_drake.design.period import improved_gain, improved_gains
 from fjr_drake.design.result import LmiDesign, default_design, load_design
 from fjr_drake.errors import CompilerNotFound
 from fjr_drake.laws.backstepping import HinfGain
+from fjr_drake.laws.discrete import DiscreteLaw
 from fjr_drake.laws.improved import ImprovedGains
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
@@ -40,10 +46,11 @@ from fjr_drake.scenario.signals import make_disturbance, make_trajectory
 from fjr_drake.systems.controllers import (
     BacksteppingController,
     BaselineController,
+    DiscreteController,
     ImprovedController,
 )
 from fjr_drake.systems.plant import FlexibleJointArm
-from fjr_drake.systems.realism import EncoderQuantizer, SampleAndHold, SensorNoise
+from fjr_drake.systems.realism import EncoderQuantizer, SensorNoise
 
 __all__ = [
     "AddController",
@@ -55,6 +62,7 @@ __all__ = [
     "ApplySensorConfig",
     "DiagramParts",
     "build_diagram",
+    "discrete_law",
     "improved_setup",
     "load_gain",
     "make_controller",
@@ -77,6 +85,9 @@ class DiagramParts:
     reference_log: VectorLogSink | None = None
     tau_log: VectorLogSink | None = None
     disturbance_log: VectorLogSink | None = None
+    # a sampled controller's inputs, logged at its samples (else None)
+    measured_log: VectorLogSink | None = None
+    sampled_reference_log: VectorLogSink | None = None
 
 
 @functools.cache
@@ -121,11 +132,32 @@ def use_compiled(scenario: Scenario) -> bool:
     return True
 
 
-def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=None):
+def discrete_law(scenario: Scenario, nominal: ArmParams | None = None, gain=None) -> DiscreteLaw:
+    """The scenario's controller as the discrete-time law of a drive (`laws.discrete`):
+    its law, nominal model, constants and gain, sampled as `realism` says."""
+    nominal = scenario.nominal if nominal is None else nominal
+    if scenario.controller == "improved":
+        rule_gain, constants = improved_setup(scenario)
+        gain = rule_gain if gain is None else gain
+    elif scenario.controller == "baseline":
+        constants, gain = scenario.baseline, None
+    else:
+        constants = scenario.backstepping
+        gain = load_gain(scenario) if gain is None else gain
+    return DiscreteLaw(scenario.controller, nominal, constants, gain, scenario.realism.sampling())
+
+
+def make_controller(scenario: Scenario, nominal: ArmParams | None = None, gain=None, step=None):
     """The scenario's controller, on the nominal model (controllers never see the true plant):
-    the scenario's arm unless `nominal` is given."""
+    the scenario's arm unless `nominal` is given. A sampled scenario's is the discrete-time
+    controller; `step` then chooses how its step is evaluated (`DiscreteController`;
+    None: compiled when the scenario's engine is)."""
     nominal = scenario.nominal if nominal is None else nominal
     compiled = use_compiled(scenario)
+    if scenario.realism.sampled:
+        if step is None:
+            step = "compiled" if compiled else "python"
+        return DiscreteController(discrete_law(scenario, nominal, gain), step)
     if scenario.controller == "improved":
         rule_gain, gains = improved_setup(scenario)
         # the paper's design only gives it the same performance output "z" as the others
@@ -152,9 +184,9 @@ def AddPlant(builder: DiagramBuilder, scenario: Scenario, params: ArmParams) -> 
     return builder.AddNamedSystem("plant", plant)
 
 
-def AddController(builder: DiagramBuilder, scenario: Scenario, gain: HinfGain | None):
+def AddController(builder: DiagramBuilder, scenario: Scenario, gain: HinfGain | None, step=None):
     """The scenario's controller (`make_controller`), named "controller"."""
-    return builder.AddNamedSystem("controller", make_controller(scenario, gain=gain))
+    return builder.AddNamedSystem("controller", make_controller(scenario, gain=gain, step=step))
 
 
 def AddReference(builder: DiagramBuilder, scenario: Scenario) -> TrajectorySource:
@@ -194,26 +226,18 @@ def ApplySensorConfig(realism: RealismSpec, scenario: Scenario, builder: Diagram
 
 
 def ApplyActuatorConfig(realism: RealismSpec, builder: DiagramBuilder, tau):
-    """tau -> (saturation) -> (sample and hold); returns (the applied torque's port, the
-    port whose samples are the held values).
+    """tau -> (saturation); returns the port of the torque the plant receives.
 
-    The saturation is memoryless, so clipping before the hold applies the same torque
-    as clipping after it; before it, its output at t_k is exactly the value the hold
-    latches at t_k for [t_k, t_k+1), which is what the torque log records (a logger
-    at t_k sees the hold's state before its update at t_k, i.e. the previous value).
-    Nothing is added for a continuous, unlimited actuator."""
+    A sampled controller holds its own output (`DiscreteController`), so no hold is
+    added; the saturation is the actuator's, memoryless. Nothing is added for an
+    unlimited actuator."""
     applied = tau
     if realism.limited:
         limit = np.asarray(realism.torque_limit, float)
         saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
         builder.Connect(applied, saturation.get_input_port())
         applied = saturation.get_output_port()
-    latched = applied
-    if realism.sampled:
-        hold = builder.AddNamedSystem("hold", SampleAndHold(realism.control_period, 2))
-        builder.Connect(applied, hold.get_input_port())
-        applied = hold.get_output_port()
-    return applied, latched
+    return applied
 
 
 def AddLoggers(
@@ -235,6 +259,7 @@ def build_diagram(
     gain: HinfGain | None = None,
     params: ArmParams | None = None,
     loggers: bool = True,
+    step=None,
 ) -> DiagramParts:
     """Build the closed loop of `scenario` (plant = perturbed params, controller = nominal).
 
@@ -242,13 +267,14 @@ def build_diagram(
     `scenario.realism` inserts the sensor models between the plant's state and the
     controller, and the saturation and the sample-and-hold between the controller's
     torque and the plant; the "tau" log then records the torque the plant receives
-    (the improved law's motor observer reads it too, on its "applied_tau" input).
+    (a continuous improved law's motor observer reads it too, on its "applied_tau" input).
+    A sampled scenario's controller is discrete (`make_controller`; `step` as there).
     `loggers=False` adds no logger (the "steps" log of `sim.simulate`)."""
     builder = DiagramBuilder()
     # The true plant: the scenario's perturbed arm, unless a sample overrides it.
     plant = AddPlant(builder, scenario, scenario.plant_params() if params is None else params)
     # The controller, on the nominal model.
-    controller = AddController(builder, scenario, gain)
+    controller = AddController(builder, scenario, gain, step)
     # The desired trajectory with its derivatives 1 to 4, and the external torque.
     reference = AddReference(builder, scenario)
     disturbance = AddDisturbance(builder, scenario)
@@ -256,12 +282,12 @@ def build_diagram(
     measured = ApplySensorConfig(scenario.realism, scenario, builder, plant.GetOutputPort("state"))
     builder.Connect(measured, controller.GetInputPort("state"))
     builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
-    # Actuators: controller.tau -> saturation -> sample and hold -> plant.tau.
+    # Actuators: controller.tau (held, when sampled) -> saturation -> plant.tau.
     realism = scenario.realism
-    applied, latched = ApplyActuatorConfig(realism, builder, controller.GetOutputPort("tau"))
+    applied = ApplyActuatorConfig(realism, builder, controller.GetOutputPort("tau"))
     builder.Connect(applied, plant.GetInputPort("tau"))
-    if scenario.controller == "improved" and realism.enabled:
-        # its motor observer integrates the torque the motor receives (held, saturated)
+    if scenario.controller == "improved" and realism.limited and not realism.sampled:
+        # a continuous law's motor observer integrates the torque the motor receives
         builder.Connect(applied, controller.GetInputPort("applied_tau"))
     # The external torque, on the link side (13), the motor side (14) or both.
     if scenario.disturbance.on_link:
@@ -269,19 +295,26 @@ def build_diagram(
     if scenario.disturbance.on_motor:
         builder.Connect(disturbance.get_output_port(), plant.GetInputPort("motor_disturbance"))
     # Uniform logs: the true state, the reference, the torque the plant receives, the
-    # disturbance. A sampled controller's torque is logged once per control period, as
-    # the value latched for it (`sim.simulate.collect` holds it on the log's grid). No
-    # loggers for the "steps" log of `sim.simulate`, which reads the integrator's steps.
+    # disturbance. A sampled controller's torque is logged once per control period: a
+    # logger at t_k sees the value held over [t_k-1, t_k), before the update at t_k
+    # (`sim.simulate.collect` puts each on its period). Its inputs are logged at the
+    # samples too: what the update at t_k reads. No loggers for the "steps" log of
+    # `sim.simulate`, which reads the integrator's steps.
     logs = {}
     if loggers:
+        sampled = {}
+        if realism.sampled:
+            sampled = dict(measured=measured, sampled_reference=reference.get_output_port())
+        every = realism.control_period
         logs = AddLoggers(
             builder,
             scenario.effective_log_period,
-            {"tau": realism.control_period} if realism.sampled else None,
+            dict.fromkeys(("tau", *sampled), every) if realism.sampled else None,
             state=plant.GetOutputPort("state"),
             reference=reference.get_output_port(),
-            tau=latched,
+            tau=applied,
             disturbance=disturbance.get_output_port(),
+            **sampled,
         )
     diagram = builder.Build()
     diagram.set_name(f"fjr_{scenario.label}")

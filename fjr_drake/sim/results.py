@@ -83,6 +83,10 @@ class SimResult:
     wall_s: float
     ok: bool = True
     error: str = ""
+    # A sampled controller's samples (else None): "t" (K,), the times t_k; "y" (8, K), the
+    # measured state it read; "reference" (10, K); "u" (2, K), the torque it held over
+    # [t_k, t_k+1) (before the actuator's saturation, which it already respects).
+    samples: dict | None = None
 
     @property
     def q(self) -> np.ndarray:
@@ -93,11 +97,14 @@ class SimResult:
         return self.reference[0:2]
 
     def save_npz(self, path: str | Path) -> Path:
-        """`t`, `x`, `q_desired`, `tau`, `disturbance`, `reference` and a `params` JSON string."""
+        """`t`, `x`, `q_desired`, `tau`, `disturbance`, `reference` and a `params` JSON string;
+        a sampled run also `sample_t`, `sample_y`, `sample_reference`, `sample_u`."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
+        extra = {f"sample_{k}": v for k, v in (self.samples or {}).items()}
         np.savez_compressed(
             path,
+            **extra,
             t=self.t,
             x=self.x,
             q_desired=self.q_desired,

@@ -73,6 +73,7 @@ def make_simulator(
     gain: HinfGain | None = None,
     params: ArmParams | None = None,
     log: str = "periodic",
+    step=None,
 ) -> PreparedRun:
     """A configured Simulator of `scenario`; `params` overrides the true plant (sweeps).
 
@@ -85,7 +86,7 @@ def make_simulator(
     scenario = resolve_scenario(scenario)  # its arm's parameters, constants and design
     if log == "steps" and (scenario.realism.enabled or not use_compiled(scenario)):
         raise ValueError("log 'steps' needs the compiled equations and models no realism")
-    parts = build_diagram(scenario, gain=gain, params=params, loggers=log == "periodic")
+    parts = build_diagram(scenario, gain=gain, params=params, loggers=log == "periodic", step=step)
     # with its own context: Simulator(diagram) alone costs ~9 ms more (measured)
     simulator = Simulator(parts.diagram, parts.diagram.CreateDefaultContext())
     ApplySimulatorConfig(scenario.simulator, simulator)
@@ -143,10 +144,15 @@ def collect(run: PreparedRun, context=None) -> SimResult:
     tau_log = data(parts.tau_log)
     tau = tau_log.data()
     realism = run.scenario.realism
+    samples = None
     if realism.sampled:
-        # The torque applied at t is the one latched at the last sample t_k <= t.
+        # The log at t_k+1 holds the torque applied over [t_k, t_k+1) (logged before the
+        # update at t_k+1; the one at t_0 is the first sample's, set at initialization).
+        # The torque applied at t is the one of its period [t_k, t_k+1); at t_end, the
+        # last period's.
         k = np.array([sample_index(ti, realism.control_period) for ti in t])
-        tau = tau[:, np.minimum(k, tau.shape[1] - 1)]
+        tau = tau[:, np.minimum(k + 1, tau.shape[1] - 1)]
+        samples = _samples(parts, data, tau_log.data())
     else:
         tau = tau[:, :n]
     x = state.data()
@@ -154,8 +160,24 @@ def collect(run: PreparedRun, context=None) -> SimResult:
     if ok and not np.all(np.isfinite(x)):
         ok, error = False, "non-finite state"
     return SimResult(
-        run.scenario, run.params, t, x, reference, tau, disturbance, wall_s=wall, ok=ok, error=error
-    )
+        run.scenario, run.params, t, x, reference, tau, disturbance, wall_s=wall, ok=ok,
+        error=error, samples=samples,
+    )  # fmt: skip
+
+
+def _samples(parts: DiagramParts, data, held) -> dict:
+    """What a sampled controller read and wrote at each of its samples t_k: the measured
+    state y_k and the reference r_k it read, and the torque u_k it held over [t_k, t_k+1)
+    (`SimResult.samples`); the last logged sample, whose torque was never computed, is
+    left out."""
+    measured = data(parts.measured_log)
+    count = min(measured.num_samples(), held.shape[1]) - 1
+    return {
+        "t": measured.sample_times()[:count].copy(),
+        "y": measured.data()[:, :count].copy(),
+        "reference": data(parts.sampled_reference_log).data()[:, :count].copy(),
+        "u": held[:, 1 : count + 1].copy(),
+    }
 
 
 def _collect_steps(run: PreparedRun, context, wall: float) -> SimResult:
@@ -230,18 +252,21 @@ def simulate(
     gain: HinfGain | None = None,
     params: ArmParams | None = None,
     log: str = "periodic",
+    step=None,
 ) -> SimResult:
     """Run `scenario` and return its logs.
 
     A run that fails (diverges) returns ok=False with the logs up to the
     failure, so sweeps can record it. `params` overrides the scenario's true
     plant; `gain` the H-infinity gain of its design; `log` how the modular diagram
-    is logged (`LOG_MODES`; the fused engine logs its own way).
+    is logged (`LOG_MODES`; the fused engine logs its own way). `step` is how a sampled
+    controller's step is evaluated (`systems.controllers.DiscreteController`: "python",
+    "compiled", or the (step, initial) functions of exported C, software in the loop).
     """
     scenario = resolve_scenario(scenario)  # its arm's parameters, constants and design
     if scenario.engine == "fused":
         true_params = scenario.plant_params() if params is None else params
         return simulate_batch(scenario, [true_params], gain=gain).result(0)
-    run = make_simulator(scenario, gain=gain, params=params, log=log)
+    run = make_simulator(scenario, gain=gain, params=params, log=log, step=step)
     advance(run)
     return collect(run)

@@ -3,7 +3,9 @@
 `run_paper` simulates every case (in worker processes), saves each run's logs
 as `runs/{label}.npz`, computes the metrics and the empirical L2 gain
 (`analysis.evaluate`), and writes `metrics.json`, `metrics.md`, the figures and
-the block diagram. `run_cases` is the pool the other studies share.
+the block diagram. `run_cases` is the pool the other studies share: it runs the
+nominal runs the chattering measure compares with first (those in the list, and the
+others alone), so that each is simulated once.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import subprocess
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.analysis.evaluate import evaluate, is_reference, reference_scenario
 from fjr_drake.output import plotting, report
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.scenario import (
@@ -27,26 +29,56 @@ from fjr_drake.scenario.scenario import (
 from fjr_drake.sim.arm import resolve_scenario
 from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
-from fjr_drake.studies.pool import map_in_pool
+from fjr_drake.studies.pool import map_in_pool, worker_pool
 
 __all__ = ["ARM_CONTROLLERS", "run_cases", "run_paper", "write_block_diagram"]
 
 
-def _run_one(scenario_yaml: str, runs_dir: str) -> dict:
-    """Worker: simulate, save the npz log, return the metric row (picklable)."""
+def _run_one(scenario_yaml: str, runs_dir: str, reference: float | None = None) -> dict:
+    """Worker: simulate, save the npz log (unless `runs_dir` is empty), return the metric
+    row (picklable); `reference` is the nominal run's torque variation."""
     scenario = scenario_from_yaml(scenario_yaml)
     result = simulate(scenario)
-    result.save_npz(Path(runs_dir) / f"{scenario.label}.npz")
-    return evaluate(result)
+    if runs_dir:
+        result.save_npz(Path(runs_dir) / f"{scenario.label}.npz")
+    return evaluate(result, reference)
 
 
 def run_cases(scenarios, out: Path, workers: int = 2, progress: bool = True):
-    """Simulate `scenarios`, save their npz logs under out/runs, return the metric rows."""
+    """Simulate `scenarios`, save their npz logs under out/runs, return the metric rows.
+
+    The nominal runs of the chattering measure (`analysis.evaluate.reference_scenario`)
+    go first: the scenarios that are their own, then the others alone (not saved); every
+    other scenario then gets its reference's torque variation."""
     runs_dir = Path(out) / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     texts = [dump_scenario(sc) for sc in scenarios]
-    dirs = [str(runs_dir)] * len(texts)
-    return map_in_pool(_run_one, texts, dirs, workers=workers, progress=progress, desc="simulating")
+    keys = [dump_scenario(reference_scenario(sc)) for sc in scenarios]
+    own = [i for i, sc in enumerate(scenarios) if is_reference(sc)]
+    owned = {keys[i] for i in own}
+    alone = list(dict.fromkeys(k for k in keys if k not in owned))
+    first = [texts[i] for i in own] + alone
+    dirs = [str(runs_dir)] * len(own) + [""] * len(alone)
+    rest = [i for i in range(len(scenarios)) if i not in set(own)]
+    with worker_pool(workers) as pool:
+        done = map_in_pool(
+            _run_one, first, dirs, [None] * len(first), progress=progress,
+            desc="nominal runs", workers=workers, pool=pool,
+        )  # fmt: skip
+        variation = {keys[i]: row["torque_variation"] for i, row in zip(own, done, strict=False)}
+        for key, row in zip(alone, done[len(own) :], strict=True):
+            variation[key] = row["torque_variation"]
+        others = map_in_pool(
+            _run_one, [texts[i] for i in rest], [str(runs_dir)] * len(rest),
+            [variation[keys[i]] for i in rest], progress=progress, desc="simulating",
+            workers=workers, pool=pool,
+        )  # fmt: skip
+    rows: list = [None] * len(scenarios)
+    for i, row in zip(own, done, strict=False):
+        rows[i] = row
+    for i, row in zip(rest, others, strict=True):
+        rows[i] = row
+    return rows
 
 
 def write_block_diagram(scenario: Scenario, out: Path) -> Path:

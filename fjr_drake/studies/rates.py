@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.analysis.metrics import METRIC_NAMES
+from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.plotting import STYLES
@@ -131,7 +131,7 @@ def judge_run(row: dict, run_npz: str | Path) -> dict:
         stable, why = stability(
             log["t"], log["x"][0:2], log["q_desired"], log["tau"], row["ok"], row["error"]
         )
-    metrics = {k: row.get(k, math.nan) for k in METRIC_NAMES}
+    metrics = {k: row.get(k, math.nan) for k in (*METRIC_NAMES, *CHATTER_METRICS)}
     failures = target_failures(metrics, nominal=False) if stable else [why]
     return {
         "stable": stable,

@@ -14,7 +14,14 @@ receives (after a hold and a saturation), which its motor observer integrates;
 unconnected, the law's own output. tau does not depend on "applied_tau" (only
 dz/dt does), so feeding the held torque back is no algebraic loop.
 
-All are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
+`DiscreteController` is any of these laws as the discrete-time controller a drive runs
+(`laws.discrete`): a periodic discrete update at the sampling period, whose state is
+the controller's whole state (speed estimate, observers or integral, pending and held
+torque) and whose output "tau" is the held torque; nothing integrates between samples.
+It runs the traced step (compiled), the Python function, or a step function from a C
+library built from `fjr export`'s files (software in the loop).
+
+The continuous ones are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
 differentiates the closed loop (the Python law then runs on AutoDiffXd; the
 compiled C serves the float system only). Not over Expression: Drake would then
 evaluate the laws symbolically to find their direct feedthrough when a diagram
@@ -26,12 +33,13 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
-from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.framework import BasicVector_, LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from fjr_drake.codegen.functions import (
     backstepping_function,
     baseline_function,
+    discrete_function,
     improved_function,
 )
 from fjr_drake.laws.backstepping import (
@@ -42,6 +50,13 @@ from fjr_drake.laws.backstepping import (
     performance_output,
 )
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.discrete import (
+    DiscreteLaw,
+    discrete_step,
+    initial_state,
+    measurement_size,
+    state_layout,
+)
 from fjr_drake.laws.improved import (
     IMPROVED_STATE_SIZE,
     ImprovedGains,
@@ -59,6 +74,7 @@ __all__ = [
     "BacksteppingController_",
     "BaselineController",
     "BaselineController_",
+    "DiscreteController",
     "ImprovedController",
     "ImprovedController_",
 ]
@@ -208,7 +224,7 @@ BaselineController = BaselineController_[None]
 def ImprovedController_(T):
     class Impl(LeafSystem_[T]):
         """The improved law as a Drake system (a thin wrapper of `improved_law`); its
-        continuous state is z = [zeta, d_hat, zeta_m, d_hat_m].
+        continuous state is z = [zeta, d_hat, zeta_m, d_hat_m, d_ref, d_ref_m].
 
         Ports: "state" (8), "reference" (10), optional "applied_tau" (2); "tau" (2), and
         "z" when `performance_gain` and `lam` are given: the paper's performance output
@@ -272,9 +288,10 @@ def ImprovedController_(T):
                 applied = self.applied_port.Eval(context)
             if self._compiled is not None:
                 buf = self._buffer[0]
-                buf[0:8], buf[8:18], buf[18:26] = x, ref, z
-                buf[26:28] = 0.0 if applied is None else applied
-                buf[28] = 0.0 if applied is None else 1.0
+                nz = z.size
+                buf[0:8], buf[8:18], buf[18 : 18 + nz] = x, ref, z
+                buf[18 + nz : 20 + nz] = 0.0 if applied is None else applied
+                buf[20 + nz] = 0.0 if applied is None else 1.0
                 self._call()
                 out = self._out[0].copy()  # the buffer is reused by the next call
                 return out[0:2], out[2:]
@@ -295,3 +312,79 @@ def ImprovedController_(T):
 
 
 ImprovedController = ImprovedController_[None]
+
+
+class DiscreteController(LeafSystem):
+    """A law as the discrete-time controller of `laws.discrete`: a thin wrapper of
+    `initial_state` (an initialization event: the first measurement) and `discrete_step`
+    (a periodic discrete update at t_k = k T from t = 0).
+
+    Ports: input "state" (the measured state, 8: the law reads its `measurement_size`
+    first entries), input "reference" (10); output "tau", the torque held over the
+    current period (a state output: no direct feedthrough).
+
+    `step` selects how the step is evaluated: "python" (the pure function), "compiled"
+    (the same function traced to C, `codegen.functions.discrete_function`), or a
+    `(step, initial)` pair of callables on flat float arrays (e.g. `fjr export`'s C
+    functions loaded from a library: `codegen.export.load_exported`).
+    """
+
+    def __init__(self, law: DiscreteLaw, step="compiled"):
+        super().__init__()
+        self.law = law
+        self.layout = state_layout(law)
+        self._ny = measurement_size(law)
+        if step == "compiled":
+            compiled_step, compiled_initial = discrete_function(law)
+            self._step = self._flat(compiled_step, law.n_joints)
+            self._initial = compiled_initial
+        elif step == "python":
+            self._step, self._initial = None, None
+        else:
+            self._step, self._initial = step
+        self.state_port = self.DeclareVectorInputPort("state", 8)
+        self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
+        self._w = self.DeclareDiscreteState(self.layout.size)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
+        self.DeclarePeriodicDiscreteUpdateEvent(law.sampling.period, 0.0, self._sample)
+        self.tau_port = self.DeclareVectorOutputPort(
+            "tau", law.n_joints, self._calc_tau, prerequisites_of_calc={self.xd_ticket()}
+        )
+
+    @staticmethod
+    def _flat(compiled, nj: int):
+        """(y, ref, w) -> (u, w_next) through one preallocated input row."""
+        buf = np.zeros(compiled.n_in)
+        out = np.zeros(compiled.n_out)
+
+        def step(y, ref, w):
+            ny, nr = y.size, ref.size
+            buf[:ny], buf[ny : ny + nr], buf[ny + nr :] = y, ref, w
+            compiled(buf, out)
+            return out[:nj].copy(), out[nj:].copy()
+
+        return step
+
+    def _inputs(self, context):
+        y = self.state_port.Eval(context)[: self._ny]
+        return np.asarray(y, float), np.asarray(self.reference_port.Eval(context), float)
+
+    def _start(self, context, discrete_state):
+        y, ref = self._inputs(context)
+        if self._initial is None:
+            w0 = np.asarray(initial_state(self.law, y, ref), float)
+        else:
+            w0 = np.asarray(self._initial(np.concatenate([y, ref])), float)
+        discrete_state.get_mutable_vector().SetFromVector(w0)
+
+    def _sample(self, context, discrete_state):
+        y, ref = self._inputs(context)
+        w = context.get_discrete_state_vector().CopyToVector()
+        if self._step is None:
+            _, w_next = discrete_step(self.law, y, ref, w)
+        else:
+            _, w_next = self._step(y, ref, w)
+        discrete_state.get_mutable_vector().SetFromVector(np.asarray(w_next, float))
+
+    def _calc_tau(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value()[self.layout.held])

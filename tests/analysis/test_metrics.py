@@ -452,3 +452,23 @@ def test_inf_error_gives_nan_not_inf():
     assert math.isnan(m.peak_torque(e))
     assert math.isnan(m.torque_variation(t, e))
     assert np.isnan(m.tracking_error(e, e)[0, 1])
+
+
+def test_saturated_fraction_counts_the_samples_with_a_joint_at_its_limit():
+    tau = np.array([[10.0, 20.0, -20.0, 5.0], [1.0, 2.0, 3.0, -8.0]])
+    # joint 1 at its 20 N m limit at samples 1 and 2, joint 2 at its 8 N m at sample 3
+    assert m.saturated_fraction(tau, [20.0, 8.0]) == pytest.approx(0.75)
+    assert m.saturated_fraction(tau, [20.0, math.inf]) == pytest.approx(0.5)
+    assert m.saturated_fraction(tau, [math.inf, math.inf]) == 0.0
+    assert m.saturated_fraction(tau, [25.0, 9.0]) == 0.0
+    # within round-off of the limit counts as at it
+    assert m.saturated_fraction(tau * (1 - 1e-12), [20.0, 8.0]) == pytest.approx(0.75)
+    assert math.isnan(m.saturated_fraction(np.array([[1.0, np.nan]]), [1.0]))
+    with pytest.raises(ValueError, match="limit"):
+        m.saturated_fraction(tau, [0.0, 1.0])
+
+
+def test_torque_variation_ratio_is_against_the_reference():
+    assert m.torque_variation_ratio(500.0, 125.0) == pytest.approx(4.0)
+    for bad in ((math.nan, 1.0), (1.0, math.nan), (1.0, 0.0), (math.inf, 1.0)):
+        assert math.isnan(m.torque_variation_ratio(*bad))

@@ -12,6 +12,7 @@ from fjr_drake.codegen.functions import loop_function
 from fjr_drake.codegen.stepper import stepper_function
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.design.period import improved_gain, improved_gains
+from fjr_drake.laws.improved import improved_law
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import PlantSpec, Scenario
@@ -69,9 +70,17 @@ def test_a_step_evaluates_the_traced_loop(gain, controller):
     )
     w = stepper.width
     rng = np.random.default_rng(1)
-    # the controller's own state away from zero, where the improved law's estimate
-    # switches between its two rates within a fraction of a nanosecond
+    # the controller's own state away from zero; the improved law's estimates far from
+    # their references, where the switch between the two rates is flat (near it, it
+    # switches within a fraction of a nanosecond)
     x0 = np.concatenate([rng.normal(size=8) * 0.1, rng.normal(size=w - 8) * 10.0])
+    if controller == "improved":
+        x0[8 + 8 : 8 + 12] = x0[8 + np.array([2, 3, 6, 7])] + 50.0  # d_ref, d_ref_m
+        # the smoothed outputs at the observers' own (else they move at ~1e6 N m/s, and
+        # a nanosecond's step is no longer a derivative to 1e-5)
+        start = improved_law(x0[:8], reference_at(sc.trajectory, 0.0).ravel(), x0[8:],
+                             NOMINAL, gain, constants)[2]  # fmt: skip
+        x0[8 + 12 : 8 + 14], x0[8 + 14 : 8 + 16] = start.d_f, start.d_f_m
     spec = sc.trajectory
     traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
     params = np.array([PlantSpec(mass=1.1).params().to_vector()])
@@ -85,7 +94,13 @@ def test_a_step_evaluates_the_traced_loop(gain, controller):
     stepper.bind(options, traj, breaks, ext, params, state, log)(0.0, h)
     row = np.concatenate([x0, reference_at(spec, 0.0).ravel(), [3.0, -2.0, 1.5, -1.0], params[0]])
     out = loop(row)
-    np.testing.assert_allclose((state[0, 1 : 1 + w] - x0) / h, out[:w], rtol=1e-5, atol=1e-4)
+    atol = np.full(w, 1e-4)
+    if controller == "improved":
+        # the smoothed outputs start at rest but accelerate at ~1e8 1/s^2 (their input,
+        # the observers' output, moves at k_f (d - d_f)): h / 2 of that in one step
+        atol[8 + 12 : 8 + 16] = 0.2
+    step = (state[0, 1 : 1 + w] - x0) / h
+    assert np.all(np.abs(step - out[:w]) <= atol + 1e-5 * np.abs(out[:w])), step - out[:w]
     np.testing.assert_allclose(log[0, 0, :8], x0[:8])  # the t = 0 sample, and its torque
     np.testing.assert_allclose(log[0, 0, 8:], out[w:], rtol=1e-12)
 

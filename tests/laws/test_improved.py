@@ -59,16 +59,43 @@ def test_constants_are_checked():
 def test_asymmetric_estimate_grows_slowly_and_falls_fast(law):
     _, g = law
     width = g.switch_width
-    # |d_hat| growing towards a larger load: the onset rate k_on
-    rate = asymmetric_rate(np.array([5.0]), np.array([100.0]), g)[0]
-    assert rate == pytest.approx(g.k_onset * 95.0, rel=1e-3)
-    # the load gone, the estimate above it: the release rate k_rel
-    rate = asymmetric_rate(np.array([100.0]), np.array([0.0]), g)[0]
-    assert rate == pytest.approx(-g.k_release * 100.0, rel=1e-6)
-    # at x = d_hat (d_f - d_hat) = 0 the switch is half-way
-    assert asymmetric_rate(np.array([0.0]), np.array([width]), g)[0] == pytest.approx(
-        0.5 * (g.k_onset + g.k_release) * width
-    )
+    ref = np.array([5.0])
+    # moving away from its reference towards a larger load: the onset rate k_on
+    rate = asymmetric_rate(np.array([10.0]), np.array([100.0]), ref, g)[0]
+    assert rate == pytest.approx(g.k_onset * 90.0, rel=1e-3)
+    # the load gone, the estimate above its reference and the load: the release rate k_rel
+    rate = asymmetric_rate(np.array([100.0]), np.array([5.0]), ref, g)[0]
+    assert rate == pytest.approx(-g.k_release * 95.0, rel=1e-6)
+    # at x = (d_hat - d_ref) (d_f - d_hat) = 0 the switch is half-way
+    rate = asymmetric_rate(np.array([5.0]), np.array([5.0 + width]), ref, g)[0]
+    assert rate == pytest.approx(0.5 * (g.k_onset + g.k_release) * width)
+
+
+def test_asymmetric_estimate_is_unbiased_by_noise(law):
+    """Zero-mean noise on the observer's output leaves the estimate at the load: the
+    switch is odd in the deviations from it. The switch towards zero (x = d_hat (d_f -
+    d_hat), the law before issue 20) turns the same noise into a bias towards zero of
+    the order of the noise (the negative control)."""
+    _, g = law
+    load, sigma, period, n = 40.0, 2.0, 1e-3, 40_000  # 2 N m: k_f M at 1e-2 rad/s
+    noise = np.random.default_rng(0).standard_normal(n) * sigma
+
+    def run(reference: bool) -> float:
+        d_hat = d_ref = np.array([load])
+        kept = []
+        for k in range(n):
+            d_f = np.array([load + noise[k]])
+            if reference:
+                rate = asymmetric_rate(d_hat, d_f, d_ref, g)
+            else:  # the reference at zero: the switch on the sign of d_hat (d_f - d_hat)
+                rate = asymmetric_rate(d_hat, d_f, np.zeros(1), g)
+            d_ref = d_ref + period * g.k_reference * (d_f - d_ref)
+            d_hat = d_hat + period * rate
+            kept.append(d_hat[0])
+        return float(np.mean(kept[n // 4 :]) - load)
+
+    assert abs(run(reference=True)) < 0.02 * sigma
+    assert run(reference=False) < -0.5 * sigma
 
 
 def _derivative(f, h):
@@ -106,7 +133,10 @@ def test_derivative_terms_against_finite_differences(law):
     derivatives of u_f1 and u_f2 along that model, whatever the motor acceleration."""
     gain, g = law
     x0 = _state_away_from_zero_error()
-    z = np.array([0.3, -0.2, 12.0, -7.0, 0.1, 0.05, 3.0, -2.0])  # d_hat = (12, -7) N m
+    # d_hat = (12, -7) N m; d_ref, d_s elsewhere (the jets hold d_hat, nothing else)
+    z = np.array(
+        [0.3, -0.2, 12.0, -7.0, 0.1, 0.05, 3.0, -2.0, 9.0, -4.0, 1.0, -1.0, 11.0, -6.0, 2.0, -1.0]
+    )
     h = 1e-5
     for ddtheta in (np.zeros(2), np.array([40.0, -25.0])):
         states = _nominal_links_with_load(x0, z[2:4], ddtheta, h)
@@ -126,7 +156,10 @@ def test_momentum_observers_filter_the_true_disturbances(law):
     true = NOMINAL.perturbed(mass=1.2, stiffness=0.8, motor_inertia=1.1)
     ext, ext_m = np.array([30.0, -20.0]), np.array([-5.0, 8.0])
     x0 = _state_away_from_zero_error()
-    z0 = np.array([0.3, -0.2, 12.0, -7.0, 0.1, 0.05, 3.0, -2.0])
+    z0 = np.array([0.3, -0.2, 12.0, -7.0, 0.1, 0.05, 3.0, -2.0, 9.0, -4.0, 1.0, -1.0, 0, 0, 0, 0.0])
+    # the smoothed outputs start at the observers' own, so that they move slowly
+    start = improved_law(x0, _ref(0.0), z0, NOMINAL, gain, g)[2]
+    z0[12:14], z0[14:16] = start.d_f, start.d_f_m
 
     def rhs(t, y):
         x, z = y[:8], y[8:]
@@ -178,7 +211,7 @@ def test_zero_error_is_a_rest_point_under_constant_loads_and_model_error(law):
     d = dyn.gravity(q, NOMINAL) - k_n * (theta - q)  # what the nominal (13) misses
     tau_rest = k_t * (theta - q) - ext_m  # the torque that holds the true motors
     d_m = k_n * (theta - q) - tau_rest  # what the nominal (14) misses at that torque
-    z = np.concatenate([-d / g.k_filter, d, -d_m / g.k_filter, d_m])
+    z = np.concatenate([-d / g.k_filter, d, -d_m / g.k_filter, d_m, d, d_m, d, d_m])
     x = np.concatenate([q, theta, np.zeros(4)])
     ref = np.concatenate([q, np.zeros(8)])
     tau, zdot, diag = improved_law(x, ref, z, NOMINAL, gain, g)
@@ -196,7 +229,9 @@ def test_bumpless_start_gives_e1_zero(law):
     _, zdot, diag = improved_law(x0, np.zeros(10), z0, NOMINAL, gain, g)
     np.testing.assert_allclose(diag.e1, 0.0, atol=1e-12)
     np.testing.assert_allclose(diag.d_f, diag.d_hat, atol=1e-12)
-    np.testing.assert_allclose(zdot[2:4], 0.0, atol=1e-9)
+    np.testing.assert_allclose(zdot[2:4], 0.0, atol=1e-9)  # the estimate
+    np.testing.assert_allclose(zdot[8:10], 0.0, atol=1e-9)  # its reference
+    np.testing.assert_allclose(zdot[12:14], 0.0, atol=1e-9)  # the smoothed output
 
 
 def test_motor_observer_integrates_the_applied_torque(law):
@@ -209,6 +244,7 @@ def test_motor_observer_integrates_the_applied_torque(law):
     np.testing.assert_array_equal(tau_a, tau)  # tau does not depend on the applied torque
     np.testing.assert_allclose(zdot_a[4:6] - zdot[4:6], [3.0, -4.0], rtol=1e-12)
     np.testing.assert_array_equal(zdot_a[:4], zdot[:4])
+    np.testing.assert_array_equal(zdot_a[6:], zdot[6:])
     _, zdot_0, _ = improved_law(x, _ref(0.0), z, NOMINAL, gain, g, applied, 0.0)
     np.testing.assert_allclose(zdot_0, zdot, rtol=1e-14)
 
@@ -221,8 +257,12 @@ def test_law_is_generic_over_autodiff_expression_and_batches(law):
     tau, zdot, _ = improved_law(x, ref, z, NOMINAL, gain, g)
     xa = np.array([AutoDiffXd(v, np.eye(8)[i]) for i, v in enumerate(x)])
     tau_a, zdot_a, _ = improved_law(xa, ref, z, NOMINAL, gain, g)
-    np.testing.assert_allclose([t.value() for t in tau_a], tau, rtol=1e-12)
-    np.testing.assert_allclose([t.value() for t in zdot_a], zdot, rtol=1e-12)
+
+    def values(entries):  # an entry that does not depend on x stays a float
+        return [t.value() if isinstance(t, AutoDiffXd) else t for t in entries]
+
+    np.testing.assert_allclose(values(tau_a), tau, rtol=1e-12)
+    np.testing.assert_allclose(values(zdot_a), zdot, rtol=1e-12)
     v = Variable("z0")
     zs = np.array([Expression(v)] + [Expression(float(c)) for c in z[1:]])
     # Drake's Expression NaN-boxes its values; numpy's object loops report the flag left

@@ -9,7 +9,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.design.period import improved_gain, improved_gains
-from fjr_drake.laws.improved import improved_law, initial_observer_state
+from fjr_drake.laws.improved import IMPROVED_STATE_SIZE, improved_law, initial_observer_state
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.systems.controllers import ImprovedController, ImprovedController_
@@ -75,7 +75,8 @@ def test_converts_to_autodiff(law):
     gain, gains = law
     c = ImprovedController_[float](NOMINAL, gain, gains)
     ad = c.ToAutoDiffXd()
-    assert ad.num_continuous_states() == 8 and ad.GetOutputPort("tau").size() == 2
+    assert ad.num_continuous_states() == IMPROVED_STATE_SIZE
+    assert ad.GetOutputPort("tau").size() == 2
 
 
 @pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_cc)])

@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 from pydrake.common import RandomGenerator
 
-from fjr_drake.analysis.metrics import METRIC_NAMES
+from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
 from fjr_drake.scenario.scenario import (
     CONTROLLERS,
     PlantSpec,
@@ -67,7 +67,7 @@ FORMAT = 2
 #: (its Dask worker kept dying under it) is not: the next run of the sweep runs it again.
 STATUS_OK, STATUS_FAILED, STATUS_LOST = "ok", "failed", "lost"
 #: Metrics stored per sample: the metric table (docs/paper.md) plus the empirical L2 gain and gamma.
-STORED_METRICS = (*METRIC_NAMES, "l2_gain", "gamma")
+STORED_METRICS = (*METRIC_NAMES, *CHATTER_METRICS, "l2_gain", "gamma")
 #: Stored beside the metrics: whether the run's states stayed inside the box its design is
 #: certified on, and the largest fraction of a bound of that box it reached (max over q2,
 #: dq1, dq2 of `analysis.certified.box_usage`). Not quantiled as metrics are; a DB written
@@ -98,6 +98,9 @@ REPLAY_TOLERANCE: dict[str, dict[str, tuple[float, float]] | None] = {
         "oscillations": (1.0, 0.0),
         "peak_torque": (0.0, 5e-4),
         "torque_variation": (0.0, 2e-2),
+        # the ratio shares the variation's tolerance; no batched sweep models a limit
+        "torque_variation_ratio": (0.0, 2e-2),
+        "saturated_fraction": (0.0, 0.0),
         "l2_gain": (0.0, 5e-4),
         "gamma": (0.0, 0.0),
         "box_usage": (0.0, 1e-3),

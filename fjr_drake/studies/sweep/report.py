@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fjr_drake.analysis.metrics import METRIC_NAMES
+from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, target_failures
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.uncertainty import FACTORS
@@ -72,7 +72,7 @@ def judge(row: dict) -> list[str]:
     metrics = {k: (math.nan if v is None else v) for k, v in row["metrics"].items()}
     failures = [
         f"{k} is not finite"
-        for k in METRIC_NAMES
+        for k in (*METRIC_NAMES, *CHATTER_METRICS)
         if not (isinstance(metrics.get(k), int | float) and math.isfinite(metrics[k]))
     ]
     for failure in target_failures(metrics, nominal=False):
