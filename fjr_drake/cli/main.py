@@ -15,14 +15,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fjr_drake.cli import bench, l2gain, lmi, paper, rates, run, sweep
+from fjr_drake.cli import bench, export, l2gain, lmi, paper, rates, run, sweep
 from fjr_drake.cli.common import ERRORS
 from fjr_drake.errors import one_line
 
 __all__ = ["build_parser", "main"]
 
 #: The commands, in the order of `fjr --help`; each module has `add_parser(subparsers)`.
-COMMANDS = (run, paper, rates, l2gain, lmi, sweep, bench)
+COMMANDS = (run, paper, rates, l2gain, lmi, sweep, bench, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,7 +14,32 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--html", action="store_true", help="also write the Meshcat animation, OUT/animation.html"
     )
+    p.add_argument(
+        "--sil",
+        metavar="DIR",
+        help="software in the loop: run the controller `fjr export` wrote to DIR (the same "
+        "scenario's) instead of the package's (a sampled scenario)",
+    )
     p.set_defaults(func=command)
+
+
+def _exported(directory: str, scenario):
+    """The exported controller in `directory` (its one NAME.h and NAME.c), loaded for the
+    scenario's law."""
+    from pathlib import Path
+
+    from fjr_drake.codegen.export import load_exported
+    from fjr_drake.sim.diagram import discrete_law
+
+    if not scenario.realism.sampled:
+        raise ValueError("--sil needs a sampled scenario: set realism.control_period > 0")
+    headers = sorted(Path(directory).glob("*.h"))
+    if len(headers) != 1:
+        raise ValueError(
+            f"--sil {directory}: expected the one NAME.h and NAME.c of `fjr export`, "
+            f"found {len(headers)} headers"
+        )
+    return load_exported(directory, discrete_law(scenario), headers[0].stem)
 
 
 def command(args) -> int:
@@ -29,7 +54,8 @@ def command(args) -> int:
 
     scenario, _ = load_scenario(args.scenario)
     out = out_dir(args.out)
-    result = simulate(scenario)
+    step = _exported(args.sil, scenario) if args.sil else None
+    result = simulate(scenario, step=step)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
     row = evaluate(result)
     (out / "metrics.json").write_text(json.dumps(jsonable([row]), indent=2))

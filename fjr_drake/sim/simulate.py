@@ -261,7 +261,8 @@ def simulate(
     plant; `gain` the H-infinity gain of its design; `log` how the modular diagram
     is logged (`LOG_MODES`; the fused engine logs its own way). `step` is how a sampled
     controller's step is evaluated (`systems.controllers.DiscreteController`: "python",
-    "compiled", or the (step, initial) functions of exported C, software in the loop).
+    "compiled", or exported C loaded by `codegen.export.load_exported`: software in the
+    loop).
     """
     scenario = resolve_scenario(scenario)  # its arm's parameters, constants and design
     if scenario.engine == "fused":

@@ -314,6 +314,40 @@ def ImprovedController_(T):
 ImprovedController = ImprovedController_[None]
 
 
+class _CompiledStep:
+    """The traced step and initial functions (`discrete_function`) in the form
+    `DiscreteController` calls: `step(y, ref, w) -> (tau, w_next)`, `initial(y, ref)`."""
+
+    def __init__(self, law: DiscreteLaw):
+        self._step, self._initial = discrete_function(law)
+        self._nj = law.n_joints
+        self._buf = np.zeros(self._step.n_in)
+        self._out = np.zeros(self._step.n_out)
+
+    def step(self, y, ref, w):
+        ny, nr = y.size, ref.size
+        buf = self._buf
+        buf[:ny], buf[ny : ny + nr], buf[ny + nr :] = y, ref, w
+        self._step(buf, self._out)
+        return self._out[: self._nj].copy(), self._out[self._nj :].copy()
+
+    def initial(self, y, ref):
+        return self._initial(np.concatenate([y, ref]))
+
+
+class _PythonStep:
+    """The pure functions themselves (`laws.discrete`)."""
+
+    def __init__(self, law: DiscreteLaw):
+        self.law = law
+
+    def step(self, y, ref, w):
+        return discrete_step(self.law, y, ref, w)
+
+    def initial(self, y, ref):
+        return initial_state(self.law, y, ref)
+
+
 class DiscreteController(LeafSystem):
     """A law as the discrete-time controller of `laws.discrete`: a thin wrapper of
     `initial_state` (an initialization event: the first measurement) and `discrete_step`
@@ -324,9 +358,10 @@ class DiscreteController(LeafSystem):
     current period (a state output: no direct feedthrough).
 
     `step` selects how the step is evaluated: "python" (the pure function), "compiled"
-    (the same function traced to C, `codegen.functions.discrete_function`), or a
-    `(step, initial)` pair of callables on flat float arrays (e.g. `fjr export`'s C
-    functions loaded from a library: `codegen.export.load_exported`).
+    (the same function traced to C, `codegen.functions.discrete_function`), or any
+    object with `step(y, ref, w) -> (tau, w_next)` and `initial(y, ref) -> w` on float
+    arrays (e.g. `fjr export`'s C loaded by `codegen.export.load_exported`: software in
+    the loop).
     """
 
     def __init__(self, law: DiscreteLaw, step="compiled"):
@@ -335,55 +370,31 @@ class DiscreteController(LeafSystem):
         self.layout = state_layout(law)
         self._ny = measurement_size(law)
         if step == "compiled":
-            compiled_step, compiled_initial = discrete_function(law)
-            self._step = self._flat(compiled_step, law.n_joints)
-            self._initial = compiled_initial
+            step = _CompiledStep(law)
         elif step == "python":
-            self._step, self._initial = None, None
-        else:
-            self._step, self._initial = step
+            step = _PythonStep(law)
+        self._evaluate = step
         self.state_port = self.DeclareVectorInputPort("state", 8)
         self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
-        self._w = self.DeclareDiscreteState(self.layout.size)
+        self.DeclareDiscreteState(self.layout.size)
         self.DeclareInitializationDiscreteUpdateEvent(self._start)
         self.DeclarePeriodicDiscreteUpdateEvent(law.sampling.period, 0.0, self._sample)
         self.tau_port = self.DeclareVectorOutputPort(
             "tau", law.n_joints, self._calc_tau, prerequisites_of_calc={self.xd_ticket()}
         )
 
-    @staticmethod
-    def _flat(compiled, nj: int):
-        """(y, ref, w) -> (u, w_next) through one preallocated input row."""
-        buf = np.zeros(compiled.n_in)
-        out = np.zeros(compiled.n_out)
-
-        def step(y, ref, w):
-            ny, nr = y.size, ref.size
-            buf[:ny], buf[ny : ny + nr], buf[ny + nr :] = y, ref, w
-            compiled(buf, out)
-            return out[:nj].copy(), out[nj:].copy()
-
-        return step
-
     def _inputs(self, context):
         y = self.state_port.Eval(context)[: self._ny]
         return np.asarray(y, float), np.asarray(self.reference_port.Eval(context), float)
 
     def _start(self, context, discrete_state):
-        y, ref = self._inputs(context)
-        if self._initial is None:
-            w0 = np.asarray(initial_state(self.law, y, ref), float)
-        else:
-            w0 = np.asarray(self._initial(np.concatenate([y, ref])), float)
+        w0 = np.asarray(self._evaluate.initial(*self._inputs(context)), float)
         discrete_state.get_mutable_vector().SetFromVector(w0)
 
     def _sample(self, context, discrete_state):
         y, ref = self._inputs(context)
         w = context.get_discrete_state_vector().CopyToVector()
-        if self._step is None:
-            _, w_next = discrete_step(self.law, y, ref, w)
-        else:
-            _, w_next = self._step(y, ref, w)
+        _, w_next = self._evaluate.step(y, ref, w)
         discrete_state.get_mutable_vector().SetFromVector(np.asarray(w_next, float))
 
     def _calc_tau(self, context, output):
