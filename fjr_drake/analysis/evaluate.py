@@ -41,7 +41,7 @@ def reference_scenario(scenario: Scenario) -> Scenario:
     only as much as the task needs. A sampled improved law keeps its design period (its
     gains are those of its rate)."""
     improved = scenario.improved
-    if scenario.realism.sampled and improved.period == 0.0:
+    if scenario.controller == "improved" and scenario.realism.sampled and improved.period == 0.0:
         period = improved_gains(improved, scenario.realism.control_period).design_period
         improved = replace(improved, period=period)
     return replace(

@@ -12,9 +12,10 @@ def add_parser(sub) -> None:
 
     p = sub.add_parser(
         "rates",
-        help="control-rate study: sampled-data controllers with realistic sensors, 5 plants",
-        description="The controllers as sampled-data controllers with a realistic encoder and "
-        "sensor noise, on the nominal and +-20 %% plants, at several control rates (the "
+        help="control-rate study: the discrete controllers on a drive, 5 plants",
+        description="The controllers as the discrete-time controllers of a drive (a "
+        "realistic encoder, speeds from its difference, one sample of delay; or speed "
+        "sensors), on the nominal and +-20 %% plants, at several control rates (the "
         "improved law designed by its period rule for each). Writes OUT/rates.json, "
         "rates.md, rates.png and runs/; prints the slowest stable rate.",
     )
@@ -31,6 +32,16 @@ def add_parser(sub) -> None:
         "--controllers",
         default=",".join(RATE_CONTROLLERS),
         help="comma-separated controllers (default %(default)s)",
+    )
+    p.add_argument(
+        "--speed",
+        choices=("difference", "sensor"),
+        default="difference",
+        help="where the speeds come from: the encoder's difference (a drive with encoders "
+        "only) or speed sensors with 1e-3 rad/s of noise (default %(default)s)",
+    )
+    p.add_argument(
+        "--delay", type=int, choices=(0, 1), default=1, help="samples of delay (default 1)"
     )
     p.set_defaults(func=command)
 
@@ -64,14 +75,19 @@ def command(args) -> int:
     out_dir(args.out)
     summary = run_rates(
         args.out, base=base, rates=rates, cases=cases, workers=args.workers,
-        controllers=controllers,
+        controllers=controllers, speed=args.speed, delay=args.delay,
     )  # fmt: skip
     elapsed = time.perf_counter() - start
     print(f"wrote {args.out}/rates.json, rates.md, rates.png, runs/ in {elapsed:.0f} s")
-    for controller, rate in summary["slowest_stable_hz"].items():
-        met = summary["slowest_targets_met_hz"][controller]
+
+    def text(band) -> str:
+        if band is None:
+            return "none"
+        return f"{band[0]:g} Hz" + ("" if band[0] == band[1] else f" (to {band[1]:g} Hz)")
+
+    for controller, band in summary["band_stable_hz"].items():
+        met = summary["band_targets_met_hz"][controller]
         print(
-            f"  {controller:9s} slowest stable rate: {'none' if rate is None else f'{rate:g} Hz'};"
-            f" meeting the targets: {'none' if met is None else f'{met:g} Hz'}"
+            f"  {controller:9s} slowest stable rate: {text(band)}; meeting the targets: {text(met)}"
         )
     return 0

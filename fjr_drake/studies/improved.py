@@ -5,7 +5,8 @@ Each study returns plain rows (the scripts in `scripts/` print and save them):
 - `step_rows`: a 100 N m step on both joints from 2.3 s, on the link side, the motor side
   and both, nominal plant, continuous loop (fused engine); targets `STEP_TARGETS`.
 - `corner_rows`: the 16 corners of +-level on mass, stiffness, motor inertia and
-  damping, the paper's pulse, fused engine; targets `CORNER_TARGETS`.
+  damping, the paper's pulse, fused engine (or sampled, with a realism); targets
+  `CORNER_TARGETS`, and every run's perturbed-case targets beside them.
 - `paper_rows`: the paper's five plants (modular diagram by default): target 5 (the
   nominal case) and the cost (peak torque, torque variation) against the paper's law.
 - `ablation_rows`: the final law against variants that change one constant.
@@ -28,7 +29,7 @@ from scipy.linalg import expm
 
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.analysis.metrics import error_integral, settle_time
-from fjr_drake.analysis.targets import CORNER_TARGETS, STEP_TARGETS, missed
+from fjr_drake.analysis.targets import CORNER_TARGETS, STEP_TARGETS, missed, target_failures
 from fjr_drake.codegen.functions import backstepping_function, improved_function, plant_function
 from fjr_drake.design.period import (
     design_for_weight,
@@ -43,6 +44,7 @@ from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.output.jsonio import jsonable
+from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import (
     PAPER_CASES,
     PlantSpec,
@@ -165,8 +167,15 @@ def corner_rows(
     workers: int = 2,
     progress: bool = False,
     corners=None,
+    realism: RealismSpec | None = None,
+    seed: int = 0,
 ) -> list[dict]:
-    """Target 2: the 2^4 corners of +-level (module docstring); `corners` a subset."""
+    """Target 2: the 2^4 corners of +-level (module docstring); `corners` a subset.
+
+    Continuous (fused engine) by default; with `realism`, the sampled controller with
+    those sensors (the modular diagram; `seed` seeds the noise). Each row says whether
+    it meets the corner targets (`corner_targets_met`) and every run's perturbed-case
+    targets (`targets_met`)."""
     if corners is None:
         corners = list(itertools.product((1 - level, 1 + level), repeat=len(FACTORS)))
     scenarios = []
@@ -174,13 +183,18 @@ def corner_rows(
         for corner in corners:
             plant = PlantSpec(**dict(zip(FACTORS, corner, strict=True)))
             tags = "_".join(f"{a}{v:g}" for a, v in zip("mkJB", corner, strict=True))
-            scenarios.append(
-                Scenario(name=f"corner_{tags}", controller=controller, plant=plant, engine="fused")
-            )
+            sc = Scenario(name=f"corner_{tags}", controller=controller, plant=plant, seed=seed)
+            if realism is None:
+                sc = replace(sc, engine="fused")
+            else:
+                sc = replace(sc, realism=realism)
+            scenarios.append(sc)
     rows = _run(scenarios, workers, progress)
     for row in rows:
         failures = missed(row, CORNER_TARGETS) if row["ok"] else [f"run failed: {row['error']}"]
         row["corner_failures"], row["corner_targets_met"] = failures, not failures
+        failures = target_failures(row, nominal=False) if row["ok"] else failures
+        row["target_failures"], row["targets_met"] = failures, not failures
     return rows
 
 

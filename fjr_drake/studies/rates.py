@@ -1,13 +1,14 @@
 """The control-rate study (`fjr rates`): how slow may the sampled-data controller run?
 
 The controllers (`RATE_CONTROLLERS`: the paper's law, the baseline and the improved
-law, which its period rule designs for each rate, `design.period`) run as
-sampled-data controllers (`systems.realism.SampleAndHold`, zero-order hold, no
-computation delay; the improved law's motor observer integrates the held torque)
-with the realistic sensors of
-`RealismSpec.realistic_sensors` (a 2^17-count encoder on the four angles,
-1e-5 rad and 1e-3 rad/s of Gaussian noise on the angles and speeds, seeded
-by the scenario's `seed`), on the paper's five plants
+law, which its period rule designs for each rate, `design.period`) run as the
+discrete-time controllers a drive runs (`laws.discrete`: every controller state
+updated at the samples, the torque held in between) on a drive with encoders only,
+`RealismSpec.realistic_drive` (a 2^17-count encoder on the four angles with 1e-5 rad of
+Gaussian noise, seeded by the scenario's `seed`; speeds from the backward difference of
+the angles, filtered; one sample of computation delay), or with speed sensors
+(`speed="sensor"`: `RealismSpec.realistic_sensors`, 1e-3 rad/s of noise), on the
+paper's five plants
 (`scenario.scenario.PAPER_CASES`: nominal and +-20 % mass and stiffness), at the
 rates `RATES_HZ`. Everything else is the paper's experiment: the same
 trajectory, the 100 N m disturbance pulse at 2.3 s, the 4 s horizon.
@@ -23,13 +24,18 @@ Each run gets two flags:
   `analysis.targets.PEAK_TORQUE_LIMIT` = 300 N m. A loop that is slowly growing,
   or oscillating in a bounded limit cycle, fails the second part.
 - **targets met**: stable, and the metrics meet the perturbed-case targets
-  of the paper's experiment (`analysis.targets.PERTURBED_TARGETS` and the peak
-  torque limit), applied to all five plants alike (the nominal-case targets
-  ask for 1e-4 rad, which a 4.8e-5 rad encoder with noise does not promise).
+  of the paper's experiment (`analysis.targets.targets_for(nominal=False)`: the
+  tracking targets, the peak torque, and saturation and chattering against the
+  same law's continuous nominal run), applied to all five plants alike (the
+  nominal-case targets ask for 1e-4 rad, which a 4.8e-5 rad encoder with noise does
+  not promise).
 
-The slowest rate of a controller (`slowest_rate`) is the lowest rate R of
-the list such that at R and at every faster rate of the list, all five
-plants pass (stable; or stable and targets met).
+The rates at which a controller passes (`passing_band`) are the contiguous band of the
+list, from the fastest rate at which all five plants pass down to the last before one
+fails (stable; or stable and targets met); its lower end is the slowest rate
+(`slowest_rate`). A band, not a threshold: with speeds from the angle difference a
+faster rate is noisier (the difference quantises the speed to resolution / T), so a
+law can chatter above a rate as well as fail below one.
 
 `run_rates` writes DIR/rates.json, DIR/rates.md, DIR/rates.png and the logs
 DIR/runs/{controller}_{case}_{rate}hz.npz; the plot reads the saved rows.
@@ -59,6 +65,7 @@ __all__ = [
     "STABLE_ERROR_BOUND",
     "STABLE_WINDOW",
     "judge_run",
+    "passing_band",
     "plot_rates",
     "rate_scenarios",
     "rates_markdown",
@@ -77,20 +84,35 @@ STABLE_ERROR_BOUND = 0.05
 RATE_CONTROLLERS = ("proposed", "baseline", "improved")
 
 
+def study_realism(rate: float, torque_limit=(), speed: str = "difference", delay: int = 1):
+    """The realism of the study at `rate` (Hz): the drive with encoders only
+    (`RealismSpec.realistic_drive`, speed "difference") or with speed sensors
+    (`realistic_sensors`, speed "sensor"), with `delay` samples of delay."""
+    if speed == "difference":
+        realism = RealismSpec.realistic_drive(1.0 / rate, torque_limit)
+    elif speed == "sensor":
+        realism = RealismSpec.realistic_sensors(1.0 / rate, torque_limit)
+    else:
+        raise ValueError(f"speed must be 'difference' or 'sensor', got {speed!r}")
+    return replace(realism, delay_samples=delay)
+
+
 def rate_scenarios(
     base: Scenario | None = None,
     rates=RATES_HZ,
     cases=tuple(PAPER_CASES),
     controllers=RATE_CONTROLLERS,
+    speed: str = "difference",
+    delay: int = 1,
 ) -> list[Scenario]:
     """One scenario per (rate, case, controller): the base run, sampled at the rate,
-    with the realistic sensors (the base's torque limit, if any, is kept)."""
+    with the realism of `study_realism` (the base's torque limit, if any, is kept)."""
     base = Scenario() if base is None else base
     runs = []
     for rate in rates:
         if not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
             raise ValueError(f"rates must be positive numbers of Hz, got {rate!r}")
-        realism = RealismSpec.realistic_sensors(1.0 / rate, base.realism.torque_limit)
+        realism = study_realism(rate, base.realism.torque_limit, speed, delay)
         for case in cases:
             if case not in PAPER_CASES:
                 raise ValueError(f"unknown case {case!r}; the cases are {tuple(PAPER_CASES)}")
@@ -146,16 +168,22 @@ def judge_run(row: dict, run_npz: str | Path) -> dict:
     }
 
 
-def slowest_rate(results: dict, controller: str, key: str = "stable") -> float | None:
-    """The lowest rate R (Hz) at which, and at every faster rate, all cases of
-    `controller` have `key` true; None if the fastest rate already fails."""
-    best = None
+def passing_band(results: dict, controller: str, key: str = "stable") -> list[float] | None:
+    """[low, high] (Hz): from the fastest rate at which all cases of `controller` have
+    `key` true, down to the last rate before one fails; None if no rate passes."""
+    band: list[float] = []
     for rate in sorted(results[controller], key=float, reverse=True):
         if all(run[key] for run in results[controller][rate].values()):
-            best = float(rate)
-        else:
+            band = [float(rate), band[1] if band else float(rate)]
+        elif band:
             break
-    return best
+    return band or None
+
+
+def slowest_rate(results: dict, controller: str, key: str = "stable") -> float | None:
+    """The lower end of `passing_band` (Hz); None if no rate passes."""
+    band = passing_band(results, controller, key)
+    return None if band is None else band[0]
 
 
 def run_rates(
@@ -166,6 +194,8 @@ def run_rates(
     workers: int = 2,
     progress: bool = True,
     controllers=RATE_CONTROLLERS,
+    speed: str = "difference",
+    delay: int = 1,
 ) -> dict:
     """The study; writes rates.json, rates.md, rates.png and runs/, returns the summary."""
     out = Path(out)
@@ -177,7 +207,7 @@ def run_rates(
     for controller in controllers:
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r}; the controllers: {CONTROLLERS}")
-    scenarios = rate_scenarios(base, rates, cases, controllers)
+    scenarios = rate_scenarios(base, rates, cases, controllers, speed, delay)
     rows = run_cases(scenarios, out, workers=workers, progress=progress)
     by_label = {row["label"]: row for row in rows}
     results: dict = {c: {} for c in controllers}
@@ -185,8 +215,12 @@ def run_rates(
         case, rate = sc.name.rsplit("_", 1)
         run = judge_run(by_label[sc.label], out / "runs" / f"{sc.label}.npz")
         results[sc.controller].setdefault(rate.removesuffix("hz"), {})[case] = run
-    sensors = asdict(RealismSpec.realistic_sensors(1.0, base.realism.torque_limit))
+    sensors = asdict(study_realism(1000.0, base.realism.torque_limit, speed, delay))
     del sensors["control_period"]
+    # the filter's cutoff follows the period (`RealismSpec.realistic_drive`): per rate
+    sensors["speed_filter"] = {
+        f"{r:g}": study_realism(r, (), speed, delay).speed_filter for r in rates
+    }
     summary = {
         "rates_hz": [float(r) for r in rates],
         "cases": list(cases),
@@ -199,11 +233,19 @@ def run_rates(
                 f"{base.divergence_bound:g} rad, rad/s) and over the last {STABLE_WINDOW:g} s "
                 f"|q - q_d| <= {STABLE_ERROR_BOUND:g} rad and |tau| <= {PEAK_TORQUE_LIMIT:g} N m"
             ),
-            "targets_met": "stable and the paper's perturbed-case targets hold",
-            "slowest": "lowest rate at which, and at every faster rate, all cases pass",
+            "targets_met": (
+                "stable and the paper's perturbed-case targets hold (with the peak torque, "
+                "saturation and chattering against the law's continuous nominal run)"
+            ),
+            "band": (
+                "from the fastest rate at which all cases pass down to the last before one "
+                "fails; the slowest rate is its lower end"
+            ),
         },
         "slowest_stable_hz": {c: slowest_rate(results, c, "stable") for c in controllers},
         "slowest_targets_met_hz": {c: slowest_rate(results, c, "targets_met") for c in controllers},
+        "band_stable_hz": {c: passing_band(results, c, "stable") for c in controllers},
+        "band_targets_met_hz": {c: passing_band(results, c, "targets_met") for c in controllers},
         "results": results,
     }
     (out / "rates.json").write_text(json.dumps(jsonable(summary), indent=2))
@@ -223,28 +265,36 @@ def _worst(runs: dict, key: str) -> float:
     return max(values) if values and len(values) == len(runs) else math.nan
 
 
-def _rate_text(rate: float | None) -> str:
-    return "none of the rates" if rate is None else f"{rate:g} Hz"
+def _band_text(band: list[float] | None) -> str:
+    if band is None:
+        return "none of the rates"
+    low, high = band
+    return f"{low:g} Hz" if low == high else f"{low:g} Hz (to {high:g} Hz)"
 
 
 def rates_markdown(summary: dict) -> str:
     """The study as markdown: one row per controller and rate, worst case over the plants."""
     n = len(summary["cases"])
+    sensors = summary["sensors"]
+    if sensors["speed"] == "difference":
+        speeds = "speeds from the backward difference of the angles (filtered)"
+    else:
+        speeds = f"speed sensors ({sensors['speed_noise_std']:g} rad/s of noise)"
     lines = [
         "# Control-rate study",
         "",
-        f"Sampled-data controllers (zero-order hold) with realistic sensors (encoder "
-        f"{summary['sensors']['encoder_resolution']:.3g} rad, noise "
-        f"{summary['sensors']['angle_noise_std']:g} rad and "
-        f"{summary['sensors']['speed_noise_std']:g} rad/s, seed {summary['seed']}) on "
-        f"{n} plants ({', '.join(summary['cases'])}). Metrics: the worst over the plants, "
-        f"when all {n} are stable. Stable: {summary['definitions']['stable']}. Targets: the "
-        "paper's perturbed-case targets (osc. <= 2, recovery <= 0.6 s, final err <= 0.01 rad, "
-        "peak tau <= 300 N m) on every plant.",
+        f"Discrete-time controllers with a 2^17-count encoder "
+        f"({sensors['encoder_resolution']:.3g} rad, {sensors['angle_noise_std']:g} rad of "
+        f"noise, seed {summary['seed']}), {speeds}, {sensors['delay_samples']} sample(s) of "
+        f"delay, on {n} plants ({', '.join(summary['cases'])}). Metrics: the worst over the "
+        f"plants, when all {n} are stable. Stable: {summary['definitions']['stable']}. "
+        "Targets: the paper's perturbed-case targets (osc. <= 2, recovery <= 0.6 s, final err "
+        "<= 0.01 rad, peak tau <= 300 N m, at the limit <= 1 % of the run, tau var. <= 100 "
+        "times the law's continuous nominal run) on every plant.",
         "",
         "| controller | rate [Hz] | stable | targets met | RMS err [rad] | final err [rad] "
-        "| recovery [s] | osc. | peak tau [N m] | tau var. [N m/s] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| recovery [s] | osc. | peak tau [N m] | tau var. [N m/s] | tau var. / nominal |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for controller, by_rate in summary["results"].items():
         for rate, runs in by_rate.items():
@@ -259,17 +309,23 @@ def rates_markdown(summary: dict) -> str:
                     "oscillations",
                     "peak_torque",
                     "torque_variation",
+                    "torque_variation_ratio",
                 )
             ]
             lines.append(
                 f"| {controller} | {rate} | {stable}/{n} | {met}/{n} | " + " | ".join(cells) + " |"
             )
-    lines += ["", "Slowest rate (it and every faster rate pass on all plants):", ""]
+    lines += [
+        "",
+        "Slowest rate (the lower end of the band of rates, from the fastest that passes on "
+        "all plants down to the last before one fails):",
+        "",
+    ]
     for controller in summary["results"]:
         lines.append(
             f"- {controller}: slowest stable rate "
-            f"{_rate_text(summary['slowest_stable_hz'][controller])}; slowest rate meeting the "
-            f"targets {_rate_text(summary['slowest_targets_met_hz'][controller])}"
+            f"{_band_text(summary['band_stable_hz'][controller])}; slowest rate meeting the "
+            f"targets {_band_text(summary['band_targets_met_hz'][controller])}"
         )
     failures = [
         f"- {controller} at {rate} Hz, {case}: {run['unstable_reason']}"
@@ -323,7 +379,7 @@ def plot_rates(summary: dict, path: str | Path) -> Path:
         ax.set_xlabel("control rate [Hz]")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
-    axes[0].set_title("sampled-data control, realistic sensors (x: unstable)")
+    axes[0].set_title("discrete controllers on a drive (x: unstable)")
     axes[1].legend(fontsize=6, ncol=2)
     fig.tight_layout()
     path = Path(path)

@@ -108,6 +108,45 @@ def test_the_16_corners_of_20_percent_meet_their_targets():
     assert max(r["peak_torque"] for r in rows) <= PEAK_TORQUE_LIMIT
 
 
+def _noisy(speed_noise: float, delay: int) -> RealismSpec:
+    """The discrete law at 1 kHz with speed sensors of `speed_noise` rad/s (and the
+    realistic encoder and angle noise), `delay` samples of delay."""
+    realism = RealismSpec.realistic_sensors(1e-3)
+    return replace(realism, speed_noise_std=speed_noise, delay_samples=delay)
+
+
+def _noise_target(rows):
+    """Issue 20: final error <= 1e-3 rad and 0 to 1 oscillations after the pulse."""
+    for r in rows:
+        assert r["ok"], r["error"]
+        assert r["final_error"] <= 1e-3 and r["oscillations"] <= 1, (r["case"], r["plant"])
+
+
+def test_speed_noise_does_not_bias_the_estimate_at_the_heavy_soft_corner():
+    """The corner where the released estimate rang most (mass x1.2, stiffness x0.8), at
+    1 kHz with 1e-2 rad/s of speed noise and one sample of delay: final error within
+    1e-3 rad, at most 1 oscillation. An estimate released towards zero turns such noise
+    into a bias towards zero (tests/laws/test_improved.py, the negative control)."""
+    rows = corner_rows(
+        0.2, ("improved",), workers=1, corners=[(1.2, 0.8, 1.2, 1.2)], realism=_noisy(1e-2, 1)
+    )
+    _noise_target(rows)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0, 1])
+@pytest.mark.parametrize("speed_noise", [1e-3, 3e-3, 1e-2])
+def test_speed_noise_up_to_1e2_does_not_bias_the_estimate_at_the_16_corners(speed_noise, delay):
+    _noise_target(corner_rows(0.2, ("improved",), workers=2, realism=_noisy(speed_noise, delay)))
+
+
+@pytest.mark.slow
+def test_the_16_corners_on_a_drive_at_1khz_meet_every_runs_targets():
+    rows = corner_rows(0.2, ("improved",), workers=2, realism=RealismSpec.realistic_drive(1e-3))
+    assert all(r["targets_met"] for r in rows), [r["target_failures"] for r in rows]
+    assert all(r["corner_targets_met"] for r in rows), [r["corner_failures"] for r in rows]
+
+
 def test_the_nominal_paper_case_recovers_without_oscillation():
     run = simulate(Scenario(controller="improved", engine="fused"))
     row = evaluate(run)

@@ -42,18 +42,23 @@ def test_stability_rule_on_hand_made_logs():
     assert not stability(t, cycle, q_d, 400.0 * np.sin(300 * t) * np.ones((2, 1)), ok=True)[0]
 
 
-def test_slowest_rate_needs_every_faster_rate_to_pass():
-    from fjr_drake.studies.rates import slowest_rate
+def test_the_slowest_rate_is_the_lower_end_of_the_band_that_passes():
+    """The band runs from the fastest rate at which every case passes down to the last
+    before one fails: a lucky pass below a failing rate does not extend it, and a failing
+    fast rate (a law that chatters there) does not hide the band below it."""
+    from fjr_drake.studies.rates import passing_band, slowest_rate
 
     ok, bad = {"stable": True}, {"stable": False}
     results = {
         "a": {"1000": {"x": ok, "y": ok}, "500": {"x": ok, "y": bad}, "200": {"x": ok, "y": ok}},
-        "b": {"1000": {"x": bad, "y": ok}, "500": {"x": ok, "y": ok}},
+        "b": {"1000": {"x": bad, "y": ok}, "500": {"x": ok, "y": ok}, "200": {"x": ok}},
         "c": {"1000": {"x": ok}, "500": {"x": ok}, "200": {"x": ok}},
+        "d": {"1000": {"x": bad}, "500": {"x": bad}},
     }
-    assert slowest_rate(results, "a") == 1000.0
-    assert slowest_rate(results, "b") is None
-    assert slowest_rate(results, "c") == 200.0
+    assert passing_band(results, "a") == [1000.0, 1000.0] and slowest_rate(results, "a") == 1000
+    assert passing_band(results, "b") == [200.0, 500.0] and slowest_rate(results, "b") == 200
+    assert passing_band(results, "c") == [200.0, 1000.0]
+    assert passing_band(results, "d") is None and slowest_rate(results, "d") is None
 
 
 def test_fjr_rates_cli(tmp_path):
