@@ -317,7 +317,7 @@ def replay(args) -> int:
     path = out / "scenario.yaml"
     path.write_text(dump_scenario(scenario))
     # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
-    run_command(argparse.Namespace(scenario=str(path), out=str(out), html=False))
+    run_command(argparse.Namespace(scenario=str(path), out=str(out), html=False, sil=None))
     if stored is None or stored["status"] == "lost":
         what = "not in" if stored is None else "lost in"
         print(f"sample {args.sample} is {what} {db}: nothing to compare")

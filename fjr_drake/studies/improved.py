@@ -11,7 +11,10 @@ Each study returns plain rows (the scripts in `scripts/` print and save them):
   nominal case) and the cost (peak torque, torque variation) against the paper's law.
 - `ablation_rows`: the final law against variants that change one constant.
 - `margin_rows`: the linearised closed loop at rest at three poses, continuous and under
-  a zero-order hold (the period rule's margin).
+  a zero-order hold (the period rule's margin); `drive_margin_rows`: the same for the
+  discrete controller of a drive (`laws.discrete`: speed sensors or the angle
+  difference, with and without its delay's prediction), the loop linearised as the
+  discrete map it is.
 - `certificate_rows`: the L2 bound the compressed s-loop keeps, by sampling.
 
 A run's row (`measure`) is `analysis.evaluate`'s, plus `settle_time` (|e| <= 1e-3 rad for
@@ -30,7 +33,12 @@ from scipy.linalg import expm
 from fjr_drake.analysis.evaluate import evaluate
 from fjr_drake.analysis.metrics import error_integral, settle_time
 from fjr_drake.analysis.targets import CORNER_TARGETS, STEP_TARGETS, missed, target_failures
-from fjr_drake.codegen.functions import backstepping_function, improved_function, plant_function
+from fjr_drake.codegen.functions import (
+    backstepping_function,
+    discrete_function,
+    improved_function,
+    plant_function,
+)
 from fjr_drake.design.period import (
     design_for_weight,
     improved_gain,
@@ -39,6 +47,7 @@ from fjr_drake.design.period import (
 )
 from fjr_drake.design.result import default_design
 from fjr_drake.laws.backstepping import BacksteppingConstants
+from fjr_drake.laws.discrete import DiscreteLaw, measurement_size
 from fjr_drake.laws.improved import IMPROVED_STATE_SIZE, ImprovedConstants
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
@@ -53,19 +62,22 @@ from fjr_drake.scenario.scenario import (
     scenario_from_yaml,
 )
 from fjr_drake.scenario.signals import DisturbanceSpec
-from fjr_drake.sim.diagram import load_gain
+from fjr_drake.sim.diagram import discrete_law, load_gain
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.pool import map_in_pool
 
 __all__ = [
     "ABLATION_CASES",
     "ABLATION_VARIANTS",
+    "DRIVE_MODES",
     "FACTORS",
     "MARGIN_POSES",
     "STEP_SIDES",
     "ablation_rows",
     "certificate_rows",
     "corner_rows",
+    "discrete_radius",
+    "drive_margin_rows",
     "linearise",
     "longest_stable_period",
     "margin_rows",
@@ -90,6 +102,9 @@ ABLATION_VARIANTS = {
     "rho 1 (h = 10, the paper's P)": dict(rho=1.0),
     "s_loop_ratio 1 (cap 750 1/s)": dict(s_loop_ratio=1.0),
     "lmi_rule rate_bound": dict(lmi_rule="rate_bound"),
+    "reference_ratio 0.25 (k_ref = 5 1/s)": dict(reference_ratio=0.25),
+    "smooth_ratio 0 (no second filter)": dict(smooth_ratio=0.0),
+    "switch_width 3 N m": dict(switch_width=3.0),
 }
 #: (plant factors, disturbance changes) of each ablation case.
 ABLATION_CASES = {
@@ -99,6 +114,27 @@ ABLATION_CASES = {
     "pulse m0.5 k1.5 J1.5": (dict(mass=0.5, stiffness=1.5, motor_inertia=1.5), {}),
     "step link": ({}, dict(shape="step")),
     "step motor": ({}, dict(shape="step", side="motor")),
+}
+#: How a drive measures and waits (`drive_margin_rows`): the realism keys, and the
+#: `laws.discrete.Sampling` switches of the ablation (prediction of the delay, the model's
+#: acceleration in the angle difference).
+DRIVE_MODES = {
+    "speed sensors": (dict(speed="sensor"), {}),
+    "speed sensors, 1 sample of delay": (dict(speed="sensor", delay_samples=1), {}),
+    "speed sensors, 1 sample of delay, no prediction": (
+        dict(speed="sensor", delay_samples=1),
+        dict(predict=False),
+    ),
+    "angle difference": (dict(speed="difference"), {}),
+    "angle difference, 1 sample of delay": (dict(speed="difference", delay_samples=1), {}),
+    "angle difference without the model, 1 sample of delay": (
+        dict(speed="difference", delay_samples=1),
+        dict(speed_model=False),
+    ),
+    "the drive (difference, filter, 1 sample of delay)": (
+        dict(speed="difference", delay_samples=1, speed_filter=500.0),
+        {},
+    ),
 }
 #: Rest poses of the margin study: the path's start (where the s-loop is fastest), a
 #: middle pose and the final pose.
@@ -378,4 +414,79 @@ def certificate_rows(bisections: int = 60, n_samples: int | None = None) -> list
                 "gamma_h1": sampled_gamma(design.P, spec, c, 1.0, bisections),
             }
         )
+    return rows
+
+
+# --------------------------------------------------------------------------- #
+# The discrete controller of a drive, linearised as the discrete map it is
+# --------------------------------------------------------------------------- #
+
+
+def discrete_radius(law: DiscreteLaw, q, params: ArmParams | None = None) -> float:
+    """Spectral radius of the drive's closed loop at rest at pose q: the plant (`params`,
+    default the nominal arm) over one period under the held torque (its exact
+    zero-order-hold discretisation, linearised) and the drive's step (`laws.discrete`,
+    compiled), linearised by central differences at its rest point there: the state
+    `initial_state` gives the nominal arm at rest on the reference (a rest point of the
+    step, tests/laws/test_discrete.py)."""
+    period = law.sampling.period
+    true = law.nominal if params is None else params
+    plant = plant_function()
+    par = np.array(true.to_vector())
+    x0 = dyn.static_equilibrium(np.asarray(q, float), true)
+    tau0 = np.asarray(dyn.equilibrium_torque(np.asarray(q, float), true))
+
+    def xdot(x, tau):
+        return plant(np.concatenate([x, tau, np.zeros(4), par]))
+
+    A = _jacobian(lambda x: xdot(x, tau0), x0)
+    B = _jacobian(lambda t: xdot(x0, t), tau0)
+    n, m = B.shape
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[:n, n:] = A, B
+    E = expm(big * period)
+    phi, gamma = E[:n, :n], E[:n, n:]
+    step, initial = discrete_function(law)
+    ny, nj = measurement_size(law), law.n_joints
+    ref = np.zeros(REFERENCE_SIZE)
+    ref[:nj] = q
+    y0 = x0[:ny]
+    w = initial(np.concatenate([y0, ref]))
+    u0 = step(np.concatenate([y0, ref, w]))[:nj]
+
+    def sample(X):
+        out = step(np.concatenate([X[:ny], ref, X[n:]]))
+        return np.concatenate([x0 + phi @ (X[:n] - x0) + gamma @ (out[:nj] - u0), out[nj:]])
+
+    J = _jacobian(sample, np.concatenate([x0, w]))
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+def drive_margin_rows(
+    modes=tuple(DRIVE_MODES),
+    periods=(1e-3, 1.5e-3, 2e-3, 2.3e-3),
+    poses=tuple(MARGIN_POSES),
+    laws=(("improved", 1e-3), ("proposed", 0.0)),
+) -> list[dict]:
+    """Per law, drive mode and sampling period T: the largest spectral radius over the
+    poses of the linearised discrete loop (`discrete_radius`), nominal plant. The
+    improved law keeps the design of its period (`improved.period`) whatever T, so the
+    columns are its margin; < 1: stable there."""
+    rows = []
+    for law_name, design in laws:
+        for mode in modes:
+            keys, switches = DRIVE_MODES[mode]
+            radii = {}
+            for period in periods:
+                sc = Scenario(
+                    controller=law_name,
+                    improved=ImprovedConstants(period=design),
+                    realism=RealismSpec(control_period=period, **keys),
+                )
+                law = discrete_law(sc)
+                law = replace(law, sampling=replace(law.sampling, **switches))
+                radii[f"{period * 1e3:g} ms"] = max(
+                    discrete_radius(law, MARGIN_POSES[p]) for p in poses
+                )
+            rows.append({"law": law_name, "design_period": design, "mode": mode, **radii})
     return rows

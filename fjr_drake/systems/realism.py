@@ -1,4 +1,5 @@
-"""The realism models as Drake systems: sample and hold, encoder, seeded sensor noise.
+"""The realism models as Drake systems: encoder, seeded sensor noise (a sampled
+controller holds its own torque: `systems.controllers.DiscreteController`).
 
 Thin wrappers over the pure functions of `fjr_drake.scenario.realism`, which
 also documents the timing and the noise model.
@@ -11,32 +12,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from fjr_drake.model.dynamics import N_STATE
 from fjr_drake.scenario.realism import noise_table, quantize_angles, sample_index
 
-__all__ = ["EncoderQuantizer", "SampleAndHold", "SensorNoise"]
-
-
-class SampleAndHold(LeafSystem):
-    """Zero-order hold: samples "u" every `period` s (from t = 0) and outputs it, "y".
-
-    Drake's `ZeroOrderHold` with one difference: an initialization event
-    latches the input at the start, so that the held value (and the "tau"
-    log) is the controller's output at t = 0 from the first instant, rather
-    than zero until the first periodic update. It is an event of the system,
-    so it also holds after `SetRandomContext`.
-    """
-
-    def __init__(self, period: float, size: int):
-        super().__init__()
-        if not period > 0.0:
-            raise ValueError(f"SampleAndHold period must be > 0, got {period!r}")
-        self.period = float(period)
-        self.input_port = self.DeclareVectorInputPort("u", size)
-        state = self.DeclareDiscreteState(size)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._latch)
-        self.DeclareInitializationDiscreteUpdateEvent(self._latch)
-        self.output_port = self.DeclareStateOutputPort("y", state)
-
-    def _latch(self, context, discrete_state):
-        discrete_state.get_mutable_vector().SetFromVector(self.input_port.Eval(context))
+__all__ = ["EncoderQuantizer", "SensorNoise"]
 
 
 class EncoderQuantizer(LeafSystem):

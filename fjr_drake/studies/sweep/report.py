@@ -22,7 +22,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
-from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, target_failures
+from fjr_drake.analysis.targets import (
+    PEAK_TORQUE_LIMIT,
+    PERTURBED_TARGETS,
+    target_failures,
+    targets_for,
+)
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.uncertainty import FACTORS
 from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, STORED_METRICS
@@ -196,7 +201,7 @@ def rate_text(summary: dict) -> str:
 
 def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[str]) -> str:
     sc = config.scenario
-    targets = ", ".join(f"{k} <= {v:g}" for k, v in PERTURBED_TARGETS.items())
+    targets = ", ".join(f"{k} <= {v:g}" for k, v in targets_for(nominal=False).items())
     lines = [
         f"# Monte Carlo sweep: {config.controller} controller",
         "",
@@ -219,8 +224,8 @@ def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[
         "## Success rate",
         "",
         "A sample succeeds when its run finishes, all metrics are finite, and the",
-        f"perturbed-case targets of the paper's experiment hold: {targets}, "
-        f"peak_torque <= {PEAK_TORQUE_LIMIT:g}.",
+        f"perturbed-case targets of the paper's experiment hold: {targets} (the torque "
+        "variation against the controller's continuous run on the nominal plant).",
         "",
         "| samples | runs ok | runs failed | successes | success rate | 95 % Wilson interval |",
         "|---|---|---|---|---|---|",
