@@ -54,7 +54,8 @@ CHATTER_TARGETS = {"saturated_fraction": 0.01, "torque_variation_ratio": 100.0}
 #: (`metrics.settle_time`), no oscillation, and the torque limit.
 STEP_TARGETS = {"settle_time": 0.5, "oscillations": 0, "peak_torque": PEAK_TORQUE_LIMIT}
 #: Issue 12, the improved law at the 16 corners of +-20 % on mass, stiffness, motor inertia
-#: and damping (the paper's pulse), and sampled at 1 kHz with the realistic sensors.
+#: and damping (the paper's pulse), continuous and sampled (issue 20: at 1 kHz on the drive,
+#: and with speed noise up to 1e-2 rad/s).
 CORNER_TARGETS = {"final_error": 1e-3, "oscillations": 2, "recovery_time": 0.3}
 #: Issue 12, the improved law's sweep success rates (1000 samples): level -> at least.
 SWEEP_TARGETS = {0.2: 0.995, 0.5: 0.90}

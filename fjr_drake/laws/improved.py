@@ -15,18 +15,20 @@ What changes against the paper's law:
    (14). The observer zeta' = (known part of dp/dt) + d_f, d_f = k_f (p - zeta), gives
    the filtered disturbance d_f' = k_f (d - d_f) without an acceleration measurement.
 
-2. The estimate d_hat the law uses follows d_f through an asymmetric filter: slowly
-   (k_on) while it moves away from a slow linear reference d_ref of d_f (rate k_ref <
-   k_on: where the load was before a transient), fast (k_rel) while it moves back
-   towards it, switched smoothly on the sign of (d_hat - d_ref) (d_f - d_hat). A linear
+2. The estimate d_hat the law uses follows d_s, the observer's d_f through a second
+   first-order filter (k_s), through an asymmetric filter: slowly (k_on) while it moves
+   away from a slow linear reference d_ref of d_s (rate k_ref < k_on: where the load was
+   before a transient), fast (k_rel) while it moves back towards it, switched smoothly
+   on the sign of (d_hat - d_ref) (d_s - d_hat). A linear
    loop that removes a constant load with zero steady error answers a pulse with an
    error that integrates to zero: a kick-back of the same area; the fast release removes
    it, the slow onset still removes a step. The switch is odd in the deviations from the
-   load (d_hat, d_ref and d_f all minus the load), so zero-mean noise on d_f leaves the
+   load (d_hat, d_ref and d_s all minus the load), so zero-mean noise on d_f leaves the
    estimate unbiased; a switch on the sign of d_hat (d_f - d_hat), towards zero instead
    of towards d_ref, turns the noise into a bias towards zero (of the order of the noise
    of d_f, k_f M times the speed noise) and answers a pulse against the load
-   differently from one along it.
+   differently from one along it. The second filter keeps the noise the switch sees
+   below its width.
 
 3. The estimates enter where the paper's certainty-equivalence terms are:
 
@@ -103,7 +105,8 @@ class ImprovedConstants:
         s-loop, slow mode       >= rho Lambda at the operating pose            (80 1/s)
         e-loop                  Lambda = min(lam_max, 1 / (2 rho c))           (20 1/s)
         estimate onset          k_on = onset_ratio Lambda                      (20 1/s)
-        estimate's reference    k_ref = reference_ratio k_on                   (5 1/s)
+        estimate's reference    k_ref = reference_ratio k_on                   (2 1/s)
+        second filter on d_f    k_s = smooth_ratio alpha                       (300 1/s)
 
     The state weight h of the H-infinity design is the smallest h >= 10 (the paper's)
     that gives the slow s-loop mode its rho Lambda (29.95 at 1 kHz).
@@ -116,25 +119,27 @@ class ImprovedConstants:
     # alpha1 = alpha2 = alpha_ratio * omega_max: the e1, e2 loops (eigenvalues about
     # -alpha +- 1j), alpha T_d = 0.3. The paper's law got its motor-loop stiffness under
     # stiffness error from the boundary layer of its robust term (J rho2 / eps2), which
-    # this law drops; with 0.2 (the paper's 150 1/s at 1 kHz) the heavy, soft corner
-    # (mass x1.2, stiffness x0.8) rings: 5 counted oscillations, against 0 with 0.4
-    # (scripts/improved_ablation.py).
+    # this law drops; with 0.2 (the paper's 150 1/s at 1 kHz) the heavy, soft corners
+    # ring: mass x1.2 / stiffness x0.8 counts 2 oscillations and mass x1.5 / stiffness
+    # x0.5 9, against 0 and 3 with 0.4 (scripts/improved_ablation.py).
     alpha_ratio: float = 0.4
     # k_f = filter_ratio * alpha: the bandwidth of the momentum observers' filtered
     # disturbance d_f; k_rel = release_ratio * alpha: the fast side of the asymmetric
-    # estimate (falling |d_hat|). After a pulse the estimate is released in about
-    # 1/k_f + 1/k_rel, which must be short against the e-loop's 1/Lambda, or the release
-    # acts as a kick-back: with both at 150 1/s the +-50 % corner mass x1.5 / stiffness
-    # x0.5 counts 3 oscillations, with 300 1/s 1 (scripts/improved_ablation.py). As fast
-    # as the motor loop, no faster: the velocity-noise gain k_f M turns 1e-3 rad/s of
-    # speed noise into ~0.3 N m of estimate.
+    # estimate (moving back towards its reference). After a pulse the estimate is
+    # released in about 1/k_f + 1/k_rel, which must be short against the e-loop's
+    # 1/Lambda, or the release acts as a kick-back: with both at 150 1/s the corners mass
+    # x1.2 / stiffness x0.8 and mass x1.5 / stiffness x0.5 count 2 and 5 oscillations,
+    # with 300 1/s 0 and 3 (scripts/improved_ablation.py). As fast as the motor loop, no
+    # faster: the velocity-noise gain k_f M turns 1e-3 rad/s of speed noise into 0.1 to
+    # 0.3 N m of d_f.
     filter_ratio: float = 1.0
     release_ratio: float = 1.0
     # 1/c = s_loop_ratio * omega_max: the cap of the compressed s-loop, 1/1.2 of alpha:
     # the motor loops that realise the fictitious control u_f1 stay faster than every
     # mode of the s-loop they drive (the cascade order of backstepping). With 1/c =
-    # omega_max (above alpha), 85 of 1000 samples of the +-50 % sweep ask for more than
-    # 300 N m (light arms, heavy motors), with omega_max / 3, 11 (docs/improved.md).
+    # omega_max (above alpha), 46 of 1000 samples of the +-50 % sweep (seed 0) ask for
+    # more than 300 N m (light arms, heavy motors), with omega_max / 3, 1
+    # (docs/improved.md).
     s_loop_ratio: float = 1.0 / 3.0
     # rho: the slow s-loop mode (the heavy joint's direction of P) must be >= rho Lambda.
     # With the true plant's gain ratio r = (k/k_hat) / (m/m_hat), the e and s loops give
@@ -143,7 +148,8 @@ class ImprovedConstants:
     # w = 44.6 1/s at q2 = pi/2 (rho ~ 1 at its Lambda = 40; zeta = sqrt(r) = 0.58 at
     # r = 1/3, the +-50 % corner mass x1.5, stiffness x0.5); rho = 4 gives zeta >= 0.72
     # down to r = 1/3. Measured with rho = 1 (h = 10): that corner counts 5 oscillations
-    # (1 with rho = 4), and 32 of 1000 samples of the +-50 % sweep more than 2.
+    # (3 with rho = 4), and 62 of 1000 samples of the +-50 % sweep (seed 0) more than 2,
+    # against 12.
     rho: float = 4.0
     # Lambda = min(lam_max, 1 / (2 rho c)): the slowest loop, e' = -Lambda e + s. lam_max
     # = 20 1/s: after the paper's pulse (~0.08 rad) the error is within 1e-3 rad after
@@ -153,27 +159,31 @@ class ImprovedConstants:
     # The pose q2 (rad) at which the slow s-loop mode is fitted: the paper's final pose,
     # where the arm is held and loaded.
     operating_q2: float = math.pi / 2
-    # k_on = onset_ratio * Lambda: the slow side (growing |d_hat|) of the estimate. A
+    # k_on = onset_ratio * Lambda: the slow side (moving away from d_ref) of the estimate. A
     # step is removed like exp(-k_on t) (0.33 rad, the paper's offset for 100 N m, falls
     # below 1e-3 rad after ln(330) / 20 = 0.29 s), and a 10 ms pulse is mostly left to
     # the H-infinity loop (d_hat reaches 1 - exp(-k_on 0.01) = 18 % of it).
     onset_ratio: float = 1.0
     # k_ref = reference_ratio * k_on: the rate of the linear reference d_ref that the
     # estimate is released towards (where the load was before a transient). Below 1, so
-    # that a pulse moves d_hat (onset) more than d_ref and is released; a quarter: a 10 ms
-    # pulse moves d_ref by 1 - exp(-k_ref 0.01) = 5 % of it, and a change of the load is
-    # followed within ~1/k_ref = 0.2 s, before the paper's pulse, which comes 0.3 s after
-    # the motion ends (docs/improved.md).
+    # that a pulse moves d_hat (onset) more than d_ref and is released: a 10 ms pulse
+    # moves d_ref by 1 - exp(-k_ref 0.01) = 2 % of it. Measured (docs/improved.md): with
+    # 0.25 the corners mass x1.2 / stiffness x0.8 of +-20 % count 2 oscillations, with 0.1
+    # none (continuous, and at 1 kHz with 1e-2 rad/s of speed noise); 0.25 does better on
+    # the +-50 % sweep of seed 0 (999 of 1000 against 987), 0.1 is kept for the corners.
     reference_ratio: float = 0.1
     # k_s = smooth_ratio * alpha: a second filter on the observers' output, d_s' = k_s
     # (d_f - d_s), which the estimate and its reference follow. d_f passes the speed
     # noise with the gain k_f M (white, 2 N m at 1e-2 rad/s on the first link); the
     # switch of the estimate must see the noise well below its width, or the noise picks
-    # onset and release at random. 0: none (d_s = d_f).
+    # onset and release at random: without it, at 1 kHz with 1e-2 rad/s and one sample of
+    # delay, the corner targets hold at 4 of the 16 corners (3 oscillations), with it at
+    # 16 (docs/improved.md). 0: none (d_s = d_f).
     smooth_ratio: float = 1.0
     # N m, the width w of the smooth switch between onset and release: sigma =
-    # (1 - x / sqrt(x^2 + w^4)) / 2 with x = (d_hat - d_ref) (d_f - d_hat). 1 N m: 1 %
-    # of the loads of interest.
+    # (1 - x / sqrt(x^2 + w^4)) / 2 with x = (d_hat - d_ref) (d_s - d_hat). 1 N m: 1 %
+    # of the loads of interest; with 3 N m, 78 of 1000 samples of the +-50 % sweep (seed
+    # 0) count more than 2 oscillations, against 12.
     switch_width: float = 1.0
     # c_E of V (0: auto = 1 / lambda_max(D^T D)), as in the paper's law.
     storage_weight: float = 0.0
