@@ -135,6 +135,16 @@ class RealismSpec:
             raise ValueError(
                 f"realism.delay_samples must be one of {DELAYS}, got {self.delay_samples!r}"
             )
+        if self.speed == "difference" and self.speed_noise_std > 0.0:
+            raise ValueError(
+                "realism.speed_noise_std has no effect with realism.speed: difference (the "
+                "speeds come from the encoder's angles): set it to 0, or use speed: sensor"
+            )
+        if self.speed == "sensor" and self.speed_filter > 0.0:
+            raise ValueError(
+                "realism.speed_filter filters the angle difference: it needs realism.speed: "
+                "difference (or set it to 0)"
+            )
         if self.control_period == 0.0 and (
             self.speed != "sensor" or self.speed_filter > 0.0 or self.delay_samples
         ):

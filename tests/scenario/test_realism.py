@@ -29,6 +29,19 @@ from fjr_drake.scenario.scenario import load_scenario
         ("realism:\n  control_period: 5.0\n", "realism.control_period"),
         ("realism:\n  contol_period: 1e-3\n", "contol_period"),
         ("engine: fused\nrealism:\n  control_period: 1e-3\n", "fused"),
+        ("realism:\n  control_period: 1e-3\n  speed: encoder\n", "realism.speed"),
+        ("realism:\n  control_period: 1e-3\n  delay_samples: 2\n", "realism.delay_samples"),
+        ("realism:\n  speed: difference\n", "control_period > 0"),
+        ("realism:\n  delay_samples: 1\n", "control_period > 0"),
+        (
+            "realism:\n  control_period: 1e-3\n  speed: difference\n  speed_filter: -1.0\n",
+            "realism.speed_filter",
+        ),
+        ("realism:\n  control_period: 1e-3\n  speed_filter: 500.0\n", "speed: difference"),
+        (
+            "realism:\n  control_period: 1e-3\n  speed: difference\n  speed_noise_std: 1e-3\n",
+            "realism.speed_noise_std has no effect",
+        ),
     ],
 )
 def test_bad_realism_values_are_rejected_by_key(tmp_path, text, key):
@@ -49,6 +62,17 @@ def test_realism_loads_from_yaml(tmp_path):
     assert sc.realism.control_period == 2e-3
     assert sc.realism.torque_limit == [80.0, math.inf]
     assert sc.realism.enabled and sc.realism.sensors and sc.realism.limited
+
+
+def test_a_drive_loads_from_yaml(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "realism:\n  control_period: 1.0e-3\n  speed: difference\n  speed_filter: 500.0\n"
+        "  delay_samples: 1\n"
+    )
+    sampling = load_scenario(path).realism.sampling()
+    assert (sampling.period, sampling.speed, sampling.delay_samples) == (1e-3, "difference", 1)
+    assert sampling.filter_gain == pytest.approx(1.0 - math.exp(-0.5))
 
 
 def test_quantize_angles_rounds_the_angles_only():
