@@ -353,9 +353,10 @@ class DiscreteController(LeafSystem):
     `initial_state` (an initialization event: the first measurement) and `discrete_step`
     (a periodic discrete update at t_k = k T from t = 0).
 
-    Ports: input "state" (the measured state, 8: the law reads its `measurement_size`
-    first entries), input "reference" (10); output "tau", the torque held over the
-    current period (a state output: no direct feedthrough).
+    Ports: input "state" (the measured state [q, theta, dq, dtheta]: the law reads its
+    `measurement_size` first entries), input "reference" (q_d and its derivatives 1 to
+    4); output "tau", the torque held over the current period (a state output: no direct
+    feedthrough).
 
     `step` selects how the step is evaluated: "python" (the pure function), "compiled"
     (the same function traced to C, `codegen.functions.discrete_function`), or any
@@ -374,7 +375,7 @@ class DiscreteController(LeafSystem):
         elif step == "python":
             step = _PythonStep(law)
         self._evaluate = step
-        self.state_port = self.DeclareVectorInputPort("state", 8)
+        self.state_port = self.DeclareVectorInputPort("state", 4 * law.n_joints)
         self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
         self.DeclareDiscreteState(self.layout.size)
         self.DeclareInitializationDiscreteUpdateEvent(self._start)
