@@ -418,6 +418,8 @@ def _improved_rule(constants, control_period, base):
         k_filter=c.filter_ratio * alpha,
         k_release=c.release_ratio * alpha,
         k_onset=c.onset_ratio * lam,
+        k_reference=c.reference_ratio * c.onset_ratio * lam,
+        k_smooth=c.smooth_ratio * alpha,
         # N m: the paper arm's width, on another arm scaled with its torques (1 N m is 1 %
         # of the paper's loads; on an arm 100x lighter it would make the estimate linear)
         switch_width=c.switch_width * (1.0 if arm is None else torque_scale(arm)),

@@ -15,6 +15,8 @@ COLUMNS = (
     ("oscillations", "osc."),
     ("peak_torque", "peak tau [N m]"),
     ("torque_variation", "tau var. [N m/s]"),
+    ("torque_variation_ratio", "tau var. / nominal"),
+    ("saturated_fraction", "at limit"),
     ("l2_gain", "L2 gain"),
     ("gamma", "gamma"),
     ("in_certified_box", "in box"),
@@ -101,6 +103,9 @@ def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -
     for controller, why in (left_out or {}).items():
         lines.append(f"`{controller}` is not in the table: {why}.")
     lines += [
+        "Every run is also judged on its torque: at its limit at most 1 % of the run, and its",
+        "variation at most 100 times the same law's continuous run on the nominal plant",
+        "(`tau var. / nominal`; the nominal rows are that run).",
         "",
         "| case | controller | " + " | ".join(title for _, title in COLUMNS) + " | targets |",
         "|---|---|" + "---|" * len(COLUMNS) + "---|",

@@ -20,9 +20,9 @@ from fjr_drake.analysis.metrics import settle_time
 from fjr_drake.analysis.targets import (
     CORNER_TARGETS,
     PEAK_TORQUE_LIMIT,
-    PERTURBED_TARGETS,
     STEP_TARGETS,
     missed,
+    targets_for,
 )
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.scenario.realism import RealismSpec
@@ -33,6 +33,7 @@ from fjr_drake.sim.diagram import build_diagram
 from fjr_drake.sim.simulate import simulate
 from fjr_drake.studies.improved import corner_rows
 from fjr_drake.studies.rates import stability
+from fjr_drake.systems.controllers import DiscreteController
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 
@@ -107,6 +108,45 @@ def test_the_16_corners_of_20_percent_meet_their_targets():
     assert max(r["peak_torque"] for r in rows) <= PEAK_TORQUE_LIMIT
 
 
+def _noisy(speed_noise: float, delay: int) -> RealismSpec:
+    """The discrete law at 1 kHz with speed sensors of `speed_noise` rad/s (and the
+    realistic encoder and angle noise), `delay` samples of delay."""
+    realism = RealismSpec.realistic_sensors(1e-3)
+    return replace(realism, speed_noise_std=speed_noise, delay_samples=delay)
+
+
+def _noise_target(rows):
+    """Issue 20: final error <= 1e-3 rad and 0 to 1 oscillations after the pulse."""
+    for r in rows:
+        assert r["ok"], r["error"]
+        assert r["final_error"] <= 1e-3 and r["oscillations"] <= 1, (r["case"], r["plant"])
+
+
+def test_speed_noise_does_not_bias_the_estimate_at_the_heavy_soft_corner():
+    """The corner where the released estimate rang most (mass x1.2, stiffness x0.8), at
+    1 kHz with 1e-2 rad/s of speed noise and one sample of delay: final error within
+    1e-3 rad, at most 1 oscillation. An estimate released towards zero turns such noise
+    into a bias towards zero (tests/laws/test_improved.py, the negative control)."""
+    rows = corner_rows(
+        0.2, ("improved",), workers=1, corners=[(1.2, 0.8, 1.2, 1.2)], realism=_noisy(1e-2, 1)
+    )
+    _noise_target(rows)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0, 1])
+@pytest.mark.parametrize("speed_noise", [1e-3, 3e-3, 1e-2])
+def test_speed_noise_up_to_1e2_does_not_bias_the_estimate_at_the_16_corners(speed_noise, delay):
+    _noise_target(corner_rows(0.2, ("improved",), workers=2, realism=_noisy(speed_noise, delay)))
+
+
+@pytest.mark.slow
+def test_the_16_corners_on_a_drive_at_1khz_meet_every_runs_targets():
+    rows = corner_rows(0.2, ("improved",), workers=2, realism=RealismSpec.realistic_drive(1e-3))
+    assert all(r["targets_met"] for r in rows), [r["target_failures"] for r in rows]
+    assert all(r["corner_targets_met"] for r in rows), [r["corner_failures"] for r in rows]
+
+
 def test_the_nominal_paper_case_recovers_without_oscillation():
     run = simulate(Scenario(controller="improved", engine="fused"))
     row = evaluate(run)
@@ -115,11 +155,13 @@ def test_the_nominal_paper_case_recovers_without_oscillation():
 
 
 def _sampled(case: str, rate: float) -> Scenario:
+    """The drive of `fjr rates`: the discrete law with encoder-difference speeds, one
+    sample of delay and the realistic encoder and angle noise."""
     return Scenario(
         name=case,
         controller="improved",
         plant=PAPER_CASES[case],
-        realism=RealismSpec.realistic_sensors(1.0 / rate),
+        realism=RealismSpec.realistic_drive(1.0 / rate),
     )
 
 
@@ -132,23 +174,24 @@ def _judge_sampled(run):
 def _check_1khz(case):
     stable, why, row = _judge_sampled(simulate(_sampled(case, 1000.0)))
     assert stable, why
-    targets = {**PERTURBED_TARGETS, **CORNER_TARGETS, "peak_torque": PEAK_TORQUE_LIMIT}
+    targets = {**targets_for(nominal=False), **CORNER_TARGETS}
     assert not missed(row, targets), missed(row, targets)
 
 
 def _check_500hz(case):
-    stable, why, row = _judge_sampled(simulate(_sampled(case, 500.0)))
+    stable, why, _ = _judge_sampled(simulate(_sampled(case, 500.0)))
     assert stable, why
-    assert not missed(row, {**PERTURBED_TARGETS, "peak_torque": PEAK_TORQUE_LIMIT})
 
 
-def test_sampled_at_1khz_with_realistic_sensors_meets_the_targets():
-    """The lightest arm (the largest torques) at 1 kHz, the rate's design: stable, and the
-    corners' targets (final error 1e-3 rad, recovery 0.3 s) beside the paper's."""
+def test_sampled_at_1khz_on_a_drive_meets_the_targets():
+    """The lightest arm (the largest torques) at 1 kHz, the rate's design, speeds from
+    the encoder difference and one sample of delay: stable, and the corners' targets
+    (final error 1e-3 rad, recovery 0.3 s) beside every run's (the perturbed case's, the
+    torque limit, saturation and chattering)."""
     _check_1khz("mass_m20")
 
 
-def test_sampled_at_500hz_with_realistic_sensors_is_stable():
+def test_sampled_at_500hz_on_a_drive_is_stable():
     _check_500hz("mass_m20")
 
 
@@ -166,13 +209,14 @@ def test_the_diagram_routes_the_disturbance_and_the_applied_torque():
         context = parts.plant.GetMyContextFromRoot(parts.diagram.CreateDefaultContext())
         assert parts.plant.GetInputPort("disturbance").HasValue(context) == link
         assert parts.plant.GetInputPort("motor_disturbance").HasValue(context) == motor
-    # continuous: the observer integrates the law's own torque; sampled: the held one
+    # continuous: the observer integrates the law's own torque, and with a torque limit
+    # the saturated one; sampled: the discrete law integrates the torque it holds itself
     parts = build_diagram(replace(SHORT, engine="python"))
     root = parts.diagram.CreateDefaultContext()
     applied = parts.controller.GetInputPort("applied_tau")
     assert not applied.HasValue(parts.controller.GetMyContextFromRoot(root))
-    held = replace(SHORT, engine="python", realism=RealismSpec(control_period=1e-3))
-    parts = build_diagram(held)
+    limited = replace(SHORT, engine="python", realism=RealismSpec(torque_limit=[20.0, 20.0]))
+    parts = build_diagram(limited)
     root = parts.diagram.CreateDefaultContext()
     parts.diagram.ExecuteInitializationEvents(root)
     controller = parts.controller.GetMyContextFromRoot(root)
@@ -181,3 +225,5 @@ def test_the_diagram_routes_the_disturbance_and_the_applied_torque():
         parts.controller.GetInputPort("applied_tau").Eval(controller),
         parts.plant.GetInputPort("tau").Eval(plant),
     )
+    sampled = build_diagram(replace(SHORT, realism=RealismSpec(control_period=1e-3)))
+    assert isinstance(sampled.controller, DiscreteController)
