@@ -45,7 +45,8 @@ improved:                 # the improved law's period rule (docs/improved.md)
   switch_width: 1.0
   storage_weight: 0.0
   lmi_rule: compress
-design: ''                # an `fjr lmi` design JSON; '': the design stored in the package
+design:
+  file: ''                # an `fjr lmi` design JSON; '': the design stored in the package
 trajectory:               # quintic from q0 to qf
   q0: [0.0, 0.0]
   qf: [3.141592653589793, 1.5707963267948966]

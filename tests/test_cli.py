@@ -31,9 +31,11 @@ def test_fjr_run_says_whether_the_targets_are_met(tmp_path, capsys):
     # the pulse at 2.3 s, the run ends at 2.5 s: the arm has not settled yet
     scenario.write_text("name: late\ncontroller: proposed\nengine: fused\nt_end: 2.5\n")
     assert cli.main(["run", "--scenario", str(scenario), "--out", str(tmp_path / "o")]) == 0
-    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("  targets ")]
-    assert lines and lines[0].split() == ["targets", "MISSED:", "final_error", "=", "0.0001812",
-                                          ">", "0.0001"]  # fmt: skip
+    out = capsys.readouterr().out.splitlines()
+    verdict = [x for x in out if x.startswith("verdict: ")]
+    assert verdict == ["verdict: targets MISSED: final_error = 0.0001812 > 0.0001"]
+    line = next(x for x in out if x.lstrip().startswith("final error"))
+    assert line.split()[-2:] == ["0.0001:", "MISSED"]
 
 
 def test_fjr_run_rejects_unknown_keys(tmp_path, run_python):
@@ -255,7 +257,7 @@ def test_fjr_paper_lists_every_row_and_file_and_describes_its_own_controllers(tm
     assert cli.main(argv) == 0  # one worker: in this process, no interpreters to start
     lines = capsys.readouterr().out.splitlines()
     rows = json.loads((out / "metrics.json").read_text())
-    assert len(rows) == 10
+    assert len(rows) == 15  # proposed, baseline and improved on the five plants
     for row in rows:
         assert any(line.startswith(f"  {row['label']} ") for line in lines), row["label"]
     last = lines[-1]
@@ -263,11 +265,9 @@ def test_fjr_paper_lists_every_row_and_file_and_describes_its_own_controllers(tm
     for path in out.iterdir():
         assert f" {path.name}" in last, path.name
     text = (out / "metrics.md").read_text()
-    assert (
-        "`paper_robust` is not in the table: " in text and "`improved` is not in the table" in text
-    )
-    assert "III.C as written;" not in text and "disturbance observers" not in text
-    assert "Targets (proposed): " in text
+    assert "`paper_robust` is not in the table: " in text and "`improved` is not" not in text
+    assert "III.C as written;" not in text and "disturbance observers" in text
+    assert "Targets (proposed, improved): " in text and "scaled to this one" in text
     again = tmp_path / "again"
     assert cli.main(["run", "--scenario", str(out / "scenario.json"), "--out", str(again)]) == 0
     row = json.loads((again / "metrics.json").read_text())[0]

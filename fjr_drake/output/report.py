@@ -88,7 +88,9 @@ def _paper_robust_paragraph(robust: list[dict]) -> list[str]:
     return lines
 
 
-def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -> str:
+def metrics_markdown(
+    rows: list[dict], left_out: dict[str, str] | None = None, torque_limit: float = 300.0
+) -> str:
     """The rows case by case, with the targets' verdict; the text describes the rows'
     controllers only, and `left_out` ({controller: why}) says why others are absent."""
     present = list(dict.fromkeys(row["controller"] for row in rows))
@@ -137,7 +139,8 @@ def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -
         f"Targets ({', '.join(c for c in present if c != 'baseline')}): nominal: "
         "oscillations 0, recovery <= 0.3 s, final error",
         "<= 1e-4 rad, max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery",
-        "<= 0.6 s, final error <= 0.01 rad; all: peak torque <= 300 N m.",
+        f"<= 0.6 s, final error <= 0.01 rad; all: peak torque <= {torque_limit:.4g} N m"
+        + (" (300 N m on the paper's arm, scaled to this one)." if torque_limit != 300.0 else "."),
         "",
     ]
     return "\n".join(lines)

@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from fjr_drake.analysis.evaluate import evaluate, is_reference, reference_scenario
+from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, torque_scale
 from fjr_drake.output import plotting, report
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.scenario import (
@@ -161,7 +162,8 @@ def run_paper(
     refused = record.get("improved", {}).get("refused", "")
     reasons = {**ARM_LEFT_OUT, "improved": f"its period rule refused this arm: {refused}"}
     left_out = {c: reasons[c] for c in PAPER_CONTROLLERS if c not in controllers}
-    (out / "metrics.md").write_text(report.metrics_markdown(rows, left_out=left_out))
+    limit = PEAK_TORQUE_LIMIT * torque_scale(base.nominal)
+    (out / "metrics.md").write_text(report.metrics_markdown(rows, left_out, limit))
     files += [out / "metrics.json", out / "metrics.md"]
     files += plotting.paper_figures(out / "runs", out)
     files += _with_dot(write_block_diagram(replace(base, name="nominal"), out))

@@ -15,7 +15,7 @@ import pytest
 from fjr_drake import cache
 from fjr_drake.codegen.tape import Tape, compile_tape
 from fjr_drake.errors import CacheError
-from fjr_drake.sim import diagram
+from fjr_drake.scenario import designs as scenario_designs
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -167,15 +167,15 @@ def test_a_changed_cached_design_is_not_used(own_cache, tmp_path):
     key = "ab" * 10
     path = designs / f"arm_{key}.json"
     cache.publish(path, text.encode(), key)
-    assert diagram._design_file(str(path)).gamma > 0
-    diagram._design_file.cache_clear()
+    assert scenario_designs._design_file(str(path)).gamma > 0
+    scenario_designs._design_file.cache_clear()
     data = json.loads(text)
     data["P"] = (np.array(data["P"]) * 10).tolist()
     path.write_text(json.dumps(data))
     with pytest.raises(Exception, match=r"the cached design .* is gone or was bad"):
-        diagram._design_file(str(path))
+        scenario_designs._design_file(str(path))
     assert not path.exists()
-    diagram._design_file.cache_clear()
+    scenario_designs._design_file.cache_clear()
 
 
 def test_concurrent_builds_of_one_library_are_safe(own_cache):

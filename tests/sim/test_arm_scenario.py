@@ -153,7 +153,7 @@ def test_the_improved_law_is_designed_on_another_arm(tmp_path, cache):
     gains, design = improved_rule(sc)
     lam = min(20.0, improved["slow_mode_reached"] / 4.0)  # lowered when the s-loop falls short
     assert design.spec.params == OTHER and gains.lam == pytest.approx((lam, lam))
-    base = sim_arm.load_design(sc.design.file).spec
+    base = load_design(sc.design.file).spec
     assert design.spec.D == base.D and design.spec.dq_max == base.dq_max
     assert design.spec.H[0][0] == improved["state_weight"] >= base.H[0][0]
 
@@ -193,7 +193,7 @@ def test_the_arm_design_is_cached_by_its_inputs(tmp_path, cache, monkeypatch):
     with pytest.raises(AssertionError, match="recomputed"):
         resolve_scenario(other)
     # the cached file changed after it was written (P x 10, still valid JSON): not used
-    path = Path(resolved.design)
+    path = Path(resolved.design.file)
     data = json.loads(path.read_text())
     data["P"] = [[10.0 * v for v in row] for row in data["P"]]
     path.write_text(json.dumps(data))
@@ -318,7 +318,7 @@ def test_the_speed_box_is_set_in_yaml(tmp_path, cache):
     record: dict = {}
     path = _write(tmp_path, {"arm": OTHER.to_mapping(), "design": {"dq_max": [10.0, 20.0]}})
     resolved = resolve_scenario(load_scenario(path), record=record)
-    assert sim_arm.load_design(resolved.design.file).spec.dq_max == [10.0, 20.0]
+    assert load_design(resolved.design.file).spec.dq_max == [10.0, 20.0]
     bounds = record["design"]["bounds"]
     assert bounds["given"] and bounds["rule_dq_max"] != [10.0, 20.0]
     assert "(design.dq_max)" in sim_arm.arm_summary(record)
@@ -388,7 +388,7 @@ def test_fjr_lmi_honours_the_solver_on_an_arm(tmp_path, cache, capsys, solver):
     args = ["lmi", "--arm", str(path), "--solver", solver, "--no-compare", "--out", str(out)]
     assert cli.main(args) == 0
     assert f"solver   {solver} via drake: solved" in capsys.readouterr().out
-    design = sim_arm.load_design(out)
+    design = load_design(out)
     assert design.solver == solver and design.spec.solver == solver
     assert design.spec.params == OTHER
 
@@ -402,7 +402,7 @@ def test_fjr_lmi_designs_the_arms_improved_law_for_a_period(tmp_path, cache, cap
                      "--out", str(out)]) == 0  # fmt: skip
     text = capsys.readouterr().out
     assert "period rule (compress): T = 0.002 s -> design period T_d = 0.002 s" in text
-    design = sim_arm.load_design(out)
+    design = load_design(out)
     improved = replace(load_scenario(path), controller="improved")
     improved = replace(improved, improved=replace(improved.improved, period=2e-3))
     gains, used = improved_rule(resolve_scenario(improved))
