@@ -85,7 +85,8 @@ def test_tradeoff_script_smoke(tmp_path):
 
 def test_tuning_script_quick(tmp_path, run_python):
     proc = run_python("scripts/tuning.py", "--quick", "--out", tmp_path)
-    assert "by the rules: d 1000, alpha 150, omega 52.5" in proc.stdout
+    # d is sqrt(k1 k2) by the rule (the stored design keeps its power of ten, 1000)
+    assert "by the rules: d 1341.64, alpha 150, omega 52.5" in proc.stdout
     assert (tmp_path / "tuning.json").exists()
 
 
@@ -107,3 +108,13 @@ def test_improved_law_scripts_run_quick(script, tmp_path, run_python):
     assert path.is_file() and f"wrote {path}" in proc.stdout
     rows = json.loads(path.read_text())
     assert rows and "|---" in proc.stdout
+
+
+def test_arm_table_script_quick(tmp_path, run_python):
+    """scripts/arm_table.py (docs/arm.md's table): one arm, a short horizon."""
+    proc = run_python("scripts/arm_table.py", "--quick", "--out", tmp_path)
+    entries = json.loads((tmp_path / "table.json").read_text())
+    assert len(entries) == 1 and set(entries[0]["controllers"]) == {
+        "proposed", "improved", "baseline"
+    }  # fmt: skip
+    assert entries[0]["arm"] in proc.stdout and (tmp_path / "table.md").is_file()

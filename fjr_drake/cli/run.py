@@ -49,7 +49,32 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--html", action="store_true", help="also write the Meshcat animation, OUT/animation.html"
     )
+    p.add_argument(
+        "--sil",
+        metavar="DIR",
+        help="software in the loop: run the controller `fjr export` wrote to DIR (the same "
+        "scenario's) instead of the package's (a sampled scenario)",
+    )
     p.set_defaults(func=command)
+
+
+def _exported(directory: str, scenario):
+    """The exported controller in `directory` (its one NAME.h and NAME.c), loaded for the
+    scenario's law."""
+    from pathlib import Path
+
+    from fjr_drake.codegen.export import load_exported
+    from fjr_drake.sim.diagram import discrete_law
+
+    if not scenario.realism.sampled:
+        raise ValueError("--sil needs a sampled scenario: set realism.control_period > 0")
+    headers = sorted(Path(directory).glob("*.h"))
+    if len(headers) != 1:
+        raise ValueError(
+            f"--sil {directory}: expected the one NAME.h and NAME.c of `fjr export`, "
+            f"found {len(headers)} headers"
+        )
+    return load_exported(directory, discrete_law(scenario), headers[0].stem)
 
 
 def apply_overrides(scenario, controller=None, t_end=None, engine=None):
@@ -99,7 +124,7 @@ def _clear_previous(out: Path, keep: Path) -> list[str]:
 
 def command(args) -> int:
     from fjr_drake.analysis.evaluate import evaluate
-    from fjr_drake.analysis.targets import targets_for
+    from fjr_drake.analysis.targets import targets_for, torque_scale
     from fjr_drake.output.jsonio import jsonable
     from fjr_drake.output.plotting import run_figure
     from fjr_drake.output.report import run_summary
@@ -117,7 +142,8 @@ def command(args) -> int:
     )
     out = out_dir(args.out)
     removed = _clear_previous(out, Path(args.scenario))
-    result = simulate(scenario)
+    step = _exported(args.sil, scenario) if args.sil else None
+    result = simulate(scenario, step=step)
     path = result.save_npz(out / "runs" / f"{scenario.label}.npz")
     row = evaluate(result)
     (out / "metrics.json").write_text(json.dumps(jsonable([row]), indent=2))
@@ -151,7 +177,7 @@ def command(args) -> int:
         from fjr_drake.output.animation import write_animation
 
         written.append(write_animation(path, out / "animation.html", arm=arm_model(scenario)))
-    targets = targets_for(nominal=scenario.plant == PlantSpec())
+    targets = targets_for(scenario.plant == PlantSpec(), torque_scale(scenario.nominal))
     plant_kind = "nominal" if scenario.plant == PlantSpec() else "perturbed"
     print(f"metrics (targets: the paper's experiment, {plant_kind} plant):")
     print(run_summary(row, targets, judged="targets_met" in row))

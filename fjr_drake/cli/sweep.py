@@ -204,7 +204,7 @@ def _uncertainty_arm(scenario, arm, path):
                 f"{path}: its arm: differs from the scenario's; give the arm in one of them"
             )
         return scenario
-    if scenario.design or scenario.by_rule:
+    if scenario.design.file or scenario.design.overrides or scenario.by_rule:
         raise ValueError(f"{path}: arm: with a scenario that names a design; give arm: there")
     # the scenario's constants are the defaults (Scenario()) unless it set them
     given = {
@@ -289,7 +289,7 @@ def command(args) -> int:
     else:
         print(f"{args.db}: all {args.samples} samples were already done{held}")
         held = ""
-    summary = sweep_report.summarize(asked)
+    summary = sweep_report.summarize(asked, sweep_report.arm_scale(config))
     print(
         f"success of samples 0 to {args.samples - 1}: {sweep_report.rate_text(summary)}  "
         f"[{config.uncertainty.describe()}]{held}"
@@ -375,7 +375,7 @@ def replay(args) -> int:
     path = out / "scenario.yaml"
     path.write_text(dump_scenario(scenario))
     # Sample K is an ordinary scenario (the base run with its plant factors): run it as `fjr run`.
-    run_command(argparse.Namespace(scenario=str(path), out=str(out), html=False))
+    run_command(argparse.Namespace(scenario=str(path), out=str(out), html=False, sil=None))
     if stored["status"] == "lost":
         print(f"sample {args.sample} is lost in {db} (no stored result): nothing to compare")
         return 0

@@ -166,6 +166,7 @@ _DRIVER = r"""
 #define NPAR {n_par}
 #define NEXT {n_ext}
 #define LOGW {log_w}
+#define NX (LOGW - 2)         /* the plant's state (a log sample is it and tau) */
 #define EXTW {ext_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
 #define S_T 0                 /* time reached */
@@ -248,8 +249,11 @@ static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, d
     return evals;
 }}
 
+/* the divergence bound (rad, rad/s) holds the plant's state, not the controller's, whose
+   estimates are torques that scale with the arm */
 static int fjr_bad(const double* x, double bound) {{
-    for (int i = 0; i < W; ++i) if (!(fabs(x[i]) <= bound)) return 1;
+    for (int i = 0; i < NX; ++i) if (!(fabs(x[i]) <= bound)) return 1;
+    for (int i = NX; i < W; ++i) if (!isfinite(x[i])) return 1;
     return 0;
 }}
 

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_drake.codegen import cache
-from fjr_drake.codegen.cache import cache_dir
+from fjr_drake import cache
+from fjr_drake.cache import cache_dir
 from fjr_drake.errors import CompilerNotFound, EnvironmentFault, one_line
 
 __all__ = [
@@ -142,6 +142,10 @@ class Sym:
     def sqrt(self):
         return self.tape.emit(f"sqrt({self.name})")
 
+    def clip_to(self, lo, hi):
+        """min(max(self, lo), hi), as C99's fmin and fmax (`laws.discrete.clip`)."""
+        return self.tape.emit(f"fmin(fmax({self.name}, {_c(lo)}), {_c(hi)})")
+
 
 class Compiled:
     """A traced function compiled to C: call(inputs) -> outputs, single or batched."""
@@ -219,7 +223,7 @@ def build_library(
     """Build the C source `src` into `cache_dir()/[subdir/]{name}_{digest}.so` (once;
     `digest` defaults to `source_digest(src)`) and return the library's path.
 
-    A cached library is used only after `codegen.cache.verified` has checked it (owner,
+    A cached library is used only after `cache.verified` has checked it (owner,
     mode, manifest, content digest); a bad one is removed and rebuilt, with one line."""
     folder = cache.cache_subdir(subdir) if subdir else cache.cache_dir()
     lib = folder / f"{name}_{source_digest(src) if digest is None else digest}.so"

@@ -15,6 +15,8 @@ COLUMNS = (
     ("oscillations", "osc."),
     ("peak_torque", "peak tau [N m]"),
     ("torque_variation", "tau var. [N m/s]"),
+    ("torque_variation_ratio", "tau var. / nominal"),
+    ("saturated_fraction", "at limit"),
     ("l2_gain", "L2 gain"),
     ("gamma", "gamma"),
     ("in_certified_box", "in box"),
@@ -86,7 +88,9 @@ def _paper_robust_paragraph(robust: list[dict]) -> list[str]:
     return lines
 
 
-def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -> str:
+def metrics_markdown(
+    rows: list[dict], left_out: dict[str, str] | None = None, torque_limit: float = 300.0
+) -> str:
     """The rows case by case, with the targets' verdict; the text describes the rows'
     controllers only, and `left_out` ({controller: why}) says why others are absent."""
     present = list(dict.fromkeys(row["controller"] for row in rows))
@@ -101,6 +105,9 @@ def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -
     for controller, why in (left_out or {}).items():
         lines.append(f"`{controller}` is not in the table: {why}.")
     lines += [
+        "Every run is also judged on its torque: at its limit at most 1 % of the run, and its",
+        "variation at most 100 times the same law's continuous run on the nominal plant",
+        "(`tau var. / nominal`; the nominal rows are that run).",
         "",
         "| case | controller | " + " | ".join(title for _, title in COLUMNS) + " | targets |",
         "|---|---|" + "---|" * len(COLUMNS) + "---|",
@@ -132,7 +139,8 @@ def metrics_markdown(rows: list[dict], left_out: dict[str, str] | None = None) -
         f"Targets ({', '.join(c for c in present if c != 'baseline')}): nominal: "
         "oscillations 0, recovery <= 0.3 s, final error",
         "<= 1e-4 rad, max error in motion <= 1e-3 rad; perturbed: oscillations <= 2, recovery",
-        "<= 0.6 s, final error <= 0.01 rad; all: peak torque <= 300 N m.",
+        f"<= 0.6 s, final error <= 0.01 rad; all: peak torque <= {torque_limit:.4g} N m"
+        + (" (300 N m on the paper's arm, scaled to this one)." if torque_limit != 300.0 else "."),
         "",
     ]
     return "\n".join(lines)

@@ -22,7 +22,7 @@ Two forms, one dataclass (so that Drake's `yaml_load_typed` reads it as a field 
         l2: 0.5                      # m, when there is no tip_frame and no geometry
         tip_frame: hand              # a frame at link 2's tip
         gravity: [0.0, 0.0, -9.81]   # m/s^2 in the file's world; default: Drake's
-        tolerance: 1.0e-06           # for parallel axes, gravity, centres of mass
+        tolerance: 1.0e-03           # for parallel axes, gravity, centres of mass
 
   and for an arm of n joints (a Panda, a UR5, ...), with stiffness, motor_inertia and
   damping one value per joint or one for all::
@@ -52,6 +52,7 @@ from fjr_drake.model.chain import ChainJoint, ChainParams, ChainStructure
 from fjr_drake.model.params import PARAM_FIELDS, ArmParams
 
 __all__ = [
+    "DEFAULT_TOLERANCE",
     "DYNAMICS",
     "FRAME_ENTRIES",
     "MODEL_KEYS",
@@ -65,7 +66,13 @@ MODEL_KEYS = (
     "model", "stiffness", "motor_inertia", "damping", "tip_frame", "gravity", "tolerance",
     "joints", "weld", "packages", "dynamics",
 )  # fmt: skip
-_DEFAULT_TOLERANCE = 1e-6
+#: `arm.tolerance` (and `systems.arm_file.load_arm_model`'s), relative: 0.1 % of a
+#: link's length for a centre of mass off its line (0.1 mm on a 0.1 m link), a sine of
+#: 1e-3 for the axes and gravity. CAD exports carry micrometre offsets (2.2e-5 of the
+#: length on the double pendulum of example-robot-data, a SolidWorks export) and angles
+#: rounded in `rpy`; the planar model's error from taking the projection is of the order
+#: of the tolerance (measured there: G off by 3.1e-5), far inside the +-20 % the design covers.
+DEFAULT_TOLERANCE = 1e-3
 #: How a model file's arm is modelled (`ArmSpec.dynamics`).
 DYNAMICS = ("auto", "planar", "chain")
 #: Entries of one joint in `ArmSpec.extracted_frames`: the joint frame's rotation (9, row
@@ -90,7 +97,7 @@ class ArmSpec:
     damping: list[float] | float = field(default_factory=list)
     tip_frame: str = ""  # a frame on link 2 at its tip (a chain: the chain to this frame)
     gravity: list[float] = field(default_factory=list)  # m/s^2, in the file's world
-    tolerance: float = _DEFAULT_TOLERANCE
+    tolerance: float = DEFAULT_TOLERANCE
     # An arm of n joints: its joints, base to tip ([]: the chain to tip_frame, or the
     # file's revolute joints); the other movable joints' positions (rad or m, default 0);
     # package:// folders; how it is modelled (DYNAMICS).
@@ -206,7 +213,7 @@ class ArmSpec:
                 )
         if self.tip_frame:
             raise ValueError("arm.tip_frame is for a model file (arm.model); give l2 instead")
-        if self.tolerance != _DEFAULT_TOLERANCE:
+        if self.tolerance != DEFAULT_TOLERANCE:
             raise ValueError("arm.tolerance is for a model file (arm.model)")
         missing = [name for name in PARAM_FIELDS if name not in given]
         if given and missing:
@@ -286,7 +293,7 @@ class ArmSpec:
             value = getattr(self, f.name)
             if value is None or value == "" or value == [] or value == {}:
                 continue
-            if f.name == "tolerance" and value == _DEFAULT_TOLERANCE:
+            if f.name == "tolerance" and value == DEFAULT_TOLERANCE:
                 continue
             if f.name == "dynamics" and value == "auto":
                 continue

@@ -41,7 +41,6 @@ from fjr_drake.codegen import cache
 from fjr_drake.design import tuning as rules
 from fjr_drake.design.polytope import mismatch_factor
 from fjr_drake.design.sampled import (
-    SAMPLED_FORMAT,
     SampledDesign,
     SampledSpec,
     solve_sampled_design,
@@ -62,7 +61,6 @@ __all__ = [
     "chain_model",
     "chain_summary",
     "chain_tuned_constants",
-    "load_chain_design",
     "resolve_chain_scenario",
 ]
 
@@ -279,20 +277,6 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
     return design, str(path), {**record, "computed": True, "path": str(path)}
 
 
-def load_chain_design(path: str, arm: ChainParams) -> SampledDesign:
-    """A chain's design file (the cache's, checked by its manifest, or any other)."""
-    from pathlib import Path
-
-    file = Path(path)
-    text = cache.verified(file, file.stem.removeprefix("chain_"))
-    if text is None:
-        text = file.read_bytes()
-    data = json.loads(text)
-    if data.get("format") != SAMPLED_FORMAT:
-        raise ValueError(f"{path} is not a sampled design (format {SAMPLED_FORMAT!r})")
-    return SampledDesign.from_dict(data, arm)
-
-
 # --------------------------------------------------------------------------
 # The scenario
 # --------------------------------------------------------------------------
@@ -329,10 +313,10 @@ def resolve_chain_scenario(
                 name: {"value": constants[name][0], "rule": constants[name][1]}
                 for name in scenario.by_rule
             }
-    if not sc.design:
+    if not sc.design.file:
         limits = None if model is None else model.limits
         design, path, design_record = chain_design(sc, limits, progress)
-        sc = dataclasses.replace(sc, design=path)
+        sc = dataclasses.replace(sc, design=dataclasses.replace(sc.design, file=path))
         if record is not None:
             record["design"] = {
                 **design_record,

@@ -15,7 +15,14 @@ receives (after a hold and a saturation), which its motor observer integrates;
 unconnected, the law's own output. tau does not depend on "applied_tau" (only
 dz/dt does), so feeding the held torque back is no algebraic loop.
 
-All are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
+`DiscreteController` is any of these laws as the discrete-time controller a drive runs
+(`laws.discrete`): a periodic discrete update at the sampling period, whose state is
+the controller's whole state (speed estimate, observers or integral, pending and held
+torque) and whose output "tau" is the held torque; nothing integrates between samples.
+It runs the traced step (compiled), the Python function, or a step function from a C
+library built from `fjr export`'s files (software in the loop).
+
+The continuous ones are TemplateSystems over float and AutoDiffXd, so that Drake's `Linearize`
 differentiates the closed loop (the Python law then runs on AutoDiffXd; the
 compiled C serves the float system only). Not over Expression: Drake would then
 evaluate the laws symbolically to find their direct feedthrough when a diagram
@@ -27,12 +34,13 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
-from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.framework import BasicVector_, LeafSystem, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from fjr_drake.codegen.functions import (
     backstepping_function,
     baseline_function,
+    discrete_function,
     improved_function,
 )
 from fjr_drake.laws.backstepping import (
@@ -43,6 +51,13 @@ from fjr_drake.laws.backstepping import (
     performance_output,
 )
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
+from fjr_drake.laws.discrete import (
+    DiscreteLaw,
+    discrete_step,
+    initial_state,
+    measurement_size,
+    state_layout,
+)
 from fjr_drake.laws.improved import (
     ImprovedGains,
     improved_law,
@@ -61,6 +76,7 @@ __all__ = [
     "BacksteppingController_",
     "BaselineController",
     "BaselineController_",
+    "DiscreteController",
     "ImprovedController",
     "ImprovedController_",
 ]
@@ -214,7 +230,7 @@ BaselineController = BaselineController_[None]
 def ImprovedController_(T):
     class Impl(LeafSystem_[T]):
         """The improved law as a Drake system (a thin wrapper of `improved_law`); its
-        continuous state is z = [zeta, d_hat, zeta_m, d_hat_m].
+        continuous state is z = [zeta, d_hat, zeta_m, d_hat_m, d_ref, d_ref_m].
 
         Ports: "state" (4n), "reference" (5n), optional "applied_tau" (n); "tau" (n), and
         "z" when `performance_gain` and `lam` are given: the paper's performance output
@@ -279,10 +295,10 @@ def ImprovedController_(T):
                 applied = self.applied_port.Eval(context)
             if self._compiled is not None:
                 buf = self._buffer[0]
-                n = self.n
-                buf[0 : 4 * n], buf[4 * n : 9 * n], buf[9 * n : 13 * n] = x, ref, z
-                buf[13 * n : 14 * n] = 0.0 if applied is None else applied
-                buf[14 * n] = 0.0 if applied is None else 1.0
+                n, nz = self.n, z.size
+                buf[0 : 4 * n], buf[4 * n : 9 * n], buf[9 * n : 9 * n + nz] = x, ref, z
+                buf[9 * n + nz : 10 * n + nz] = 0.0 if applied is None else applied
+                buf[10 * n + nz] = 0.0 if applied is None else 1.0
                 self._call()
                 out = self._out[0].copy()  # the buffer is reused by the next call
                 return out[0:n], out[n:]
@@ -303,3 +319,91 @@ def ImprovedController_(T):
 
 
 ImprovedController = ImprovedController_[None]
+
+
+class _CompiledStep:
+    """The traced step and initial functions (`discrete_function`) in the form
+    `DiscreteController` calls: `step(y, ref, w) -> (tau, w_next)`, `initial(y, ref)`."""
+
+    def __init__(self, law: DiscreteLaw):
+        self._step, self._initial = discrete_function(law)
+        self._nj = law.n_joints
+        self._buf = np.zeros(self._step.n_in)
+        self._out = np.zeros(self._step.n_out)
+
+    def step(self, y, ref, w):
+        ny, nr = y.size, ref.size
+        buf = self._buf
+        buf[:ny], buf[ny : ny + nr], buf[ny + nr :] = y, ref, w
+        self._step(buf, self._out)
+        return self._out[: self._nj].copy(), self._out[self._nj :].copy()
+
+    def initial(self, y, ref):
+        return self._initial(np.concatenate([y, ref]))
+
+
+class _PythonStep:
+    """The pure functions themselves (`laws.discrete`)."""
+
+    def __init__(self, law: DiscreteLaw):
+        self.law = law
+
+    def step(self, y, ref, w):
+        return discrete_step(self.law, y, ref, w)
+
+    def initial(self, y, ref):
+        return initial_state(self.law, y, ref)
+
+
+class DiscreteController(LeafSystem):
+    """A law as the discrete-time controller of `laws.discrete`: a thin wrapper of
+    `initial_state` (an initialization event: the first measurement) and `discrete_step`
+    (a periodic discrete update at t_k = k T from t = 0).
+
+    Ports: input "state" (the measured state [q, theta, dq, dtheta]: the law reads its
+    `measurement_size` first entries), input "reference" (q_d and its derivatives 1 to
+    4); output "tau", the torque held over the current period (a state output: no direct
+    feedthrough).
+
+    `step` selects how the step is evaluated: "python" (the pure function), "compiled"
+    (the same function traced to C, `codegen.functions.discrete_function`), or any
+    object with `step(y, ref, w) -> (tau, w_next)` and `initial(y, ref) -> w` on float
+    arrays (e.g. `fjr export`'s C loaded by `codegen.export.load_exported`: software in
+    the loop).
+    """
+
+    def __init__(self, law: DiscreteLaw, step="compiled"):
+        super().__init__()
+        self.law = law
+        self.layout = state_layout(law)
+        self._ny = measurement_size(law)
+        if step == "compiled":
+            step = _CompiledStep(law)
+        elif step == "python":
+            step = _PythonStep(law)
+        self._evaluate = step
+        self.state_port = self.DeclareVectorInputPort("state", 4 * law.n_joints)
+        self.reference_port = self.DeclareVectorInputPort("reference", reference_size(law.n_joints))
+        self.DeclareDiscreteState(self.layout.size)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
+        self.DeclarePeriodicDiscreteUpdateEvent(law.sampling.period, 0.0, self._sample)
+        self.tau_port = self.DeclareVectorOutputPort(
+            "tau", law.n_joints, self._calc_tau, prerequisites_of_calc={self.xd_ticket()}
+        )
+
+    def _inputs(self, context):
+        y = self.state_port.Eval(context)[: self._ny]
+        return np.asarray(y, float), np.asarray(self.reference_port.Eval(context), float)
+
+    def _start(self, context, discrete_state):
+        w0 = np.asarray(self._evaluate.initial(*self._inputs(context)), float)
+        discrete_state.get_mutable_vector().SetFromVector(w0)
+
+    def _sample(self, context, discrete_state):
+        y, ref = self._inputs(context)
+        w = context.get_discrete_state_vector().CopyToVector()
+        _, w_next = self._evaluate.step(y, ref, w)
+        discrete_state.get_mutable_vector().SetFromVector(np.asarray(w_next, float))
+
+    def _calc_tau(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().value()[self.layout.held])

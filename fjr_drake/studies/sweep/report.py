@@ -21,8 +21,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fjr_drake.analysis.metrics import METRIC_NAMES
-from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, PERTURBED_TARGETS, target_failures
+from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
+from fjr_drake.analysis.targets import (
+    PEAK_TORQUE_LIMIT,
+    PERTURBED_TARGETS,
+    target_failures,
+    targets_for,
+)
+from fjr_drake.design.tuning import torque_scale
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.scenario.uncertainty import FACTORS
 from fjr_drake.studies.sweep.config import STATUS_LOST, STATUS_OK, STORED_METRICS
@@ -59,8 +65,9 @@ COLORS = {"proposed": "tab:blue", "baseline": "tab:red", "improved": "tab:purple
 # --------------------------------------------------------------------------- #
 
 
-def judge(row: dict) -> list[str]:
-    """Why a sample is not a success (empty: success).
+def judge(row: dict, scale: float = 1.0) -> list[str]:
+    """Why a sample is not a success (empty: success); `scale` is the sweep arm's torque
+    scale (`design.tuning.torque_scale`, 1 on the paper's arm) for the torque limit.
 
     Success: the run finished, every metric of the metric table (docs/paper.md) is finite, and
     the perturbed-case targets of the paper's experiment hold
@@ -72,10 +79,10 @@ def judge(row: dict) -> list[str]:
     metrics = {k: (math.nan if v is None else v) for k, v in row["metrics"].items()}
     failures = [
         f"{k} is not finite"
-        for k in METRIC_NAMES
+        for k in (*METRIC_NAMES, *CHATTER_METRICS)
         if not (isinstance(metrics.get(k), int | float) and math.isfinite(metrics[k]))
     ]
-    for failure in target_failures(metrics, nominal=False):
+    for failure in target_failures(metrics, False, scale):
         if failure not in failures:
             failures.append(failure)
     return failures
@@ -105,13 +112,14 @@ def _reason_kind(reason: str) -> str:
     return re.sub(r" = \S+", "", reason)
 
 
-def summarize(rows: list[dict]) -> dict:
-    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep.
+def summarize(rows: list[dict], scale: float = 1.0) -> dict:
+    """Success rate, failure reasons, metric quantiles and the worst samples of a sweep
+    (`scale` as in `judge`).
 
     `lost` rows (their Dask worker kept dying: no result) are left out and counted apart."""
     lost = sum(row["status"] == STATUS_LOST for row in rows)
     rows = [row for row in rows if row["status"] != STATUS_LOST]
-    judged = [(row, judge(row)) for row in rows]
+    judged = [(row, judge(row, scale)) for row in rows]
     n = len(rows)
     ok = sum(row["status"] == STATUS_OK for row in rows)
     successes = sum(not failures for _, failures in judged)
@@ -196,7 +204,7 @@ def rate_text(summary: dict) -> str:
 
 def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[str]) -> str:
     sc = config.scenario
-    targets = ", ".join(f"{k} <= {v:g}" for k, v in PERTURBED_TARGETS.items())
+    targets = ", ".join(f"{k} <= {v:g}" for k, v in targets_for(nominal=False).items())
     lines = [
         f"# Monte Carlo sweep: {config.controller} controller",
         "",
@@ -219,8 +227,8 @@ def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[
         "## Success rate",
         "",
         "A sample succeeds when its run finishes, all metrics are finite, and the",
-        f"perturbed-case targets of the paper's experiment hold: {targets}, "
-        f"peak_torque <= {PEAK_TORQUE_LIMIT:g}.",
+        f"perturbed-case targets of the paper's experiment hold: {targets} (the torque "
+        "variation against the controller's continuous run on the nominal plant).",
         "",
         "| samples | runs ok | runs failed | successes | success rate | 95 % Wilson interval |",
         "|---|---|---|---|---|---|",
@@ -371,12 +379,17 @@ def plot_scatter(rows: list[dict], path: Path, title: str) -> Path:
     return path
 
 
+def arm_scale(config) -> float:
+    """The torque scale of the sweep's arm (`design.tuning.torque_scale`)."""
+    return torque_scale(config.scenario.nominal)
+
+
 def write_report(db: str | Path, out: str | Path) -> dict:
     """Write summary.md, summary.json, metrics_hist.png and metrics_vs_params.png; return
     the summary."""
     db, out = Path(db), Path(out)
     config, meta, rows = load_sweep(db)
-    summary = summarize(rows)
+    summary = summarize(rows, arm_scale(config))
     rows = [row for row in rows if row["status"] != STATUS_LOST]
     if not rows:
         raise ValueError(f"{db} holds no finished sample yet")
