@@ -37,7 +37,7 @@ import time
 
 import numpy as np
 
-from fjr_drake.codegen import cache
+from fjr_drake import cache
 from fjr_drake.design import tuning as rules
 from fjr_drake.design.polytope import mismatch_factor
 from fjr_drake.design.sampled import (
