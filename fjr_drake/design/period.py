@@ -60,6 +60,9 @@ __all__ = [
     "PERIOD_MARGIN",
     "SLOW_MODE_H_RANGE",
     "arm_frequencies",
+    "chain_gains",
+    "chain_rule",
+    "chain_s_loop_modes",
     "compressed_hji_worst",
     "design_for_period",
     "design_for_weight",
@@ -137,10 +140,10 @@ def link_frequencies(M, K) -> np.ndarray:
     return np.sqrt(np.diag(np.asarray(K, float)) / np.diag(np.asarray(M, float)))
 
 
-def arm_frequencies(arm: ArmParams) -> dict[str, list[float]]:
+def arm_frequencies(arm: ArmParams, q=None) -> dict[str, list[float]]:
     """The arm's motor frequencies and its link frequencies stretched out (q = 0, the
-    largest M_11), rad/s, from `model.dynamics`."""
-    q = np.zeros(2)
+    largest M_11 of the planar arm; or at the pose `q`), rad/s, from `model.dynamics`."""
+    q = np.zeros(dyn.n_joints(arm)) if q is None else np.asarray(q, float)
     K = np.asarray(dyn.stiffness_matrix(arm), float)
     J = np.diag(np.asarray(dyn.motor_inertia(arm), float))
     M = np.asarray(dyn.mass_matrix(q, arm), float)
@@ -371,9 +374,9 @@ def improved_record(
     return _improved_rule(constants, control_period, base)[1]
 
 
-def _improved_rule(constants, control_period, base):
-    c = ImprovedConstants() if constants is None else constants
-    arm = None if base is None else base.params
+def _period_numbers(c: ImprovedConstants, control_period: float, arm, record: dict) -> dict:
+    """The numbers of the rule that need no design: T_d, omega_max, alpha (capped by the
+    arm's slowest motor), the s-loop's cap and its compression, Lambda before the design."""
     floor = period_floor(arm, c.alpha_ratio)
     td = design_period(c.period if c.period > 0.0 else control_period, floor)
     omega = PERIOD_MARGIN / td
@@ -381,7 +384,7 @@ def _improved_rule(constants, control_period, base):
     # the cap of the s-loop, a fixed fraction of the motor loops' rate (s_loop_ratio /
     # alpha_ratio = 1/1.2), so that the cascade keeps its order when alpha is capped
     cap = c.s_loop_ratio * omega
-    record = {"design_period": td, "period_floor": floor}
+    record.update(design_period=td, period_floor=floor)
     if arm is not None:
         frequencies = arm_frequencies(arm)
         record.update(frequencies)
@@ -390,9 +393,46 @@ def _improved_rule(constants, control_period, base):
             cap *= motor_cap / alpha
             alpha = motor_cap
         record["alpha_motor_cap"] = motor_cap
+    compression = 1.0 / cap if c.lmi_rule == "compress" else 0.0
     if c.lmi_rule == "compress":
-        compression = 1.0 / cap
         lam = min(c.lam_max, 1.0 / (2.0 * c.rho * compression))
+    else:
+        lam = min(c.lam_max, alpha / (2.0 * c.rho))
+    return {"td": td, "omega": omega, "alpha": alpha, "cap": cap, "compression": compression,
+            "lam": lam}  # fmt: skip
+
+
+def _gains(c: ImprovedConstants, numbers: dict, lam: float, h: float, arm) -> ImprovedGains:
+    alpha = numbers["alpha"]
+    n = 2 if arm is None else dyn.n_joints(arm)
+    return ImprovedGains(
+        design_period=numbers["td"],
+        omega_max=numbers["omega"],
+        lam=(lam,) * n,
+        alpha1=alpha,
+        alpha2=alpha,
+        k_filter=c.filter_ratio * alpha,
+        k_release=c.release_ratio * alpha,
+        k_onset=c.onset_ratio * lam,
+        k_reference=c.reference_ratio * c.onset_ratio * lam,
+        k_smooth=c.smooth_ratio * alpha,
+        # N m: the paper arm's width, on another arm scaled with its torques (1 N m is 1 %
+        # of the paper's loads; on an arm 100x lighter it would make the estimate linear)
+        switch_width=c.switch_width * (1.0 if arm is None else torque_scale(arm)),
+        storage_weight=c.storage_weight,
+        compression=numbers["compression"],
+        lmi_rule=c.lmi_rule,
+        state_weight=h,
+    )
+
+
+def _improved_rule(constants, control_period, base):
+    c = ImprovedConstants() if constants is None else constants
+    arm = None if base is None else base.params
+    record: dict = {}
+    numbers = _period_numbers(c, control_period, arm, record)
+    compression, lam = numbers["compression"], numbers["lam"]
+    if c.lmi_rule == "compress":
         target = c.rho * lam
         if c.design:  # the rule's design given as a file: its h and its slow mode
             given = load_design(c.design)
@@ -408,27 +448,46 @@ def _improved_rule(constants, control_period, base):
             lam = reach / c.rho
         record["lam"] = lam
     else:
-        compression, lam, h = 0.0, min(c.lam_max, alpha / (2.0 * c.rho)), 0.0
-    gains = ImprovedGains(
-        design_period=td,
-        omega_max=omega,
-        lam=(lam, lam),
-        alpha1=alpha,
-        alpha2=alpha,
-        k_filter=c.filter_ratio * alpha,
-        k_release=c.release_ratio * alpha,
-        k_onset=c.onset_ratio * lam,
-        k_reference=c.reference_ratio * c.onset_ratio * lam,
-        k_smooth=c.smooth_ratio * alpha,
-        # N m: the paper arm's width, on another arm scaled with its torques (1 N m is 1 %
-        # of the paper's loads; on an arm 100x lighter it would make the estimate linear)
-        switch_width=c.switch_width * (1.0 if arm is None else torque_scale(arm)),
-        storage_weight=c.storage_weight,
-        compression=compression,
-        lmi_rule=c.lmi_rule,
-        state_weight=h,
-    )
-    return gains, record
+        h = 0.0
+    return _gains(c, numbers, lam, h, arm), record
+
+
+def chain_s_loop_modes(P, M, K, D, compression: float = 0.0) -> np.ndarray:
+    """The s-loop's modes (1/s, ascending) of an arm of n joints at a pose whose mass matrix
+    is M (at rest, nominal): the eigenvalues of B2 (D^T D)^-1 B2^T P, B2 = M^-1 K, each
+    compressed lambda -> lambda / (1 + c lambda) by the improved law."""
+    B2 = np.linalg.solve(np.asarray(M, float), np.asarray(K, float))
+    lam = np.sort(np.linalg.eigvals(B2 @ np.linalg.solve(D.T @ D, B2.T) @ P).real)
+    return lam / (1.0 + compression * lam)
+
+
+def chain_rule(constants: ImprovedConstants | None, control_period: float, arm):
+    """(numbers, record) of the period rule on an arm of n joints before its design: the
+    same T_d, alpha, cap, compression and Lambda as the planar arm's rule. The design is
+    then the arm's sampled design with the s-loop weighted to the cap at the operating pose
+    (`sim.chain_arm`), and `chain_gains` closes the rule with the slow mode it reaches."""
+    c = ImprovedConstants() if constants is None else constants
+    record: dict = {}
+    return _period_numbers(c, control_period, arm, record), record
+
+
+def chain_gains(constants, control_period, arm, P, D, q_operating) -> tuple[ImprovedGains, dict]:
+    """The improved law's numbers on an arm of n joints with its design (P, D): Lambda
+    lowered to the slow compressed s-loop mode at the operating pose over rho when that
+    mode falls short of rho Lambda (as the planar rule does)."""
+    c = ImprovedConstants() if constants is None else constants
+    numbers, record = chain_rule(c, control_period, arm)
+    lam = numbers["lam"]
+    M = np.asarray(dyn.mass_matrix(np.asarray(q_operating, float), arm), float)
+    K = np.asarray(dyn.stiffness_matrix(arm), float)
+    modes = chain_s_loop_modes(P, M, K, np.asarray(D, float), numbers["compression"])
+    target = c.rho * lam
+    reach = float(modes[0])
+    record.update(slow_mode_target=target, slow_mode_reached=reach, s_loop_modes=modes.tolist())
+    if c.lmi_rule == "compress" and reach < target:
+        lam = reach / c.rho
+    record["lam"] = lam
+    return _gains(c, numbers, lam, numbers["cap"], arm), record
 
 
 def improved_design(gains: ImprovedGains, base: DesignSpec | None = None) -> LmiDesign:
