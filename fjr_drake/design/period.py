@@ -55,6 +55,7 @@ from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 
 __all__ = [
+    "IMPROVED_LAM_MIN",
     "MIN_DESIGN_PERIOD",
     "PERIOD_H_RANGE",
     "PERIOD_MARGIN",
@@ -450,6 +451,13 @@ def _improved_rule(constants, control_period, base):
     else:
         h = 0.0
     return _gains(c, numbers, lam, h, arm), record
+
+
+#: 1/s: the slowest e-loop the improved law is run with. Its rule lowers Lambda when the
+#: arm's s-loop cannot reach rho Lambda; below this, an error of 0.1 rad (the paper's pulse
+#: throws the arm by 0.06 to 0.09 rad) would take more than the paper's perturbed recovery
+#: target, 0.6 s, to fall below 1e-3 rad: ln(100) / 0.6 = 7.7 1/s.
+IMPROVED_LAM_MIN = math.log(100.0) / 0.6
 
 
 def chain_s_loop_modes(P, M, K, D, compression: float = 0.0) -> np.ndarray:

@@ -33,6 +33,7 @@ closed loop (tests/sim/test_arm_family.py).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -79,14 +80,32 @@ PROBE_TAU = REFERENCE_STATE_TIME
 _GAMMA_LIMIT_FACTOR = 100.0
 
 
+#: Poses at which an arm of n joints is searched for its largest gravity torque (seeded
+#: uniform over the circle per joint, with q = 0): on the Panda the largest of 4096 is
+#: within 1 % of the largest of 65536.
+GRAVITY_POSES = 4096
+
+
+@functools.cache
+def _chain_gravity_torque(arm) -> float:
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-math.pi, math.pi, (GRAVITY_POSES, arm.n))
+    q[0] = 0.0
+    g = np.asarray(dyn.gravity(q.T, arm), dtype=float)
+    return float(np.max(np.abs(g)))
+
+
 def _largest_gravity_torque(arm: ArmParams) -> float:
+    if dyn.is_chain(arm):
+        return _chain_gravity_torque(arm)
     q = np.zeros(2)  # stretched out horizontally (q = 0): the largest gravity torques
     return float(np.max(np.abs(np.asarray(dyn.gravity(q, arm), dtype=float))))
 
 
 def torque_scale(arm: ArmParams) -> float:
     """The factor by which the paper's torques scale on `arm`: its largest gravity torque
-    (stretched out horizontally) over the paper arm's, 26.5 N m, the factor by which a
+    (stretched out horizontally; on an arm of n joints the largest at GRAVITY_POSES poses)
+    over the paper arm's, 26.5 N m, the factor by which a
     scenario sized for the arm scales the paper's pulse (scenarios/acrobot_flexible.yaml).
     1 on the paper's arm; the arm with every mass, inertia and stiffness multiplied by f
     has f. The torque limit of the targets (`analysis.targets`) and the improved law's

@@ -28,7 +28,7 @@ from pathlib import Path
 import yaml
 
 from fjr_drake import cache
-from fjr_drake.design.period import improved_design, improved_gains
+from fjr_drake.design.period import chain_gains, improved_design, improved_gains
 from fjr_drake.design.result import LmiDesign, default_design, load_design
 from fjr_drake.design.sampled import SAMPLED_FORMAT, SampledDesign
 from fjr_drake.design.spec import SOLVERS, DesignSpec
@@ -38,6 +38,7 @@ from fjr_drake.model.dynamics import is_chain
 
 __all__ = [
     "DesignChoice",
+    "chain_improved_rule",
     "design_as_mapping",
     "improved_base",
     "improved_rule",
@@ -184,8 +185,28 @@ def improved_rule(scenario) -> tuple[ImprovedGains, LmiDesign]:
     """(numbers, design) of the improved law: the period rule (`design.period`) applied to
     the scenario's `improved` constants, its `realism.control_period` (0: continuous) and
     its arm (`improved_base`); its design is the file `improved.design` names, if any."""
+    if is_chain(scenario.nominal):
+        return chain_improved_rule(scenario)[:2]
     base = improved_base(scenario)
     gains = improved_gains(scenario.improved, scenario.realism.control_period, base)
     if scenario.improved.design and gains.lmi_rule == "compress":
         return gains, _design_file(str(Path(scenario.improved.design).resolve()))
     return gains, improved_design(gains, base)
+
+
+def chain_improved_rule(scenario) -> tuple[ImprovedGains, SampledDesign, dict]:
+    """(numbers, design, record) of the improved law on an arm of n joints: the design is
+    the file `improved.design` names (`sim.chain_arm.chain_improved` computes it), the
+    numbers the period rule closed on it at the final pose (`design.period.chain_gains`)."""
+    c = scenario.improved
+    if not c.design:
+        raise ValueError(
+            "the improved law on an arm of n joints needs its design: resolve the scenario "
+            "first (sim.arm.resolve_scenario computes and caches it) or give improved.design"
+        )
+    arm = scenario.nominal
+    design = _chain_design_file(str(Path(c.design).resolve()), arm)
+    gains, record = chain_gains(
+        c, scenario.realism.control_period, arm, design.P, design.D, scenario.trajectory.qf
+    )
+    return gains, design, record

@@ -32,6 +32,7 @@ import numpy as np
 from fjr_drake import cache
 from fjr_drake.cache import cache_dir, cache_subdir
 from fjr_drake.design import tuning as rules
+from fjr_drake.design.period import IMPROVED_LAM_MIN
 from fjr_drake.design.result import LmiDesign
 from fjr_drake.design.sdp import solve_design
 from fjr_drake.design.spec import DesignSpec
@@ -42,7 +43,7 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.designs import DesignChoice
 from fjr_drake.scenario.scenario import Scenario
 from fjr_drake.scenario.signals import make_trajectory
-from fjr_drake.sim.chain_arm import chain_summary, resolve_chain_scenario
+from fjr_drake.sim.chain_arm import chain_improved, chain_summary, resolve_chain_scenario
 from fjr_drake.systems.arm_file import dropped_text, load_arm_model
 from fjr_drake.systems.chain_file import ChainModel, load_chain_model
 
@@ -396,11 +397,6 @@ PAPER_ROBUST_REFUSAL = (
     "on another arm nothing sizes them, so it is not run there: use controller proposed "
     "(the paper's law with its constants by the rules) or improved"
 )
-#: 1/s: the slowest e-loop the improved law is run with. Its rule lowers Lambda when the
-#: arm's s-loop cannot reach rho Lambda; below this, an error of 0.1 rad (the paper's pulse
-#: throws the arm by 0.06 to 0.09 rad) would take more than the paper's perturbed recovery
-#: target, 0.6 s, to fall below 1e-3 rad: ln(100) / 0.6 = 7.7 1/s.
-IMPROVED_LAM_MIN = math.log(100.0) / 0.6
 
 
 def arm_improved(scenario: Scenario, progress=None) -> tuple[Scenario, dict]:
@@ -411,6 +407,8 @@ def arm_improved(scenario: Scenario, progress=None) -> tuple[Scenario, dict]:
     from fjr_drake.design.period import improved_design, improved_gains
     from fjr_drake.scenario.designs import scenario_design
 
+    if dyn.is_chain(scenario.nominal):
+        return chain_improved(scenario, progress)
     say = progress or (lambda _msg: None)
     base = scenario_design(scenario).spec
     constants = scenario.improved

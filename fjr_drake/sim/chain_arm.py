@@ -45,6 +45,7 @@ from fjr_drake.design.sampled import (
     SampledSpec,
     solve_sampled_design,
 )
+from fjr_drake.errors import DesignError, one_line
 from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.chain import ChainParams
@@ -58,6 +59,7 @@ __all__ = [
     "MIN_SPEED_BOUND",
     "chain_design",
     "chain_design_bounds",
+    "chain_improved",
     "chain_model",
     "chain_summary",
     "chain_tuned_constants",
@@ -161,6 +163,11 @@ def chain_tuned_constants(scenario: Scenario, arm: ChainParams) -> dict:
             f"{ROBUST_STIFFNESS_ERROR:g} k_max / J_min, the bound of J^-1 dK (theta - q) at "
             f"+-{100 * ROBUST_STIFFNESS_ERROR:g} % stiffness",
         ),
+        "improved.operating_q2": (
+            float(qf[1]),
+            "the final pose's second angle (unused on an arm of n joints: its improved law is "
+            "fitted at the whole final pose trajectory.qf)",
+        ),
         "baseline.omega": (
             omega,
             "the bandwidth with the best least damping ratio of the linearised error "
@@ -210,19 +217,21 @@ def _gamma_floor(arm: ChainParams, d: float, stiffness_min: float = 1.0) -> floa
     return 1.0 / math.sqrt(-rho * float(np.min(k * k)) / d**2)
 
 
-def _weights(arm: ChainParams, q_nominal) -> dict:
-    """The weights (module docstring): D = [0; diag(k)], H = [omega_s M(q0); 0], and the
-    rule's weight W = M(q0)^-2, the shape of the decoupled design's Q."""
+def _weights(arm: ChainParams, q_nominal, omega_s: float | None = None) -> dict:
+    """The weights (module docstring): D = [0; diag(k)], H = [omega_s M(q_nominal); 0] and
+    the rule's weight W = M(q_nominal)^-2, the shape of the decoupled design's Q; omega_s
+    is S_LOOP_RATIO x the link-mode rule's Lambda unless given."""
     k = np.asarray(arm.stiffness, float)
     M = np.asarray(dyn.mass_matrix(np.asarray(q_nominal, float), arm), float)
-    link_modes = np.sqrt(k / np.diag(M))
-    lam = rules.LAMBDA_STEP * math.ceil(float(np.min(link_modes)) / rules.LAMBDA_STEP)
-    omega_s = S_LOOP_RATIO * lam
+    if omega_s is None:
+        link_modes = np.sqrt(k / np.diag(M))
+        lam = rules.LAMBDA_STEP * math.ceil(float(np.min(link_modes)) / rules.LAMBDA_STEP)
+        omega_s = S_LOOP_RATIO * lam
     weight = np.linalg.inv(M @ M)
     return {
         "d": k.tolist(),
         "h": (omega_s * M).tolist(),
-        "omega_s": omega_s,
+        "omega_s": float(omega_s),
         "q_weight": (weight / np.max(np.linalg.eigvalsh(weight))).tolist(),
     }
 
@@ -232,17 +241,18 @@ def _key(inputs: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[SampledDesign, str, dict]:
-    """(design, its cache file, the record) of the scenario's chain, computed once."""
-    arm = scenario.nominal
-    bounds = chain_design_bounds(scenario, arm, limits)
-    q_nominal = np.asarray(scenario.trajectory.q0, float)
+def _cached_design(
+    arm: ChainParams, bounds: dict, q_nominal, weights: dict, what: str, progress=None
+) -> tuple[SampledDesign, str, dict]:
+    """(design, its cache file, the record): the sampled design of `arm` in the box
+    `bounds` with `weights` (`_weights`), computed once and cached with its manifest."""
+    q_nominal = np.asarray(q_nominal, float)
     inputs = {
         "format": CHAIN_DESIGN_FORMAT,
         "arm": [arm.structure.key(), arm.to_vector()],
         "bounds": bounds,
         "nominal_q": q_nominal.tolist(),
-        "rules": {"S_LOOP_RATIO": S_LOOP_RATIO, "LAMBDA_STEP": rules.LAMBDA_STEP},
+        "weights": weights,
     }
     key = _key(inputs)
     path = cache.cache_subdir("designs") / f"chain_{key}.json"
@@ -252,9 +262,8 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
         design = SampledDesign.from_dict(data, arm)
         return design, str(path), {**data.get("record", {}), "computed": False, "path": str(path)}
     say = progress or (lambda _msg: None)
-    say(f"designing the arm's H-infinity gain at sampled states (cached as {path})")
+    say(f"designing {what} at sampled states (cached as {path})")
     start = time.perf_counter()
-    weights = _weights(arm, q_nominal)
     spec = SampledSpec(
         params=arm, h=weights["h"], d=weights["d"], gamma=None, q_weight=weights["q_weight"],
         q_range=np.asarray(bounds["q_range"]), dq_max=np.asarray(bounds["dq_max"]),
@@ -266,6 +275,7 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
         "d": weights["d"],
         "h": weights["h"],
         "omega_s": weights["omega_s"],
+        "nominal_q": q_nominal.tolist(),
         "gamma": design.gamma,
         "gamma_min": design.gamma_min,
         "bounds": bounds,
@@ -275,6 +285,78 @@ def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[Sample
     cache.publish(path, design.to_json().encode(), key)
     say(f"design done in {record['seconds']:.1f} s")
     return design, str(path), {**record, "computed": True, "path": str(path)}
+
+
+def chain_design(scenario: Scenario, limits=None, progress=None) -> tuple[SampledDesign, str, dict]:
+    """(design, its cache file, the record) of the scenario's chain for the paper's law,
+    weighted at the trajectory's start q0, computed once."""
+    arm = scenario.nominal
+    bounds = chain_design_bounds(scenario, arm, limits)
+    q0 = np.asarray(scenario.trajectory.q0, float)
+    weights = _weights(arm, q0)
+    return _cached_design(arm, bounds, q0, weights, "the arm's H-infinity gain", progress)
+
+
+def chain_improved(scenario: Scenario, progress=None, limits=None) -> tuple[Scenario, dict]:
+    """(scenario, record): the improved law's period rule on the scenario's (resolved)
+    chain. The rule's T_d, alpha, cap c^-1 and Lambda are the planar arm's
+    (`design.period.chain_rule`); its design is the chain's sampled design with every
+    direction of the s-loop weighted to the cap at the operating pose q_f (H = [cap
+    M(q_f); 0], W = M(q_f)^-2), so that the compressed s-loop's slow mode is at least
+    cap / 2 >= rho Lambda there; Lambda is lowered where the design falls short
+    (`design.period.chain_gains`). The design is cached and named by `improved.design`.
+    Raises ValueError, one line, where the rule cannot design the law on this arm."""
+    import dataclasses
+
+    from fjr_drake.design.period import IMPROVED_LAM_MIN, chain_rule
+    from fjr_drake.scenario.designs import chain_improved_rule
+
+    c = scenario.improved
+    if c.lmi_rule != "compress":
+        raise ValueError(
+            f"controller 'improved': improved.lmi_rule {c.lmi_rule!r} is the two-link arms' "
+            "rate-bound design; on an arm of n joints use lmi_rule: compress"
+        )
+    arm = scenario.nominal
+    qf = np.asarray(scenario.trajectory.qf, float)
+    record: dict = {"operating_q": qf.tolist()}
+    sc = scenario
+    if not c.design:
+        numbers, _ = chain_rule(c, scenario.realism.control_period, arm)
+        bounds = chain_design_bounds(scenario, arm, limits)
+        weights = _weights(arm, qf, omega_s=numbers["cap"])
+        try:
+            _design, path, design_record = _cached_design(
+                arm, bounds, qf, weights, "the improved law's H-infinity gain", progress
+            )
+        except DesignError as exc:
+            raise ValueError(
+                f"controller 'improved': its period rule finds no design on this arm: "
+                f"{one_line(exc)}"
+            ) from None
+        sc = dataclasses.replace(scenario, improved=dataclasses.replace(c, design=path))
+        record.update(computed=design_record["computed"], path=path)
+        record["seconds"] = design_record["seconds"]
+    gains, design, rule = chain_improved_rule(sc)
+    lam = gains.lam[0]
+    if lam < IMPROVED_LAM_MIN:
+        raise ValueError(
+            f"controller 'improved': this arm's s-loop reaches a slow mode of only "
+            f"{rule['slow_mode_reached']:.3g} 1/s at the final pose (the rule asks rho "
+            f"Lambda = {rule['slow_mode_target']:.3g} 1/s), so its e-loop would be "
+            f"Lambda = {lam:.3g} 1/s, below {IMPROVED_LAM_MIN:.3g} 1/s: use controller "
+            "proposed, or a shorter improved.period"
+        )
+    record.update(
+        rule,
+        lam=lam,
+        alpha=gains.alpha1,
+        compression=gains.compression,
+        design_period=gains.design_period,
+        gamma=design.gamma,
+        gain_norm=design.gain_norm,
+    )
+    return sc, record
 
 
 # --------------------------------------------------------------------------
@@ -298,23 +380,21 @@ def resolve_chain_scenario(
             record["dropped"] = model.dropped()
     if sc.by_rule:
         constants = chain_tuned_constants(sc, arm)
-        changes: dict[str, dict] = {"backstepping": {}, "baseline": {}}
+        sections = {"backstepping": sc.backstepping, "baseline": sc.baseline,
+                    "improved": sc.improved}  # fmt: skip
+        changes: dict[str, dict] = {name: {} for name in sections}
         for name in sc.by_rule:
             section, key = name.split(".")
             changes[section][key] = constants[name][0]
-        sc = dataclasses.replace(
-            sc,
-            by_rule=[],
-            backstepping=dataclasses.replace(sc.backstepping, **changes["backstepping"]),
-            baseline=dataclasses.replace(sc.baseline, **changes["baseline"]),
-        )
+        sections = {k: dataclasses.replace(v, **changes[k]) for k, v in sections.items()}
+        sc = dataclasses.replace(sc, by_rule=[], **sections)
         if record is not None:
             record["tuned"] = {
                 name: {"value": constants[name][0], "rule": constants[name][1]}
                 for name in scenario.by_rule
             }
+    limits = None if model is None else model.limits
     if not sc.design.file:
-        limits = None if model is None else model.limits
         design, path, design_record = chain_design(sc, limits, progress)
         sc = dataclasses.replace(sc, design=dataclasses.replace(sc.design, file=path))
         if record is not None:
@@ -326,6 +406,10 @@ def resolve_chain_scenario(
                 "adversarial_eig": design.adversarial,
                 "certificate": "sampled (evidence, not a proof)",
             }
+    if sc.controller == "improved":
+        sc, improved = chain_improved(sc, progress, limits)
+        if record is not None:
+            record["improved"] = improved
     return sc
 
 
@@ -356,5 +440,17 @@ def chain_summary(record: dict) -> str:
             f"    gain norm {design['gain_norm']:.4g} (max over the sampled poses "
             f"{design['gain_norm_max']:.4g}); sampled certificate: worst of (9) / m0^2 "
             f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
+        ]
+    improved = record.get("improved")
+    if improved:
+        how = "computed" if improved.get("computed") else "reused from the cache"
+        lines += [
+            f"  improved law: T_d = {1e3 * improved['design_period']:.3g} ms, alpha = "
+            f"{improved['alpha']:.4g} 1/s, s-loop cap {1.0 / improved['compression']:.4g} 1/s, "
+            f"Lambda = {improved['lam']:.4g} 1/s",
+            f"    design ({how}: {improved.get('path', '')}): H = [cap x M(q_f); 0], gamma = "
+            f"{improved['gamma']:.4g}; slow compressed s-loop mode at q_f "
+            f"{improved['slow_mode_reached']:.4g} 1/s (the rule asks rho Lambda = "
+            f"{improved['slow_mode_target']:.4g})",
         ]
     return "\n".join(lines)

@@ -84,8 +84,9 @@ def run_cases(scenarios, out: Path, workers: int = 2, progress: bool = True):
 
 
 def write_block_diagram(scenario: Scenario, out: Path) -> Path:
-    """The Drake block diagram (GetGraphvizString) as .dot, and .png when Graphviz is installed."""
-    dot = build_diagram(scenario).diagram.GetGraphvizString(max_depth=1)
+    """The Drake block diagram (GetGraphvizString) as .dot, and .png when Graphviz is
+    installed; the scenario's arm is resolved first (its designs are cached)."""
+    dot = build_diagram(resolve_scenario(scenario)).diagram.GetGraphvizString(max_depth=1)
     dot_path = out / "block_diagram.dot"
     dot_path.write_text(dot)
     if shutil.which("dot"):

@@ -65,7 +65,6 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (
@@ -80,7 +79,6 @@ from pydrake.geometry import (
     Sphere,
 )
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
     BodyIndex,
@@ -94,6 +92,7 @@ from fjr_drake.errors import ModelFileError
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.arm import DEFAULT_TOLERANCE, ArmSpec
+from fjr_drake.systems.model_file import parse_into, resolve
 from fjr_drake.systems.multibody import add_arm_links, multibody_terms
 
 __all__ = [
@@ -108,7 +107,6 @@ __all__ = [
     "parse_into",
 ]
 
-_URL_SCHEMES = ("package://", "model://", "file://")
 #: The cross-check's limit on the relative errors of M, C dq and G is 1e-9 + this
 #: factor times the tolerance: the projection of a centre of mass a relative distance
 #: e off its line changes G by about e and M by less (measured: G off by 3.1e-5 on the
@@ -257,47 +255,6 @@ def dropped_text(dropped: Mapping[str, float]) -> str:
     if errors:
         parts.append("relative model error " + ", ".join(errors))
     return "; ".join(parts)
-
-
-def _is_url(source: str) -> bool:
-    return source.startswith(_URL_SCHEMES)
-
-
-def _make_parser(plant, scene_graph, packages) -> Parser:
-    parser = Parser(plant, scene_graph)
-    for name, path in (packages or {}).items():
-        parser.package_map().Add(str(name), str(path))
-    return parser
-
-
-def parse_into(
-    plant: MultibodyPlant, scene_graph: SceneGraph | None, source, packages=None
-) -> list:
-    """Parse the model file `source` (a path or a package:// / file:// URL) into the
-    unfinalized `plant` (and `scene_graph`); returns its model instances. Drake's
-    parse errors are raised as ModelFileError."""
-    source = os.fspath(source)
-    parser = _make_parser(plant, scene_graph, packages)
-    try:
-        if _is_url(source):
-            return parser.AddModels(url=source)
-        if not Path(source).is_file():
-            raise ModelFileError(f"model file not found: {source}")
-        return parser.AddModels(source)
-    except RuntimeError as exc:
-        raise ModelFileError(f"{source}: Drake's parser refused the file: {exc}") from None
-
-
-def _resolve(source: str, packages) -> str:
-    if not _is_url(source):
-        return str(Path(source).resolve())
-    if source.startswith("file://"):
-        return source[len("file://") :]
-    parser = _make_parser(MultibodyPlant(0.0), None, packages)
-    try:
-        return parser.package_map().ResolveUrl(source)
-    except RuntimeError as exc:
-        raise ModelFileError(f"{source}: cannot resolve the URL: {exc}") from None
 
 
 def _pair(name: str, values, *, allow_zero: bool = False, allow_none: bool = False):
@@ -720,7 +677,7 @@ def load_arm_model(
     arm = ArmModel(
         params=params,
         source=source,
-        path=_resolve(source, packages),
+        path=resolve(source, packages),
         joint_names=(joint1.name(), joint2.name()),
         joint_instances=tuple(
             plant.GetModelInstanceName(j.model_instance()) for j in (joint1, joint2)

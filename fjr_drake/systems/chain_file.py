@@ -32,79 +32,30 @@ line that names the YAML key to change.
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, JointIndex
 
 from fjr_drake.errors import ModelFileError
 from fjr_drake.model import rigid_body
 from fjr_drake.model.chain import ChainJoint, ChainParams, ChainStructure
+from fjr_drake.systems.model_file import installed_packages, parse_into, resolve
 
 __all__ = ["ChainModel", "installed_packages", "load_chain_model", "parse_chain_file"]
 
-_URL_SCHEMES = ("package://", "model://", "file://")
-#: Registry packages whose robot descriptions `package://NAME/...` URLs may name: the
-#: distribution and where its share folder (with its package.xml) is installed.
-_DISTRIBUTIONS = {"example-robot-data": "cmeel.prefix/share/example-robot-data"}
 #: The extraction must reproduce the file's M, C dq and G to this relative error.
 CROSS_CHECK_RTOL = 1e-9
 
 
-def installed_packages() -> dict[str, str]:
-    """{package name: folder} of the robot-description packages installed with pip
-    (`example-robot-data`), so that their `package://` URLs resolve."""
-    out = {}
-    for dist, share in _DISTRIBUTIONS.items():
-        try:
-            folder = Path(importlib.metadata.distribution(dist).locate_file(share))
-        except importlib.metadata.PackageNotFoundError:
-            continue
-        if (folder / "package.xml").is_file():
-            out[dist] = str(folder)
-    return out
-
-
-def _parser(plant, packages) -> Parser:
-    parser = Parser(plant)
-    known = parser.package_map()
-    for name, path in {**installed_packages(), **dict(packages or {})}.items():
-        if not known.Contains(str(name)):
-            known.Add(str(name), str(path))
-    return parser
-
-
-def parse_chain_file(plant: MultibodyPlant, source: str, packages=None) -> list:
-    """Parse `source` (a path or a package:// / file:// URL) into `plant`, without geometry;
-    Drake's parse errors as one-line ModelFileError."""
-    parser = _parser(plant, packages)
-    try:
-        if source.startswith(_URL_SCHEMES):
-            return parser.AddModels(url=source)
-        if not Path(source).is_file():
-            raise ModelFileError(f"model file not found: {source} (arm.model)")
-        return parser.AddModels(source)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelFileError(f"{source}: Drake's parser refused the file: {first}") from None
-
-
-def _resolve(source: str, packages) -> str:
-    if not source.startswith(_URL_SCHEMES):
-        return str(Path(source).resolve())
-    if source.startswith("file://"):
-        return source[len("file://") :]
-    try:
-        return _parser(MultibodyPlant(0.0), packages).package_map().ResolveUrl(source)
-    except RuntimeError as exc:
-        raise ModelFileError(f"{source}: cannot resolve the URL (arm.model): {exc}") from None
+def parse_chain_file(plant: MultibodyPlant, source: str, packages=None, ignored=None) -> list:
+    """Parse `source` (a path or a package:// / file:// URL) into `plant`, without geometry
+    (`systems.model_file.parse_into`)."""
+    return parse_into(plant, None, source, packages, ignored)
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,6 +73,7 @@ class ChainModel:
     cross_check: Mapping[str, float]  # the worst relative errors against the file's plant
     limits: np.ndarray = field(default=None, repr=False)  # (n, 2) rad: the file's joint limits
     packages: Mapping[str, str] = field(default_factory=dict, repr=False)
+    ignored: Mapping[str, int] = field(default_factory=dict)  # tags Drake read past: count
 
     @property
     def n(self) -> int:
@@ -132,6 +84,9 @@ class ChainModel:
         out = [f"joint '{name}' welded at {value:g}" for name, value in self.welded.items()]
         if self.base_welded:
             out.append(f"the free base '{self.base}' welded to the world where the file puts it")
+        if self.ignored:
+            tags = ", ".join(f"{tag} ({count}x)" for tag, count in self.ignored.items())
+            out.append(f"tags Drake's parser ignores: {tags}")
         return out
 
     def describe(self) -> str:
@@ -298,7 +253,8 @@ def load_chain_model(
         if not math.isfinite(value):
             raise ModelFileError(f"arm.weld.{name} must be a finite position, got {value!r}")
     plant = MultibodyPlant(time_step=0.0)
-    parse_chain_file(plant, source, packages)
+    ignored: dict[str, int] = {}
+    parse_chain_file(plant, source, packages, ignored)
     if gravity is not None:
         g_vec = np.asarray(gravity, float)
         if g_vec.shape != (3,) or not np.all(np.isfinite(g_vec)):
@@ -436,7 +392,7 @@ def load_chain_model(
         params=params,
         limits=limits,
         source=source,
-        path=_resolve(source, packages),
+        path=resolve(source, packages),
         joint_names=names,
         welded=welded,
         base=base_body.name(),
@@ -444,6 +400,7 @@ def load_chain_model(
         sources=sources,
         cross_check=errors,
         packages=dict(packages or {}),
+        ignored=ignored,
     )
 
 

@@ -62,8 +62,13 @@ def sdf_arm(tmp_path_factory):
 
 
 @needs_robots
-def test_the_panda_loads_with_its_fingers_welded_and_its_base_fixed():
-    arm = load_chain_model(PANDA, stiffness=1e4, motor_inertia=[0.2] * 4 + [0.05] * 3)
+def test_the_panda_loads_with_its_fingers_welded_and_its_base_fixed(caplog):
+    with caplog.at_level("WARNING", logger="drake"):
+        arm = load_chain_model(PANDA, stiffness=1e4, motor_inertia=[0.2] * 4 + [0.05] * 3)
+    # the file's <safety_controller> tags (Drake reads past them) are listed, not printed
+    assert not [r for r in caplog.records if "safety_controller" in r.getMessage()]
+    assert arm.ignored.get("<safety_controller> of <joint>", 0) >= 7
+    assert any("safety_controller" in line for line in arm.dropped())
     assert arm.joint_names == tuple(f"panda_joint{k}" for k in range(1, 8))
     assert set(arm.welded) == {"panda_finger_joint1", "panda_finger_joint2"}
     assert arm.base_welded and arm.base == "panda_link0"
