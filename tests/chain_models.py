@@ -91,3 +91,37 @@ def random_chain(n: int, seed: int = 0, axes: str = "random"):
         damping=rng.uniform(0.0, 0.2, n),
     )
     return chain, plant, drake_joints
+
+
+#: A 3-joint SDFormat arm (a vertical shoulder joint, then two parallel pitch joints) with
+#: a fixed base: a small arm for the n-joint runs, designed in seconds.
+SDF_ARM = """<?xml version="1.0"?>
+<sdf version="1.7">
+  <model name="arm3">
+    <link name="base"/>
+    <joint name="fix" type="fixed"><parent>world</parent><child>base</child></joint>
+    {links}
+    <joint name="j1" type="revolute"><parent>base</parent><child>l1</child>
+      <axis><xyz>0 0 1</xyz></axis></joint>
+    <joint name="j2" type="revolute"><parent>l1</parent><child>l2</child>
+      <pose>0 0 0.3 0 0 0</pose><axis><xyz>0 1 0</xyz></axis></joint>
+    <joint name="j3" type="revolute"><parent>l2</parent><child>l3</child>
+      <pose>0.4 0 0.3 0 0 0</pose><axis><xyz>0 1 0</xyz></axis></joint>
+  </model>
+</sdf>
+"""
+
+
+def write_sdf_arm(path) -> None:
+    """Write `SDF_ARM` (links of 3, 2 and 1 kg) to `path`."""
+    links = "".join(
+        f'<link name="{name}"><pose>{pose}</pose><inertial><mass>{mass}</mass><inertia>'
+        "<ixx>0.02</ixx><iyy>0.03</iyy><izz>0.015</izz><ixy>0.001</ixy><ixz>0</ixz>"
+        "<iyz>0</iyz></inertia><pose>0.15 0.0 0.05 0 0 0</pose></inertial></link>"
+        for name, mass, pose in (
+            ("l1", 3.0, "0 0 0 0 0 0"),
+            ("l2", 2.0, "0 0 0.3 0 0 0"),
+            ("l3", 1.0, "0.4 0 0.3 0 0 0"),
+        )
+    )
+    path.write_text(SDF_ARM.format(links=links))

@@ -1,0 +1,78 @@
+"""Runs of an arm of n joints from a model file (a 3-joint SDFormat arm written here):
+the paper's law, the improved law and the baseline, through the fused engine and the
+modular diagram, against the paper's perturbed-case targets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fjr_drake.analysis.evaluate import evaluate
+from fjr_drake.analysis.targets import PERTURBED_TARGETS, missed
+from fjr_drake.scenario.scenario import load_scenario
+from fjr_drake.sim.arm import resolve_scenario
+from fjr_drake.sim.simulate import simulate
+from tests.chain_models import write_sdf_arm
+
+SCENARIO = """
+name: arm3
+controller: {controller}
+engine: {engine}
+arm:
+  model: {model}
+  stiffness: [3000.0, 3000.0, 1500.0]
+  motor_inertia: [0.05, 0.05, 0.02]
+  damping: 0.1
+trajectory: {{q0: [0.0, 0.3, -0.6], qf: [0.6, 0.8, -1.2], duration: 1.0}}
+disturbance: {{amplitude: 5.0, start: 1.3, duration: 0.01, shape: pulse, joints: [1, 2]}}
+t_end: 2.0
+"""
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory):
+    root = tmp_path_factory.mktemp("arm3")
+    write_sdf_arm(root / "arm3.sdf")
+    cache = root / "cache"
+
+    def make(controller: str, engine: str = "fused"):
+        path = root / f"{controller}_{engine}.yaml"
+        path.write_text(
+            SCENARIO.format(controller=controller, engine=engine, model=root / "arm3.sdf")
+        )
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("FJR_CACHE_DIR", str(cache))
+            return resolve_scenario(load_scenario(path))
+
+    return make
+
+
+@pytest.mark.parametrize("controller", ["proposed", "improved"])
+def test_the_laws_meet_the_perturbed_targets_on_a_three_joint_arm(scenario, controller):
+    sc = scenario(controller)
+    result = simulate(sc)
+    assert result.ok, result.error
+    metrics = evaluate(result)
+    assert missed(metrics, PERTURBED_TARGETS) == [], metrics
+
+
+def test_the_baseline_runs_and_holds_the_final_pose(scenario):
+    sc = scenario("baseline")
+    result = simulate(sc)
+    assert result.ok, result.error
+    assert np.max(np.abs(result.q[:, -1] - np.array([0.6, 0.8, -1.2]))) < 0.05
+
+
+@pytest.mark.parametrize("controller", ["proposed", "baseline", "improved"])
+def test_the_fused_engine_is_the_modular_diagram(scenario, controller):
+    """The compiled closed loop for n joints against the MultibodyPlant + motors diagram
+    with the compiled controller: the same run to 1e-5 rad, the same torques."""
+    fused = simulate(scenario(controller, "fused"))
+    modular = simulate(scenario(controller, "compiled"))
+    np.testing.assert_allclose(fused.t, modular.t, atol=1e-9)
+    np.testing.assert_allclose(fused.q, modular.q, atol=1e-5)
+    # the samples on the pulse's edges (1.3 s, 1.31 s) are left out: there a log may take
+    # the torque of either side of the step
+    edges = np.isclose(modular.t[:, None], [1.3, 1.31], atol=1e-9).any(axis=1)
+    scale = np.max(np.abs(modular.tau))
+    np.testing.assert_allclose(fused.tau[:, ~edges], modular.tau[:, ~edges], atol=1e-3 * scale)
