@@ -29,6 +29,7 @@ The design's inputs, stated in its record:
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import json
@@ -50,7 +51,7 @@ from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.chain import ChainParams
 from fjr_drake.scenario.arm import structure_frames
-from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.scenario import Scenario, default_simulator_config
 from fjr_drake.scenario.signals import make_trajectory
 from fjr_drake.systems.chain_file import ChainModel, load_chain_model
 
@@ -81,6 +82,16 @@ MIN_SPEED_BOUND = 1.0
 S_LOOP_RATIO = 4.0
 #: k1 of rho2: J^-1 dK (theta - q) at +-20 % stiffness (as `sim.arm`).
 ROBUST_STIFFNESS_ERROR = 0.2
+#: The laws whose closed loop on n joints is stiff, and Drake's scheme the default path
+#: takes for them where the scenario keeps the default simulator: one constant P of the
+#: sampled design serves every pose of the box, so the s-loop's rates M(q)^-2 P spread
+#: with the inertia (on the shipped Panda, 1.3e3 to 3.5e4 1/s at the motion's start, up
+#: to 6.2e5 at its end). Measured there (nominal, 4 s, 2 loaded cores):
+#: runge_kutta3 at accuracy 1e-4 had not finished after 10 minutes; radau3 7.1 s,
+#: implicit_euler 9.2 s, both within 6.1e-7 rad of the fused engine. The improved law
+#: and the baseline keep runge_kutta3 (radau3: 18.9 s against 2.2 s, 9.9 s against 1.35 s).
+STIFF_LAWS = ("proposed", "ce")
+STIFF_SCHEME = "radau3"
 
 
 @functools.cache
@@ -410,6 +421,16 @@ def resolve_chain_scenario(
         sc, improved = chain_improved(sc, progress, limits)
         if record is not None:
             record["improved"] = improved
+    if sc.controller in STIFF_LAWS and repr(sc.simulator) == repr(default_simulator_config()):
+        config = copy.copy(sc.simulator)
+        config.integration_scheme = STIFF_SCHEME
+        sc = dataclasses.replace(sc, simulator=config)
+        if record is not None:
+            record["simulator"] = (
+                f"simulator.integration_scheme = {STIFF_SCHEME} (the default path; a "
+                "scenario's own simulator: keys are kept): the paper's law on n joints is "
+                "stiff (its s-loop's constant P meets M(q)^-2 at every pose of the box)"
+            )
     return sc
 
 
@@ -441,6 +462,8 @@ def chain_summary(record: dict) -> str:
             f"{design['gain_norm_max']:.4g}); sampled certificate: worst of (9) / m0^2 "
             f"{design['worst_sampled_eig']:.4g}, adversarial {design['adversarial_eig']:.4g}",
         ]
+    if "simulator" in record:
+        lines.append(f"  {record['simulator']}")
     improved = record.get("improved")
     if improved:
         how = "computed" if improved.get("computed") else "reused from the cache"

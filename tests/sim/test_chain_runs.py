@@ -76,3 +76,12 @@ def test_the_fused_engine_is_the_modular_diagram(scenario, controller):
     edges = np.isclose(modular.t[:, None], [1.3, 1.31], atol=1e-9).any(axis=1)
     scale = np.max(np.abs(modular.tau))
     np.testing.assert_allclose(fused.tau[:, ~edges], modular.tau[:, ~edges], atol=1e-3 * scale)
+
+
+def test_the_default_path_integrates_the_stiff_laws_implicitly(scenario):
+    """The paper's law on n joints takes radau3 where the scenario keeps Drake's default
+    simulator (sim.chain_arm.STIFF_LAWS); the improved law and the baseline keep RK3."""
+    assert scenario("proposed").simulator.integration_scheme == "radau3"
+    assert scenario("ce").simulator.integration_scheme == "radau3"
+    assert scenario("improved").simulator.integration_scheme == "runge_kutta3"
+    assert scenario("baseline").simulator.integration_scheme == "runge_kutta3"
