@@ -10,6 +10,9 @@ a cache directory keyed by the source's hash, and loads it with ctypes.
 
 The generated code is not a second model: it is the same Python functions,
 traced. tests/codegen/ check it against the Python evaluation.
+
+Each operation is also recorded with its operands (`Tape.ops`), so that
+`codegen.jacobian` can differentiate a tape in forward mode, onto the same tape.
 """
 
 from __future__ import annotations
@@ -48,13 +51,18 @@ class Tape:
 
     def __init__(self) -> None:
         self.lines: list[str] = []
+        # per line: (result, operation, operands), each operand a name or a float
+        self.ops: list[tuple] = []
         self.n = 0
         self.n_inputs = 0
 
-    def emit(self, expr: str) -> Sym:
+    def emit(self, expr: str, op: str = "raw", args: tuple = ()) -> Sym:
+        """A new temporary holding `expr`, recorded as `op` on `args` ("raw": C that is
+        not differentiated, e.g. a derivative's own guard)."""
         name = f"t{self.n}"
         self.n += 1
         self.lines.append(f"const double {name} = {expr};")
+        self.ops.append((name, op, args))
         return Sym(self, name)
 
     def inputs(self, n: int) -> np.ndarray:
@@ -68,11 +76,23 @@ class Tape:
 def _c(value) -> str:
     if isinstance(value, Sym):
         return value.name
+    return repr(_operand(value))
+
+
+def _text(operand) -> str:
+    """The C text of a recorded operand."""
+    return operand if isinstance(operand, str) else repr(operand)
+
+
+def _operand(value):
+    """A recorded operand: a Sym's name, or a finite float."""
+    if isinstance(value, Sym):
+        return value.name
     if isinstance(value, numbers.Real):
         v = float(value)
         if not math.isfinite(v):
             raise ValueError(f"non-finite constant {v!r} in traced code")
-        return repr(v)
+        return v
     raise TypeError(f"cannot trace {type(value).__name__}")
 
 
@@ -96,8 +116,8 @@ class Sym:
                 return self
             if op in "+-" and o == 0.0:
                 return self if not (reflected and op == "-") else -self
-        a, b = (_c(other), self.name) if reflected else (self.name, _c(other))
-        return self.tape.emit(f"{a} {op} {b}")
+        a, b = (_operand(other), self.name) if reflected else (self.name, _operand(other))
+        return self.tape.emit(f"{_text(a)} {op} {_text(b)}", op, (a, b))
 
     def __add__(self, o):
         return self._bin("+", o)
@@ -124,23 +144,22 @@ class Sym:
         return self._bin("/", o, True)
 
     def __neg__(self):
-        return self.tape.emit(f"-{self.name}")
+        return self.tape.emit(f"-{self.name}", "neg", (self.name,))
 
     def __pow__(self, n):
-        if isinstance(n, Sym):
-            return self.tape.emit(f"pow({self.name}, {n.name})")
-        if n == 2:
-            return self.tape.emit(f"{self.name} * {self.name}")
-        return self.tape.emit(f"pow({self.name}, {_c(n)})")
+        if not isinstance(n, Sym) and n == 2:
+            return self.tape.emit(f"{self.name} * {self.name}", "*", (self.name, self.name))
+        e = _operand(n)
+        return self.tape.emit(f"pow({self.name}, {_text(e)})", "pow", (self.name, e))
 
     def sin(self):
-        return self.tape.emit(f"sin({self.name})")
+        return self.tape.emit(f"sin({self.name})", "sin", (self.name,))
 
     def cos(self):
-        return self.tape.emit(f"cos({self.name})")
+        return self.tape.emit(f"cos({self.name})", "cos", (self.name,))
 
     def sqrt(self):
-        return self.tape.emit(f"sqrt({self.name})")
+        return self.tape.emit(f"sqrt({self.name})", "sqrt", (self.name,))
 
 
 class Compiled:

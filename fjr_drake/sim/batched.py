@@ -24,7 +24,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import TrajectorySource, VectorLogSink
 
 from fjr_drake.codegen.functions import N_DISTURBANCE
-from fjr_drake.codegen.stepper import disturbance_on
+from fjr_drake.codegen.stepper import PLANT_STATE, disturbance_on
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES
 from fjr_drake.model.params import ArmParams
@@ -107,7 +107,8 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     t_arm, x_end, tau_end = loop.final_sample(loop_context)
     done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp
     if count > loop.filled:  # the last sample: each arm's state where its integration ended
-        samples[done, -1, :8], samples[done, -1, 8:] = x_end[done], tau_end[done]
+        samples[done, -1, :PLANT_STATE] = x_end[done]
+        samples[done, -1, PLANT_STATE:] = tau_end[done]
     failures = []
     for t_fail, x in zip(loop.failure_times(loop_context), x_end, strict=True):
         if np.isnan(t_fail):
@@ -117,19 +118,37 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
         else:
             failures.append(f"diverged at t = {t_fail:.4f} s")
     # the reference and the disturbance the compiled loop saw, on the grid
-    ref = loop.stepper.reference(loop.traj, grid)
-    dist = disturbance_on(loop.breaks, loop.ext, grid)
+    ref, dist = _signals_on_grid(loop, count, lp)
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")
     # arm-major, each signal contiguous in time: `evaluate` on strided views was 20 %
     # slower (measured), more than the copy costs
-    x = np.ascontiguousarray(samples[:, :, :8].transpose(0, 2, 1))
-    tau = np.ascontiguousarray(samples[:, :, 8:].transpose(0, 2, 1))
+    x = np.ascontiguousarray(samples[:, :, :PLANT_STATE].transpose(0, 2, 1))
+    tau = np.ascontiguousarray(samples[:, :, PLANT_STATE:].transpose(0, 2, 1))
     return BatchResult(
-        scenario, params, grid, x, tau, ref, np.ascontiguousarray(dist),
+        scenario, params, grid, x, tau, ref, dist,
         wall_s=wall, ok=not reason, error=reason, failures=failures, stopped=halted,
     )  # fmt: skip
+
+
+_SIGNALS: dict = {}
+#: Grids of signals kept (a sweep's runs share one; a handful of scenarios per process).
+_SIGNALS_KEPT = 8
+
+
+def _signals_on_grid(loop: SteppedArmLoop, count: int, lp: float):
+    """(reference, disturbance) of `loop` on the grid k lp, k < count: computed once per
+    trajectory, disturbance and grid (0.3 ms a run, measured), returned as copies."""
+    key = (loop.traj.tobytes(), loop.breaks.tobytes(), loop.ext.tobytes(), count, lp)
+    if key not in _SIGNALS:
+        if len(_SIGNALS) >= _SIGNALS_KEPT:
+            _SIGNALS.pop(next(iter(_SIGNALS)))
+        grid = np.arange(count) * lp
+        ref = loop.stepper.reference(loop.traj, grid)
+        _SIGNALS[key] = (ref, np.ascontiguousarray(disturbance_on(loop.breaks, loop.ext, grid)))
+    ref, dist = _SIGNALS[key]
+    return ref.copy(), dist.copy()
 
 
 def _reference_on(trajectory, grid) -> np.ndarray:

@@ -24,6 +24,7 @@ are a discrete state, which the system's own periodic publish event records.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,11 @@ from fjr_drake.codegen.functions import (
 )
 from fjr_drake.codegen.stepper import (
     LOG_WIDTH,
+    METHODS,
     N_OPTIONS,
+    PLANT_STATE,
+    S_T,
+    S_X,
     disturbance_pieces,
     stepper_function,
 )
@@ -49,7 +54,7 @@ from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import Scenario
 
-__all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
+__all__ = ["STEPPER_CHOICE", "FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
 
 
 def _controller_constants(scenario: Scenario):
@@ -147,38 +152,84 @@ class FusedArmLoop(LeafSystem):
         output.SetFromVector(self._evaluate(context)[:, self.width :].ravel())
 
 
+#: The compiled stepper's measured choice per controller (`StepperSettings.for_controller`):
+#: (method, rtol = atol). The laws whose steps an explicit pair holds short (the paper's
+#: law and Theorem 1 alone: their ~3,000 1/s modes) take the stiff "bdf"; the others the
+#: explicit pair that was cheaper at the same accuracy (docs/performance.md).
+STEPPER_CHOICE = {
+    "proposed": ("bdf", 1e-7),
+    "ce": ("bdf", 1e-7),
+    "paper_robust": ("bs3", 1e-6),
+    "baseline": ("dp5", 1e-6),
+    "improved": ("bs3", 1e-6),
+}
+
+
 @dataclass(frozen=True)
 class StepperSettings:
-    """How `SteppedArmLoop` integrates: the Runge-Kutta pair (`codegen.stepper.TABLEAUX`),
-    its tolerances, its first step and the update period.
+    """How `SteppedArmLoop` integrates: the integrator (`codegen.stepper.METHODS`), its
+    tolerances, the Runge-Kutta pairs' first step and the update period.
 
-    `for_controller` gives the measured choice: for each controller the cheapest
-    (pair, decade of rtol = atol) whose tracking error on the paper's five plants
-    stays well within 1e-6 rad of the RK5 1e-10 reference (a tenth of the fast
-    paths' 1e-5 rad, for the perturbed plants of a sweep). Measured worst case
-    over the five plants (`docs/performance.md`): backstepping laws, bs3 1e-6:
-    1.1e-7 rad (bs3 1e-5: 9.7e-7; dp5 is no cheaper, its steps are held by the
-    ~3000 rad/s modes like bs3's); baseline, dp5 1e-6: 4.8e-7 rad with 7,400
-    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations); the improved
-    law, bs3 1e-6: 1.25e-7 rad (bs3 1e-5: 9.2e-7, dp5 1e-6: 5.1e-7; docs/improved.md).
-    The period
-    changes no number (the steps never stop at it), only the cost: one Python
-    callback and one log record per period."""
+    `for_controller` gives the measured choice (`STEPPER_CHOICE`): for each controller
+    the cheapest (method, decade of rtol = atol) whose tracking error on the paper's
+    five plants stays well within 1e-6 rad of the RK5 1e-10 reference (a tenth of the
+    fast paths' 1e-5 rad, for the perturbed plants of a sweep). Measured worst case over
+    the five plants and the compiled advance's CPU time on the nominal run
+    (`docs/performance.md`): the paper's law, bdf 1e-7: 1.1e-7 rad, 769 steps, 1,857
+    evaluations and 45 Jacobians besides the log's 4,001 torques, 1.6 ms (bs3 1e-6:
+    1.1e-7 rad, 3,029 steps, 9,314 evaluations, 2.3 ms; dp5 is no cheaper: the
+    explicit pairs' steps are held short by the ~3,000 1/s modes); Theorem 1 alone
+    (ce), bdf 1e-7: 8.4e-8 rad, 1.2 ms (bs3 1e-6: 1.1e-7 rad, 1.5 ms); the baseline,
+    dp5 1e-6: 4.8e-7 rad, 0.8 ms (bs3 1e-6: 3.6e-6 rad; bdf 1e-8: 1.4e-7 rad, 1.7 ms);
+    the improved law, bs3 1e-6: 1.25e-7 rad, 1.9 ms (bdf 1e-7: 1.9e-7 rad, 2.7 ms:
+    its 16-entry state makes the Newton algebra dear; dp5 1e-6: 5.1e-7 rad;
+    docs/improved.md); III.C as written (paper_robust), bs3 1e-6 (bdf 1e-7 takes 11,405
+    steps against the pair's 12,409, 10 ms against 6.3 ms: its switching terms hold
+    every method's steps short). The period changes no number (the steps never stop
+    at it), only the cost: one Python callback and one log record per period."""
 
     method: str = "bs3"
     rtol: float = 1e-6
     atol: float = 1e-6
-    h_init: float = 1e-4  # s, the first step to try
-    period: float = 0.05  # s, rounded to a whole number of log periods
+    h_init: float = 1e-4  # s, the Runge-Kutta pairs' first step to try
+    # s, rounded to a whole number of log periods: 8 callbacks in 4 s (50 ms, 80
+    # callbacks, cost 1.5 ms more per run, measured); a block of 32 arms holds
+    # 32 x 500 x 10 doubles (1.3 MB)
+    period: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"the stepper's method must be one of {METHODS}, got {self.method!r}")
+        for name in ("rtol", "atol", "h_init", "period"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"the stepper's {name} must be > 0, got {value!r}")
 
     @classmethod
     def for_controller(cls, controller: str) -> StepperSettings:
-        """The measured default of `controller` (class docstring)."""
-        return cls(method="dp5") if controller == "baseline" else cls()
+        """The measured default of `controller` (`STEPPER_CHOICE`, class docstring)."""
+        method, tol = STEPPER_CHOICE.get(controller, ("bs3", 1e-6))
+        return cls(method=method, rtol=tol, atol=tol)
 
     def describe(self) -> str:
-        """What fixes the numbers (a sweep's identity): the pair and its tolerances."""
-        return f"{self.method} rtol {self.rtol:g} atol {self.atol:g} h_init {self.h_init:g}"
+        """What fixes the numbers (a sweep's identity): the method and its tolerances (and
+        a Runge-Kutta pair's first step); `from_description` reads it back."""
+        text = f"{self.method} rtol {self.rtol:g} atol {self.atol:g}"
+        return text if self.method == "bdf" else f"{text} h_init {self.h_init:g}"
+
+    @classmethod
+    def from_description(cls, text: str) -> StepperSettings:
+        """The settings `describe` wrote (a sweep DB's): "bs3 rtol 1e-06 atol 1e-06 h_init
+        0.0001", "bdf rtol 1e-07 atol 1e-07"."""
+        words = text.split()
+        try:
+            values = {k: float(v) for k, v in zip(words[1::2], words[2::2], strict=True)}
+            return cls(method=words[0], **values)
+        except (IndexError, TypeError, ValueError):
+            raise ValueError(
+                f"unreadable stepper settings {text!r}: expected e.g. "
+                "'bdf rtol 1e-07 atol 1e-07' or 'bs3 rtol 1e-06 atol 1e-06 h_init 0.0001'"
+            ) from None
 
 
 class SteppedArmLoop(LeafSystem):
@@ -247,7 +298,9 @@ class SteppedArmLoop(LeafSystem):
         self.evaluations = 0
         self._param_index = self.DeclareNumericParameter(BasicVector(self._params.ravel()))
         self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
-        self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
+        # (its size alone: the update writes it before any publish reads it; a numpy
+        # vector of that size costs ~40 us more per run to convert, measured)
+        self._log_index = self.DeclareDiscreteState(self._log.size)
         # the grid index of the block's first sample, set by the update that wrote it: a
         # publish cannot infer it from its own time (a forced publish at t_end = 1.1 with
         # a 1/2240 s log period sits 4e-15 past the update time 22 x 0.05 and read as the
@@ -302,11 +355,11 @@ class SteppedArmLoop(LeafSystem):
         return np.where(fail >= 0.0, fail, np.nan)
 
     def final_sample(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(times reached (n,), x[:8] (n, 8), tau (n, 2)) at the end of each arm's integration."""
+        """(times reached (n,), x (n, nx), tau (n, nj)) at the end of each arm's integration."""
         state = self.integrator_states(context)
         params = context.get_numeric_parameter(self._param_index).CopyToVector()
         tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
-        return state[:, 0], state[:, 1:9], tau
+        return state[:, S_T], state[:, S_X : S_X + PLANT_STATE], tau
 
     def statistics(self, context) -> dict:
         """Accepted and rejected steps and derivative evaluations, summed over the arms."""

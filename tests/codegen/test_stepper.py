@@ -22,6 +22,7 @@ from fjr_drake.scenario.signals import (
     reference_at,
 )
 from fjr_drake.sim.batched import simulate_batch
+from fjr_drake.sim.simulate import simulate
 from fjr_drake.systems.fused import StepperSettings
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
@@ -90,30 +91,34 @@ def test_a_step_evaluates_the_traced_loop(gain, controller):
     np.testing.assert_allclose(log[0, 0, 8:], out[w:], rtol=1e-12)
 
 
-def test_numbers_depend_neither_on_the_period_nor_on_the_batch(gain):
+@pytest.mark.parametrize("method", ["bs3", "bdf"])
+def test_numbers_depend_neither_on_the_period_nor_on_the_batch(gain, method):
     params = [PlantSpec(mass=m).params() for m in (0.85, 1.0, 1.15)]
-    base = simulate_batch(SHORT, params, gain)
+    settings = StepperSettings(method=method, rtol=1e-7, atol=1e-7)
+    base = simulate_batch(SHORT, params, gain, settings=settings)
     assert base.ok and base.t.size == 601
-    for period in (0.001, 0.013, 1.0):
-        other = simulate_batch(SHORT, params, gain, settings=StepperSettings(period=period))
+    for period in (0.001, 0.013, 0.05, 1.0):
+        other = simulate_batch(SHORT, params, gain, settings=replace(settings, period=period))
         np.testing.assert_array_equal(other.x, base.x)
         np.testing.assert_array_equal(other.tau, base.tau)
     for k, p in enumerate(params):  # alone, and in another batch
-        alone = simulate_batch(SHORT, [p], gain)
+        alone = simulate_batch(SHORT, [p], gain, settings=settings)
         np.testing.assert_array_equal(alone.x[0], base.x[k])
         np.testing.assert_array_equal(alone.tau[0], base.tau[k])
-    reordered = simulate_batch(SHORT, params[::-1], gain)
+    reordered = simulate_batch(SHORT, params[::-1], gain, settings=settings)
     np.testing.assert_array_equal(reordered.x[::-1], base.x)
 
 
-def test_a_diverging_arm_fails_alone(gain, diverging):
+@pytest.mark.parametrize("method", ["bs3", "bdf"])
+def test_a_diverging_arm_fails_alone(gain, diverging, method):
     robust = replace(
         SHORT,
         controller="paper_robust",
         backstepping=diverging,
     )
-    good = simulate_batch(SHORT, [NOMINAL], gain).result(0)
-    mixed = simulate_batch(robust, [NOMINAL, NOMINAL], gain)
+    settings = StepperSettings(method=method)
+    good = simulate_batch(SHORT, [NOMINAL], gain, settings=settings).result(0)
+    mixed = simulate_batch(robust, [NOMINAL, NOMINAL], gain, settings=settings)
     assert not mixed.ok and all(f.startswith("diverged at t = ") for f in mixed.failures)
     assert not mixed.result(0).ok and mixed.result(0).error.startswith("diverged at t = ")
     t_fail = float(mixed.failures[0].split("=")[1].split()[0])
@@ -163,3 +168,74 @@ def test_disturbance_pieces_are_the_specs_torque(spec):
     times = np.linspace(0.0, 1.0, 2001)
     want = np.array([d.value_at(t) for t in times]).T
     np.testing.assert_allclose(disturbance_on(breaks, ext, times), want, rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def short_reference(gain):
+    """SHORT by Drake's RK5 at accuracy 1e-10 in the modular diagram (compiled)."""
+    sc = replace(SHORT, engine="compiled")
+    sc.simulator.integration_scheme = "runge_kutta5"
+    sc.simulator.accuracy = 1e-10
+    return simulate(sc, gain=gain)
+
+
+def _counts(scenario, gain, settings):
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from fjr_drake.systems.fused import SteppedArmLoop
+
+    builder = DiagramBuilder()
+    loop = builder.AddSystem(SteppedArmLoop(scenario, [NOMINAL], gain, settings))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(scenario.t_end)
+    state = loop.integrator_states(loop.GetMyContextFromRoot(simulator.get_context()))[0]
+    return {k: int(state[i]) for k, i in loop.stepper.index.items() if k != "h"}
+
+
+def test_the_stiff_stepper_tracks_rk5_with_fewer_steps(gain, short_reference):
+    """bdf (exact Jacobian, Newton) against RK5 1e-10 over a pulse whose edges are off the
+    log grid: within 1e-7 rad at rtol = atol = 1e-8 (the error falls with the tolerance),
+    in fewer steps and derivative evaluations than bs3 at a 100x looser tolerance (measured:
+    658 steps and 1,751 evaluations besides the 601 log samples' torques, against 1,109 and
+    3,422), and with few Jacobians."""
+    errors = {}
+    for tol in (1e-6, 1e-8):
+        run = simulate_batch(SHORT, [NOMINAL], gain, settings=StepperSettings("bdf", tol, tol))
+        assert run.ok
+        errors[tol] = np.max(np.abs(run.result(0).q - short_reference.q))
+    assert errors[1e-8] < 1e-7 and errors[1e-8] < errors[1e-6] / 5, errors
+    bdf = _counts(SHORT, gain, StepperSettings("bdf", 1e-8, 1e-8))
+    bs3 = _counts(SHORT, gain, StepperSettings("bs3", 1e-6, 1e-6))
+    samples = 601
+    assert bdf["steps"] < 0.75 * bs3["steps"], (bdf, bs3)
+    assert bdf["evals"] - samples < 0.6 * (bs3["evals"] - samples), (bdf, bs3)
+    assert 0 < bdf["jacs"] < bdf["steps"] / 4 and bdf["order"] >= 2, bdf
+
+
+def test_the_stiff_stepper_restarts_at_each_edge(gain):
+    """A step never crosses a disturbance edge, and the history ends there: the first step
+    after the pulse's start starts at it, at order 1."""
+    from fjr_drake.codegen.stepper import disturbance_pieces, layout
+
+    stepper = stepper_function("proposed", NOMINAL, SHORT.backstepping, gain, "bdf")
+    spec = SHORT.trajectory
+    traj = np.array([*spec.q0, *spec.qf, spec.t0, spec.duration])
+    breaks, ext = disturbance_pieces(SHORT.disturbance, SHORT.t_end)
+    params = np.array([NOMINAL.to_vector()])
+    x0 = np.array([[0.0] * 8])
+    from fjr_drake.model import dynamics as dyn
+
+    x0[0] = dyn.static_equilibrium(np.asarray(spec.q0, float), NOMINAL)
+    options = np.array([1e-8, 1e-8, 0.01, 1e3, 1e-3, 1e-4, SHORT.t_end])
+    state = stepper.initial_state(x0, 1e-4)
+    log = np.zeros((1, 700, 10))
+    advance = stepper.bind(options, traj, breaks, ext, params, state, log)
+    lay = layout(stepper.width, "bdf")
+    edge = breaks[1]
+    advance(0.0, edge)  # the steps up to the edge: the last one ends on it
+    assert state[0, 0] == edge and state[0, lay["ORDER"][0]] >= 2
+    advance(edge, edge + 1e-9)  # one step more
+    assert state[0, lay["DTA"][0]] == edge and state[0, lay["DK"][0]] == 1
+    assert state[0, 0] > edge
