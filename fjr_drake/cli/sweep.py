@@ -240,7 +240,7 @@ def command(args) -> int:
     from fjr_drake.studies.sweep.config import SweepConfig
     from fjr_drake.studies.sweep.driver import run_sweep
     from fjr_drake.studies.sweep.local import forked_local_workers
-    from fjr_drake.studies.sweep.store import resume_options
+    from fjr_drake.studies.sweep.store import resume_options, resume_stepper
 
     if args.samples is None or args.db is None:
         raise ValueError("--samples and --db are required (or a subcommand: report, curve, replay)")
@@ -259,6 +259,7 @@ def command(args) -> int:
         uncertainty,
         engine=engine,
         block=block,
+        stepper=resume_stepper(args.db, engine, args.controller, scenario),
     )
     args.interrupted = f"finished samples are in {args.db}; re-run to resume"
     with forked_local_workers():

@@ -77,6 +77,7 @@ from fjr_drake.codegen.tape import _c, build_library, load_library
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
 from fjr_drake.model.params import ArmParams
+from fjr_drake.scenario.scenario import FUSED_METHODS
 from fjr_drake.scenario.signals import P9
 
 __all__ = [
@@ -730,8 +731,9 @@ TABLEAUX = {
         "order": 4,
     },
 }
-#: The integrators of the compiled stepper (module docstring).
-METHODS = (*TABLEAUX, "bdf")
+#: The integrators of the compiled stepper (module docstring), a scenario's `fused.method`.
+METHODS = FUSED_METHODS
+assert set(METHODS) == {*TABLEAUX, "bdf"}
 
 
 def layout(width: int, method: str = "bs3") -> dict[str, tuple[int, int]]:

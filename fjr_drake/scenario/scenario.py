@@ -33,9 +33,11 @@ from fjr_drake.scenario.yamlfile import read_yaml, unknown_key
 __all__ = [
     "CONTROLLERS",
     "ENGINES",
+    "FUSED_METHODS",
     "PAPER_CASES",
     "PAPER_CONTROLLERS",
     "TUNED_CONSTANTS",
+    "FusedSpec",
     "PlantSpec",
     "Scenario",
     "check_simulator",
@@ -54,6 +56,9 @@ CONTROLLERS = (*LAWS, "baseline", "improved")
 #: paper's law, III.C as written, the baseline, and the improved law beside them.
 PAPER_CONTROLLERS = ("proposed", "paper_robust", "baseline", "improved")
 ENGINES = ("auto", "compiled", "python", "fused")
+#: The integrators of `engine: fused` (its compiled stepper, `codegen.stepper.METHODS`):
+#: explicit Runge-Kutta pairs, and the stiff variable-order BDF with the exact Jacobian.
+FUSED_METHODS = ("bs3", "dp5", "bdf")
 #: The controller constants the tuning rules set from the arm (docs/tuning.md), as
 #: `section.field`: with an `arm:` that is not the paper's, each one the file does not
 #: give is computed for the arm (`sim.arm.resolve_scenario`).
@@ -64,6 +69,31 @@ TUNED_CONSTANTS = (
     "backstepping.k1",
     "baseline.omega",
 )
+
+
+@dataclass
+class FusedSpec:
+    """How `engine: fused` integrates: `method` one of FUSED_METHODS, or "" for the
+    controller's measured choice (`systems.fused.STEPPER_CHOICE`: bdf for the paper's law
+    and ce, dp5 for the baseline, bs3 for the others); `rtol` and `atol` of its error
+    control, 0 for that method's default. The other engines ignore it."""
+
+    method: str = ""
+    rtol: float = 0.0
+    atol: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in ("", *FUSED_METHODS):
+            raise ValueError(
+                f"fused.method must be one of {FUSED_METHODS} (or empty: the controller's "
+                f"choice), got {self.method!r}"
+            )
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v < 1.0):
+                raise ValueError(
+                    f"fused.{name} must be in [0, 1) (0: the method's default), got {v!r}"
+                )
 
 
 @dataclass
@@ -158,6 +188,9 @@ class Scenario:
     # all off by default. The noise is seeded by `seed`.
     realism: RealismSpec = field(default_factory=RealismSpec)
     simulator: SimulatorConfig = field(default_factory=default_simulator_config)
+    # The integrator of `engine: fused` (its tolerances are its own; of `simulator` it
+    # reads max_step_size); empty: the controller's measured choice.
+    fused: FusedSpec = field(default_factory=FusedSpec)
     t_end: float = 4.0  # s
     log_period: float = 1e-3  # s, uniform log used by the metrics
     seed: int = 0
@@ -166,7 +199,7 @@ class Scenario:
     # the same modular diagram. "fused": plant and controller in one compiled
     # system advanced by compiled code in a periodic discrete update
     # (fjr_drake.systems.fused.SteppedArmLoop), the fast path for sweeps and benchmarks;
-    # its tolerances are its own (StepperSettings), of `simulator` it reads max_step_size.
+    # its integrator is `fused:` above.
     # tests/sim/test_engines.py checks that all of them agree.
     engine: str = "auto"
     # A run stops as failed when any state exceeds this (rad, rad/s) ...

@@ -52,9 +52,15 @@ from fjr_drake.laws.improved import initial_observer_state
 from fjr_drake.laws.reference import REFERENCE_SIZE
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
-from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.scenario import FusedSpec, Scenario
 
-__all__ = ["STEPPER_CHOICE", "FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
+__all__ = [
+    "METHOD_TOLERANCE",
+    "STEPPER_CHOICE",
+    "FusedArmLoop",
+    "SteppedArmLoop",
+    "StepperSettings",
+]
 
 
 def _controller_constants(scenario: Scenario):
@@ -165,6 +171,10 @@ STEPPER_CHOICE = {
 }
 
 
+#: The default rtol = atol of a method a scenario names without its tolerances.
+METHOD_TOLERANCE = {"bs3": 1e-6, "dp5": 1e-6, "bdf": 1e-7}
+
+
 @dataclass(frozen=True)
 class StepperSettings:
     """How `SteppedArmLoop` integrates: the integrator (`codegen.stepper.METHODS`), its
@@ -210,6 +220,22 @@ class StepperSettings:
         """The measured default of `controller` (`STEPPER_CHOICE`, class docstring)."""
         method, tol = STEPPER_CHOICE.get(controller, ("bs3", 1e-6))
         return cls(method=method, rtol=tol, atol=tol)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> StepperSettings:
+        """The scenario's `fused:` settings; what it leaves empty, the controller's choice
+        (a method's default tolerance: `METHOD_TOLERANCE`)."""
+        spec = scenario.fused
+        chosen = cls.for_controller(scenario.controller)
+        if not spec.method or spec.method == chosen.method:
+            method, tol = chosen.method, chosen.rtol
+        else:
+            method, tol = spec.method, METHOD_TOLERANCE[spec.method]
+        return cls(method=method, rtol=spec.rtol or tol, atol=spec.atol or tol)
+
+    def spec(self) -> FusedSpec:
+        """These settings as a scenario's `fused:` section."""
+        return FusedSpec(method=self.method, rtol=self.rtol, atol=self.atol)
 
     def describe(self) -> str:
         """What fixes the numbers (a sweep's identity): the method and its tolerances (and
@@ -259,7 +285,7 @@ class SteppedArmLoop(LeafSystem):
         if not params:
             raise ValueError("SteppedArmLoop needs at least one parameter set")
         if settings is None:
-            settings = StepperSettings.for_controller(scenario.controller)
+            settings = StepperSettings.for_scenario(scenario)
         self.settings = settings
         self.n = len(params)
         self.nz = controller_state_size(scenario.controller)

@@ -239,3 +239,28 @@ def test_the_stiff_stepper_restarts_at_each_edge(gain):
     advance(edge, edge + 1e-9)  # one step more
     assert state[0, lay["DTA"][0]] == edge and state[0, lay["DK"][0]] == 1
     assert state[0, 0] > edge
+
+
+def test_the_scenarios_fused_section_chooses_the_integrator(gain):
+    """`fused:` names the method and tolerances; what it leaves empty is the controller's
+    measured choice (`STEPPER_CHOICE`), or the named method's default tolerance."""
+    from fjr_drake.scenario.scenario import FusedSpec
+    from fjr_drake.systems.fused import STEPPER_CHOICE
+
+    choose = StepperSettings.for_scenario
+    assert choose(SHORT).method == STEPPER_CHOICE["proposed"][0] == "bdf"
+    assert choose(replace(SHORT, controller="baseline")).method == "dp5"
+    named = choose(replace(SHORT, fused=FusedSpec(method="bs3")))
+    assert (named.method, named.rtol, named.atol) == ("bs3", 1e-6, 1e-6)
+    tight = choose(replace(SHORT, fused=FusedSpec(rtol=1e-9)))
+    assert (tight.method, tight.rtol, tight.atol) == ("bdf", 1e-9, 1e-7)
+    assert StepperSettings.from_description(named.describe()) == named
+    assert StepperSettings.from_description(tight.describe()) == tight
+    with pytest.raises(ValueError, match="unreadable stepper settings 'rk4 fast'"):
+        StepperSettings.from_description("rk4 fast")
+    # and simulate runs it: bs3's steps are not bdf's
+    explicit = simulate(replace(SHORT, engine="fused", fused=FusedSpec(method="bs3")), gain=gain)
+    default = simulate(replace(SHORT, engine="fused"), gain=gain)
+    by_settings = simulate_batch(SHORT, [NOMINAL], gain, settings=named).result(0)
+    np.testing.assert_array_equal(explicit.x, by_settings.x)
+    assert not np.array_equal(explicit.x, default.x)

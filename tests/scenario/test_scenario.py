@@ -82,6 +82,9 @@ BAD_FIELDS = {
         r"simulator\.integration_scheme must be one of Drake's .*runge_kutta3.*; got 'bogus'"
     ),
     "simulator: {target_realtime_rate: -1.0}\n": r"simulator\.target_realtime_rate",
+    "fused: {method: rk4}\n": r"fused\.method must be one of \('bs3', 'dp5', 'bdf'\)",
+    "fused: {rtol: -1e-6}\n": r"fused\.rtol must be in \[0, 1\)",
+    "fused: {atol: .nan}\n": r"fused\.atol must be in \[0, 1\)",
 }
 
 

@@ -119,13 +119,42 @@ def test_the_stepper_tolerances_are_part_of_a_fused_sweeps_identity(tmp_path):
         (text,) = conn.execute("SELECT value FROM config WHERE key = 'config_json'").fetchone()
         data = json.loads(text)
         assert data["stepper"] == _config("fused").stepper
-        data["stepper"] = data["stepper"].replace("rtol", "rtol 1e-3 was")
+        data["stepper"] = "bs3 rtol 0.001 atol 1e-06 h_init 0.0001"
         conn.execute("UPDATE config SET value = ? WHERE key = 'config_json'", (json.dumps(data),))
     with pytest.raises(ValueError, match="stepper"):
         driver.run_sweep(db, 2, _config("fused"), workers=0, progress=False)
     # the identity of the older engines has no such key (their DBs resume unchanged)
     assert "stepper" not in _config("drake").identity()
     assert "stepper" not in replace(_config("batched")).identity()
+
+
+def test_a_db_made_with_another_stepper_resumes_and_replays_with_its_own(tmp_path, capsys):
+    """A fused DB made before the paper's law's default integrator changed (bs3 1e-6, now
+    bdf 1e-7): `fjr sweep` resumes it with the DB's integrator, and `fjr sweep replay`
+    repeats its rows exactly (the sample's scenario carries it in `fused:`); a base
+    scenario that names another integrator is refused, naming the key."""
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(SHORT_YAML)
+    db = tmp_path / "older.db"
+    older = replace(_config("fused"), stepper="bs3 rtol 1e-06 atol 1e-06 h_init 0.0001")
+    assert older.stepper != _config("fused").stepper  # the default is another one now
+    driver.run_sweep(db, 2, older, workers=0, progress=False)
+    common = ["--seed", str(SEED), "--level", str(LEVEL), "--scenario", str(scenario)]
+    common += ["--workers", "0", "--no-progress", "--db", str(db)]
+    capsys.readouterr()
+    assert main(["sweep", "--samples", "3", *common]) == 0
+    assert "1 samples run" in capsys.readouterr().out
+    rows = _rows(db)
+    assert rows[2]["metrics"] == worker.run_chunk(older.to_json(), [2])[0]["metrics"]
+    out = tmp_path / "replay"
+    assert main(["sweep", "replay", "--db", str(db), "--sample", "2", "--out", str(out)]) == 0
+    assert "matches the stored row exactly" in capsys.readouterr().out
+    assert "method: bs3" in (out / "scenario.yaml").read_text()
+    other = tmp_path / "bdf.yaml"
+    other.write_text(SHORT_YAML + "fused:\n  method: bdf\n")
+    common[common.index(str(scenario))] = str(other)
+    assert main(["sweep", "--samples", "3", *common]) == 2
+    assert "stepper is 'bs3 rtol 1e-06" in capsys.readouterr().err
 
 
 def test_local_workers_are_forked_for_the_command_only():

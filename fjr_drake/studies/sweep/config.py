@@ -149,7 +149,10 @@ class SweepConfig:
                 "use --engine drake for a scenario with a realism section"
             )
         if self.engine == "fused" and not self.stepper:
-            self.stepper = StepperSettings.for_controller(self.controller).describe()
+            base = replace(self.scenario, controller=self.controller)
+            self.stepper = StepperSettings.for_scenario(base).describe()
+        elif self.engine == "fused":
+            StepperSettings.from_description(self.stepper)  # readable, or a ValueError
         elif self.engine != "fused":
             self.stepper = ""
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
@@ -227,13 +230,17 @@ class SweepConfig:
         Its `seed` (which drives the sensor noise of a realism section) is the
         sample's own seed, so samples see independent noise. A "fused" sweep's
         sample has `engine: fused`, so that `simulate` (and `fjr sweep replay`)
-        repeats its row exactly."""
+        repeats its row exactly; its `fused:` section is the sweep's integrator."""
+        fused = {}
+        if self.engine == "fused":  # its integrator too (`fused:`): a DB's, maybe an older one
+            spec = StepperSettings.from_description(self.stepper).spec()
+            fused = {"engine": "fused", "fused": spec}
         return replace(
             self.scenario,
             name=f"sample{k:06d}",
             plant=PlantSpec(**factors),
             seed=sample_seed(self.seed, k),
-            **({"engine": "fused"} if self.engine == "fused" else {}),
+            **fused,
         )
 
 

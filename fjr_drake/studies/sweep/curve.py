@@ -14,7 +14,7 @@ from fjr_drake.studies.sweep.driver import (
     dask_client,
     run_sweep,
 )
-from fjr_drake.studies.sweep.store import resume_options
+from fjr_drake.studies.sweep.store import resume_options, resume_stepper
 from fjr_drake.studies.sweep.worker import prepare
 
 __all__ = ["CURVE_CONTROLLERS", "curve_db", "parse_levels", "run_curve"]
@@ -67,8 +67,9 @@ def run_curve(
         for level in levels:
             db = curve_db(out, ctrl, level)
             kind, block = resume_options(db, engine, scenario=scenario)
+            stepper = resume_stepper(db, kind, ctrl, scenario)
             config = SweepConfig(
-                seed, ctrl, scenario, Uncertainty.uniform(level), engine=kind, block=block
+                seed, ctrl, scenario, Uncertainty.uniform(level), kind, block, stepper
             )
             configs.append((db, config))
             levels_of.append(level)

@@ -66,6 +66,7 @@ __all__ = [
     "SweepStore",
     "check_writable",
     "resume_options",
+    "resume_stepper",
 ]
 
 #: `PRAGMA application_id` of a sweep DB: "FJRS".
@@ -780,6 +781,24 @@ def _chunks(ids: list[int], size: int = 500):
 
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def resume_stepper(db, engine: str, controller: str, scenario: Scenario | None = None) -> str:
+    """The integrator a fused sweep command on `db` uses: for an existing fused sweep DB of
+    `controller`, the one it was made with (so that a DB made before the default changed
+    resumes, and replays, with its own), unless the base `scenario` names one in its
+    `fused:` section; else "" (the scenario's, or the controller's choice)."""
+    if engine != "fused" or not Path(db).is_file():
+        return ""
+    if scenario is not None and scenario.fused.method:
+        return ""
+    try:
+        with SweepStore(db, create=False) as store:
+            stored = store.config()
+    except ValueError:
+        return ""
+    same = stored.engine == "fused" and stored.controller == controller
+    return stored.stepper if same else ""
 
 
 def resume_options(

@@ -44,7 +44,7 @@ from fjr_drake.studies.sweep.config import (
     draw_factors,
     sample_seed,
 )
-from fjr_drake.systems.fused import SteppedArmLoop
+from fjr_drake.systems.fused import SteppedArmLoop, StepperSettings
 
 __all__ = [
     "ENVIRONMENT_ERRORS",
@@ -154,7 +154,8 @@ def prepare(config: SweepConfig, build: bool = True):
     gain = load_gain(config.scenario) if config.controller != "baseline" else None
     if build and config.engine == "fused":
         try:
-            SteppedArmLoop(config.scenario, [config.scenario.nominal], gain)
+            settings = StepperSettings.from_description(config.stepper)
+            SteppedArmLoop(config.scenario, [config.scenario.nominal], gain, settings)
         except CompilerNotFound:
             raise CompilerNotFound(
                 "the fused sweep engine",
@@ -245,7 +246,12 @@ def run_fused(config: SweepConfig, sample_ids: list[int], gain=None) -> list[dic
         scenarios = [config.sample_scenario(k, f) for k, f in zip(ids, factors, strict=True)]
         start = time.perf_counter()
         try:
-            batch = simulate_batch(config.scenario, [sc.plant_params() for sc in scenarios], gain)
+            batch = simulate_batch(
+                config.scenario,
+                [sc.plant_params() for sc in scenarios],
+                gain,
+                settings=StepperSettings.from_description(config.stepper),
+            )
         except ENVIRONMENT_ERRORS:
             raise  # no compiler, a bad cache, memory: no result for any of these samples
         except Exception as exc:  # a batch that cannot run at all: every sample says why
