@@ -57,7 +57,10 @@ controller's own state z):
            call needs to go on (a Runge-Kutta pair: xdot, the last step's ends; "bdf":
            the order, the differences, the Jacobian and LU factors, the last step's
            polynomial, and the counts of Jacobians and factorisations)
-  log      (n, m, LOG_WIDTH): x[:nx] and tau at the log times k * log_period in [t0, t1)
+  log      (n, LOG_WIDTH, m): x[:nx] and tau at the log times k * log_period, k < m,
+           each signal's samples contiguous: a call writes those in [t0, t1) in place
+           (NaN where an arm has failed), so the whole run's log is one array, and the
+           run's logs are views of it
 
 The steps end at the disturbance edges and at t_end only, never at the update
 period: a call advances each arm until its last step covers t1, and the next
@@ -73,7 +76,7 @@ import numpy as np
 
 from fjr_drake.codegen.functions import N_DISTURBANCE, controller_state_size, loop_tape
 from fjr_drake.codegen.jacobian import tangents
-from fjr_drake.codegen.tape import _c, build_library, load_library
+from fjr_drake.codegen.tape import Sym, _c, build_library, load_library
 from fjr_drake.laws.backstepping import HinfGain
 from fjr_drake.laws.reference import REFERENCE_DERIVATIVES, REFERENCE_SIZE
 from fjr_drake.model.params import ArmParams
@@ -184,11 +187,16 @@ _COMMON = r"""
 typedef struct {{
     const double* traj; const double* par; const double* breaks; const double* ext;
     long nb; double in[NIN]; double out[NOUT];
+    int filled; double t_in; long piece_in;  /* what `in` holds besides x (filled: 1) */
 }} fjr_ctx;
 
-/* the loop's inputs at (t, x) with the disturbance of `piece` */
+/* the loop's inputs at (t, x) with the disturbance of `piece`; the reference, the
+   disturbance and the parameters only when t or the piece changed (Newton's iterations
+   evaluate the loop again and again at one time) */
 static void fjr_inputs(fjr_ctx* c, double t, const double* x, long piece) {{
     for (int i = 0; i < W; ++i) c->in[i] = x[i];
+    if (c->filled && c->t_in == t && c->piece_in == piece) return;
+    c->filled = 1; c->t_in = t; c->piece_in = piece;
     fjr_reference(c->traj, t, c->in + W);
     const double* e = c->ext + EXTW * piece;
     double v[NJ];
@@ -213,6 +221,12 @@ static void fjr_eval(fjr_ctx* c, double t, const double* x, long piece, double* 
     if (tau) for (int j = 0; j < NJ; ++j) tau[j] = c->out[W + j];
 }}
 
+/* tau alone at (t, x) (a log sample's): the loop's operations it needs, no others */
+static void fjr_torque(fjr_ctx* c, double t, const double* x, long piece, double* tau) {{
+    fjr_inputs(c, t, x, piece);
+    fjr_loop_tau(c->in, tau);
+}}
+
 /* the piece of the disturbance in force at t (breaks[p] <= t < breaks[p + 1]) */
 static long fjr_piece(const fjr_ctx* c, double t) {{
     long p = 0;
@@ -229,14 +243,15 @@ typedef struct {{
 
 {interp}
 
-/* log samples k lp in [t0, t1) and in (ta, tb] (or [ta, tb] when `closed`) of the step
-   `d`; the torque is evaluated at the sample. Returns the number of evaluations. */
-static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, double lp,
+/* log samples k lp (k >= *next, k < m) in [t0, t1) and in (ta, tb] (or [ta, tb] when
+   `closed`) of the step `d`, written at column k of the arm's log `lg`; the torque is
+   evaluated at the sample. Returns the number of evaluations. */
+static long fjr_emit(fjr_ctx* c, double* lg, long m, long* next, double lp,
                      double t0, double t1, const fjr_dense* d, long piece, int closed) {{
     long evals = 0;
-    double xs[W], xdot[W], tau[NJ];
+    double xs[W], tau[NJ];
     const double eps = 1e-9 * lp, hh = d->tb - d->ta;
-    while (*logged < m) {{
+    while (*next < m) {{
         const double tk = *next * lp;
         if (tk >= t1 - eps || tk > d->tb + eps) break;
         if (tk < t0 - eps || (!closed && tk <= d->ta + eps && hh > 0.0)) {{ ++*next; continue; }}
@@ -244,11 +259,11 @@ static long fjr_emit(fjr_ctx* c, double* lg, long m, long* logged, long* next, d
         if (fabs(tk - d->tb) <= eps) xk = d->xb;
         else if (d->xa && fabs(tk - d->ta) <= eps) xk = d->xa;
         else fjr_interp(d, tk, xs);
-        fjr_eval(c, tk, xk, piece, xdot, tau); ++evals;
-        double* row = lg + *logged * LOGW;
-        for (int i = 0; i < NX; ++i) row[i] = xk[i];
-        for (int j = 0; j < NJ; ++j) row[NX + j] = tau[j];
-        ++*logged; ++*next;
+        fjr_torque(c, tk, xk, piece, tau); ++evals;
+        double* column = lg + *next;  /* signal i at column[i * m] */
+        for (int i = 0; i < NX; ++i) column[i * m] = xk[i];
+        for (int j = 0; j < NJ; ++j) column[(NX + j) * m] = tau[j];
+        ++*next;
     }}
     return evals;
 }}
@@ -264,6 +279,13 @@ static double fjr_rms(const double* v, const double* scale) {{
     return sqrt(sum / W);
 }}
 
+/* the same with the scales' reciprocals */
+static double fjr_rms_inv(const double* restrict v, const double* restrict inverse) {{
+    double sum = 0.0;
+    for (int i = 0; i < W; ++i) {{ const double r = v[i] * inverse[i]; sum += r * r; }}
+    return sqrt(sum / W);
+}}
+
 /* the reference at n times, as the compiled loop sees it */
 void {name}_reference(long n, const double* restrict traj, const double* restrict t,
                       double* restrict out) {{
@@ -274,9 +296,9 @@ void {name}_reference(long n, const double* restrict traj, const double* restric
 static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double t1,
                     const double* opt);
 
-/* Advance n arms until their integration covers t1 (or reaches t_end), and write the
-   log samples k lp in [t0, t1) (m per arm; NaN where none), each arm by the method's
-   `fjr_arm`. A step ends exactly at each disturbance edge and at t_end, never at t1: the
+/* Advance n arms until their integration covers t1 (or reaches t_end), and write their
+   log samples k lp in [t0, t1) (k < m; NaN where none) in place, each arm by the
+   method's `fjr_arm`. A step ends exactly at each disturbance edge and at t_end, never at t1: the
    steps do not depend on the update period. Returns the number of derivative
    evaluations. */
 long {name}(long n, double t0, double t1, const double* restrict opt,
@@ -284,11 +306,16 @@ long {name}(long n, double t0, double t1, const double* restrict opt,
             const double* restrict ext, const double* restrict par, double* restrict state,
             long m, double* restrict log) {{
     long total = 0;
+    const double lp = opt[4];
+    const long first = (long)ceil(t0 / lp - 1e-9);
+    long last = (long)ceil(t1 / lp - 1e-9);
+    last = last < m ? last : m;
     for (long a = 0; a < n; ++a) {{
         fjr_ctx c = {{traj, par + a * NPAR, breaks, ext, nb}};
         double* s = state + a * STATE_SIZE;
         double* lg = log + a * m * LOGW;
-        for (long j = 0; j < m * LOGW; ++j) lg[j] = NAN;
+        for (int i = 0; i < LOGW; ++i)
+            for (long k = first; k < last; ++k) lg[i * m + k] = NAN;
         if (s[S_FAIL] >= 0.0) continue;
         const long evals = fjr_arm(&c, s, lg, m, t0, t1, opt);
         s[S_EVALS] += evals;
@@ -304,8 +331,7 @@ void {name}_tau(long n, const double* restrict traj, long nb, const double* rest
     for (long a = 0; a < n; ++a) {{
         fjr_ctx c = {{traj, par + a * NPAR, breaks, ext, nb}};
         const double* s = state + a * STATE_SIZE;
-        double xdot[W];
-        fjr_eval(&c, s[S_T], s + S_X, fjr_piece(&c, s[S_T]), xdot, out + NJ * a);
+        fjr_torque(&c, s[S_T], s + S_X, fjr_piece(&c, s[S_T]), out + NJ * a);
     }}
 }}
 """
@@ -334,7 +360,7 @@ static long fjr_arm(fjr_ctx* cp, double* s, double* lg, long m, double t0, doubl
     const double* breaks = c.breaks;
     double* x = s + S_X;
     double* f = s + S_F;
-    long evals = 0, logged = 0, next = (long)ceil(t0 / lp - 1e-9);
+    long evals = 0, next = (long)ceil(t0 / lp - 1e-9);
     long piece;
     if (s[S_PIECE] < 0.0) {{  /* the start: the derivative at t = S_T */
         piece = fjr_piece(&c, s[S_T]);
@@ -344,7 +370,7 @@ static long fjr_arm(fjr_ctx* cp, double* s, double* lg, long m, double t0, doubl
     }}
     /* the samples of the last step that reach into [t0, t1) */
     fjr_dense last = {{s[S_TP], s[S_T], s + S_XP, x, s + S_FP, f}};
-    evals += fjr_emit(&c, lg, m, &logged, &next, lp, t0, t1, &last, (long)s[S_PIECE],
+    evals += fjr_emit(&c, lg, m, &next, lp, t0, t1, &last, (long)s[S_PIECE],
                       s[S_TP] >= s[S_T]);
     double {stage_arrays}xn[W], xs[W], tau_n[NJ];
     const double eps_t = 1e-12 * (fabs(t_end) + 1.0);
@@ -376,7 +402,7 @@ static long fjr_arm(fjr_ctx* cp, double* s, double* lg, long m, double t0, doubl
         }}
         s[S_T] = tn;
         fjr_dense step = {{t, tn, s + S_XP, x, s + S_FP, f}};
-        evals += fjr_emit(&c, lg, m, &logged, &next, lp, t0, t1, &step, piece, 0);
+        evals += fjr_emit(&c, lg, m, &next, lp, t0, t1, &step, piece, 0);
         if (fjr_bad(x, bound)) {{ s[S_FAIL] = tn; break; }}
         /* the next step size; a step shortened to reach `stop` keeps the longer one */
         double g = norm > 0.0 ? 0.9 * pow(norm, {exponent}) : 5.0;
@@ -412,6 +438,8 @@ _BDF_DRIVER = r"""
 static const double fjr_gamma[MAXORD + 1] = {{{gamma}}};
 static const double fjr_alpha[MAXORD + 1] = {{{alpha}}};
 static const double fjr_error[MAXORD + 2] = {{{error}}};
+/* R of `fjr_bdf_r` at factor 1, per order */
+static const double fjr_u[MAXORD + 1][MAXORD + 1][MAXORD + 1] = {{{u_tables}}};
 
 /* the Jacobian d xdot / d x at (t, x) (row-major W x W) and xdot there */
 static void fjr_jacobian(fjr_ctx* c, double t, const double* x, long piece, double* jac) {{
@@ -429,11 +457,11 @@ static void fjr_bdf_r(int k, double factor, double r[MAXORD + 1][MAXORD + 1]) {{
     }}
 }}
 
-static void fjr_bdf_change(double* d, int k, double factor) {{
-    double r[MAXORD + 1][MAXORD + 1], u[MAXORD + 1][MAXORD + 1], ru[MAXORD + 1][MAXORD + 1];
+static void fjr_bdf_change(double* restrict d, int k, double factor) {{
+    double r[MAXORD + 1][MAXORD + 1], ru[MAXORD + 1][MAXORD + 1];
     double nd[(MAXORD + 1) * W];
     fjr_bdf_r(k, factor, r);
-    fjr_bdf_r(k, 1.0, u);
+    const double (*u)[MAXORD + 1] = fjr_u[k];  /* R at factor 1 */
     for (int i = 0; i <= k; ++i)
         for (int j = 0; j <= k; ++j) {{
             double sum = 0.0;
@@ -449,7 +477,8 @@ static void fjr_bdf_change(double* d, int k, double factor) {{
     for (int j = 0; j < (k + 1) * W; ++j) d[j] = nd[j];
 }}
 
-/* LU factors of a (W x W, in place), partial pivoting; 0 if singular */
+/* LU factors of a (W x W, in place; the diagonal holds U's reciprocals), partial
+   pivoting; 0 if singular */
 static int fjr_lu(double* a, double* piv) {{
     for (int k = 0; k < W; ++k) {{
         int p = k;
@@ -461,30 +490,38 @@ static int fjr_lu(double* a, double* piv) {{
             }}
         const double pivot = a[k * W + k];
         if (!(pivot != 0.0) || pivot != pivot) return 0;
+        const double inverse = 1.0 / pivot;
         for (int i = k + 1; i < W; ++i) {{
-            const double l = a[i * W + k] / pivot;
+            const double l = a[i * W + k] * inverse;
             a[i * W + k] = l;
             for (int j = k + 1; j < W; ++j) a[i * W + j] -= l * a[k * W + j];
         }}
+        a[k * W + k] = inverse;  /* the solves multiply by it */
     }}
     return 1;
 }}
 
-static void fjr_lu_solve(const double* a, const double* piv, double* b) {{
+static void fjr_lu_solve(const double* restrict a, const double* restrict piv,
+                         double* restrict b) {{
     for (int k = 0; k < W; ++k) {{
         const int p = (int)piv[k];
         if (p != k) {{ const double tmp = b[k]; b[k] = b[p]; b[p] = tmp; }}
     }}
-    for (int i = 1; i < W; ++i)
-        for (int j = 0; j < i; ++j) b[i] -= a[i * W + j] * b[j];
+    for (int i = 1; i < W; ++i) {{
+        double sum = b[i];
+        for (int j = 0; j < i; ++j) sum -= a[i * W + j] * b[j];
+        b[i] = sum;
+    }}
     for (int i = W - 1; i >= 0; --i) {{
-        for (int j = i + 1; j < W; ++j) b[i] -= a[i * W + j] * b[j];
-        b[i] /= a[i * W + i];
+        double sum = b[i];
+        for (int j = i + 1; j < W; ++j) sum -= a[i * W + j] * b[j];
+        b[i] = sum * a[i * W + i];
     }}
 }}
 
 /* Newton's method on the step's equation at tn from the prediction yp: y = yp + d with
-   c_h f(tn, y) - psi - d = 0 (c_h = h / alpha_k). Returns 1 if it converged. */
+   c_h f(tn, y) - psi - d = 0 (c_h = h / alpha_k), its steps measured in the error norm
+   (`scale`: the reciprocals of atol + rtol |yp|). Returns 1 if it converged. */
 static int fjr_newton(fjr_ctx* c, long piece, double tn, const double* yp, double ch,
                       const double* psi, const double* lu, const double* piv,
                       const double* scale, double tol, double* y, double* d, int* iters,
@@ -499,10 +536,11 @@ static int fjr_newton(fjr_ctx* c, long piece, double tn, const double* yp, doubl
         if (!finite) break;
         for (int i = 0; i < W; ++i) dy[i] = ch * f[i] - psi[i] - d[i];
         fjr_lu_solve(lu, piv, dy);
-        const double norm = fjr_rms(dy, scale);
+        const double norm = fjr_rms_inv(dy, scale);
         const double rate = k > 0 ? norm / old : 0.0;
-        if (k > 0 && (rate >= 1.0 || pow(rate, NEWTON_MAXITER - k) / (1.0 - rate) * norm > tol))
-            break;
+        double left = 1.0;  /* rate^(iterations left) */
+        for (int i = k; i < NEWTON_MAXITER; ++i) left *= rate;
+        if (k > 0 && (rate >= 1.0 || left / (1.0 - rate) * norm > tol)) break;
         for (int i = 0; i < W; ++i) {{ y[i] += dy[i]; d[i] += dy[i]; }}
         if (norm == 0.0 || (k > 0 && rate / (1.0 - rate) * norm < tol)) {{ converged = 1; break; }}
         old = norm;
@@ -574,7 +612,7 @@ static int fjr_bdf_step(fjr_ctx* c, double* s, long piece, double stop, double r
             for (int j = 0; j <= k; ++j) sum += d[j * W + i];
             for (int j = 1; j <= k; ++j) acc += fjr_gamma[j] * d[j * W + i];
             yp[i] = sum; psi[i] = acc / fjr_alpha[k];
-            scale[i] = atol + rtol * fabs(sum);
+            scale[i] = 1.0 / (atol + rtol * fabs(sum));
         }}
         const double ch = h / fjr_alpha[k];
         int converged = 0;
@@ -665,7 +703,7 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
     const double ntol1 = sqrt(rtol) < 0.03 ? sqrt(rtol) : 0.03;
     const double ntol = ntol0 > ntol1 ? ntol0 : ntol1;
     const double eps_t = 1e-12 * (fabs(t_end) + 1.0);
-    long evals = 0, logged = 0, next = (long)ceil(t0 / lp - 1e-9);
+    long evals = 0, next = (long)ceil(t0 / lp - 1e-9);
     if (s[S_PIECE] < 0.0) {{  /* the start: the Jacobian, the first step, the t = S_T sample */
         const long piece = fjr_piece(c, s[S_T]);
         double stop = t_end;
@@ -679,7 +717,7 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
     /* the samples of the last step that reach into [t0, t1) */
     const double* x = s + S_X;
     fjr_dense last = {{s[S_DTA], s[S_T], 0, x, 0, 0, s + S_DPOLY, s[S_DH], (int)s[S_DK]}};
-    evals += fjr_emit(c, lg, m, &logged, &next, lp, t0, t1, &last, (long)s[S_DPIECE],
+    evals += fjr_emit(c, lg, m, &next, lp, t0, t1, &last, (long)s[S_DPIECE],
                       s[S_DTA] >= s[S_T]);
     while (s[S_T] < t1 - eps_t && s[S_T] < t_end - eps_t) {{
         const double t = s[S_T];
@@ -693,7 +731,7 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
             break;
         }}
         fjr_dense step = {{t, s[S_T], 0, x, 0, 0, s + S_DPOLY, s[S_DH], (int)s[S_DK]}};
-        evals += fjr_emit(c, lg, m, &logged, &next, lp, t0, t1, &step, piece, 0);
+        evals += fjr_emit(c, lg, m, &next, lp, t0, t1, &step, piece, 0);
         if (fjr_bad(x, bound)) {{ s[S_FAIL] = s[S_T]; break; }}
     }}
     return evals;
@@ -835,7 +873,21 @@ def _bdf_constants() -> dict:
     def text(values):
         return ", ".join(_c(float(v)) for v in values)
 
-    return {"max_order": k, "gamma": text(gamma), "alpha": text(alpha), "error": text(error)}
+    tables = []
+    for order in range(k + 1):  # R(order, 1) of the driver's fjr_bdf_r, zero-padded
+        r = np.zeros((k + 1, k + 1))
+        r[0, : order + 1] = 1.0
+        for i in range(1, order + 1):
+            for j in range(1, order + 1):
+                r[i, j] = r[i - 1, j] * (i - 1 - 1.0 * j) / i
+        tables.append("{" + ", ".join("{" + text(row) + "}" for row in r) + "}")
+    return {
+        "max_order": k,
+        "gamma": text(gamma),
+        "alpha": text(alpha),
+        "error": text(error),
+        "u_tables": ", ".join(tables),
+    }
 
 
 class Stepper:
@@ -887,12 +939,12 @@ class Stepper:
         n = params.shape[0]
         if options.shape != (N_OPTIONS,):
             raise ValueError(f"options must hold {N_OPTIONS} entries")
-        if state.shape != (n, self.state_size) or log.ndim != 3 or log.shape[0] != n:
-            raise ValueError(f"state must be (n, state_size) and log (n, m, {LOG_WIDTH})")
+        if state.shape != (n, self.state_size) or log.shape[:2] != (n, LOG_WIDTH):
+            raise ValueError(f"state must be (n, state_size) and log (n, {LOG_WIDTH}, m)")
         if breaks.shape != (ext.shape[0],) or ext.shape[1:] != (EXT_WIDTH,):
             raise ValueError(f"breaks (nb,) and ext (nb, {EXT_WIDTH}): one row per piece")
         p = [a.ctypes.data_as(self._dp) for a in arrays]
-        nb, m, fn = ext.shape[0], log.shape[1], self._advance
+        nb, m, fn = ext.shape[0], log.shape[2], self._advance
 
         def advance(t0: float, t1: float) -> int:
             return fn(n, t0, t1, p[0], p[1], nb, p[2], p[3], p[4], p[5], m, p[6])
@@ -925,6 +977,21 @@ class Stepper:
 _CACHE: dict[str, Stepper] = {}
 
 
+def _needed_lines(tape, outputs) -> list[str]:
+    """The tape's lines that `outputs` depend on, in order (the others are dropped)."""
+    index = {name: i for i, (name, _, _) in enumerate(tape.ops)}
+    needed = set()
+    todo = [y.name for y in outputs if isinstance(y, Sym)]
+    while todo:
+        name = todo.pop()
+        i = index.get(name)  # inputs have no line
+        if i is None or i in needed:
+            continue
+        needed.add(i)
+        todo.extend(a for a in tape.ops[i][2] if isinstance(a, str))
+    return [line for i, line in enumerate(tape.lines) if i in needed]
+
+
 def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[str, int, int]:
     """C of `fjr_loop_eval(in, out)` (the traced loop) and, with `jacobian`, of
     `fjr_loop_jac(in, out, jac)` (the same, and d xdot / d x, row-major); the loop's
@@ -933,9 +1000,15 @@ def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[
     width = PLANT_STATE + controller_state_size(controller)
     stores = [f"out[{k}] = {_c(y)};" for k, y in enumerate(outputs)]
     body = "\n    ".join(tape.lines + stores)
+    torque = outputs[width:]
+    tau_body = "\n    ".join(
+        _needed_lines(tape, torque) + [f"tau[{k}] = {_c(y)};" for k, y in enumerate(torque)]
+    )
     src = (
         "static void fjr_loop_eval(const double* restrict in, double* restrict out) {\n"
         f"    {body}\n}}\n"
+        "static void fjr_loop_tau(const double* restrict in, double* restrict tau) {\n"
+        f"    {tau_body}\n}}\n"
     )
     if jacobian:
         rows = tangents(tape, outputs[:width], width)

@@ -94,23 +94,23 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     try:
         simulator.Initialize()
         simulator.AdvanceTo(scenario.t_end)
-        diagram.ForcedPublish(context)  # the last block, when t_end is not an update time
     except RuntimeError as exc:
         stopped.append(failure_text(exc))
     reached = context.get_time()
     lp = scenario.log_period
     count = int(np.floor(reached / lp + 1e-9)) + 1
     grid = np.arange(count) * lp
-    samples = loop.recorded[:, :count]
-    samples[:, loop.filled :] = np.nan  # none recorded there (a run stopped early)
+    samples = loop.recorded[:, :, :count]
+    samples[:, :, loop.filled :] = np.nan  # none recorded there (a run stopped early)
     loop_context = loop.GetMyContextFromRoot(context)
-    t_arm, x_end, tau_end = loop.final_sample(loop_context)
+    integrators = loop.integrator_states(loop_context)
+    t_arm, x_end, tau_end = loop.final_sample(loop_context, integrators)
     done = np.abs(t_arm - grid[-1]) <= 1e-9 * lp
     if count > loop.filled:  # the last sample: each arm's state where its integration ended
-        samples[done, -1, :PLANT_STATE] = x_end[done]
-        samples[done, -1, PLANT_STATE:] = tau_end[done]
+        samples[done, :PLANT_STATE, -1] = x_end[done]
+        samples[done, PLANT_STATE:, -1] = tau_end[done]
     failures = []
-    for t_fail, x in zip(loop.failure_times(loop_context), x_end, strict=True):
+    for t_fail, x in zip(loop.failure_times(loop_context, integrators), x_end, strict=True):
         if np.isnan(t_fail):
             failures.append("")
         elif np.abs(x).max() <= scenario.divergence_bound:  # False for a NaN state
@@ -122,10 +122,9 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")
-    # arm-major, each signal contiguous in time: `evaluate` on strided views was 20 %
-    # slower (measured), more than the copy costs
-    x = np.ascontiguousarray(samples[:, :, :PLANT_STATE].transpose(0, 2, 1))
-    tau = np.ascontiguousarray(samples[:, :, PLANT_STATE:].transpose(0, 2, 1))
+    # arm-major, each signal contiguous in time (the log's own layout: views, no copy;
+    # `evaluate` on time-strided views was 20 % slower, measured)
+    x, tau = samples[:, :PLANT_STATE], samples[:, PLANT_STATE:]
     return BatchResult(
         scenario, params, grid, x, tau, ref, dist,
         wall_s=wall, ok=not reason, error=reason, failures=failures, stopped=halted,
@@ -139,16 +138,18 @@ _SIGNALS_KEPT = 8
 
 def _signals_on_grid(loop: SteppedArmLoop, count: int, lp: float):
     """(reference, disturbance) of `loop` on the grid k lp, k < count: computed once per
-    trajectory, disturbance and grid (0.3 ms a run, measured), returned as copies."""
+    trajectory, disturbance and grid (0.3 ms a run, measured) and shared, read-only, by
+    the results (a copy cost 0.18 ms a run, measured)."""
     key = (loop.traj.tobytes(), loop.breaks.tobytes(), loop.ext.tobytes(), count, lp)
     if key not in _SIGNALS:
         if len(_SIGNALS) >= _SIGNALS_KEPT:
             _SIGNALS.pop(next(iter(_SIGNALS)))
         grid = np.arange(count) * lp
         ref = loop.stepper.reference(loop.traj, grid)
-        _SIGNALS[key] = (ref, np.ascontiguousarray(disturbance_on(loop.breaks, loop.ext, grid)))
-    ref, dist = _SIGNALS[key]
-    return ref.copy(), dist.copy()
+        dist = np.ascontiguousarray(disturbance_on(loop.breaks, loop.ext, grid))
+        ref.flags.writeable = dist.flags.writeable = False
+        _SIGNALS[key] = (ref, dist)
+    return _SIGNALS[key]
 
 
 def _reference_on(trajectory, grid) -> np.ndarray:

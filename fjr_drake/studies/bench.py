@@ -3,33 +3,41 @@
 1. One reference run (the paper's nominal scenario, proposed law, 4 s) by each
    path, timed interleaved (one run of each path per round, medians over the
    rounds): the default Drake path (modular diagram, compiled equations), the
-   fused engine (`engine: fused`, the stepped loop), the modular diagram
-   logged at its steps (`simulate(..., log="steps")`, opt-in), the fused loop as one
+   fused engine (`engine: fused`, the stepped loop), the modular diagram logged
+   at its steps (`simulate(..., log="steps")`, opt-in), the fused loop as one
    continuous system under Drake's RK3 (the fused engine before issue 13), and
-   the peer a performance-minded control engineer would pick: the same loop
-   in CasADi, integrated by CVODES (BDF, exact AD Jacobian), interpreted and
-   compiled (`studies.casadi_peer`), at the tolerances the issue measured it
-   with (TIGHT, 2e-10 rad) and at the loosest decade within 1e-6 rad (LOOSE).
-   Every ratio is to CasADi interpreted at TIGHT, measured in the same rounds. The
-   improved law (issue 12) is timed in the same rounds on the default path and the
-   fused engine (`improved_*`, and `improved_cost`: its time over the paper's law's,
-   path by path), its error against its own RK5 reference.
-2. The same loop through `scipy.integrate.solve_ivp` (RK45 and LSODA, the
+   the peer a performance-minded control engineer would pick: the same loop in
+   CasADi, integrated by CVODES (BDF, exact AD Jacobian), interpreted and compiled
+   (`studies.casadi_peer`). Every run returns the same logs: the states and the
+   torque on the 1 ms grid (the peer's torque by its mapped torque function).
+2. Matching accuracy (issue 23): each path's tracking error against a tight
+   reference run (Drake RK5, accuracy 1e-10) is measured first, and so is the
+   peer's down a ladder of CVODES tolerances (rtol = atol, `CASADI_LADDER`); each
+   path is timed against the peer, compiled and interpreted, at the tolerance whose
+   error is closest to the path's (on a log scale: `matching_tolerance`). Its
+   ratios are to those (`ratios`), and, as a second row, to the peer at the
+   tolerances the earlier benchmarks used (TIGHT, 2e-10 rad from RK5). The improved
+   law (issue 12) is timed in the same rounds on the default path and the fused
+   engine (`improved_*`; `improved_cost`, its time over the paper's law's).
+3. The default path's floor (issue 23): the same diagram around empty Python
+   systems (`studies.floor`), timed in the same rounds, priced at the default
+   path's own callback count.
+4. The same loop through `scipy.integrate.solve_ivp` (RK45 and LSODA, the
    loosest tolerance of a ladder that meets the accuracy target) on a plain
    numpy right-hand side: the package's pure functions.
-3. Sweep throughput: the samples of `fjr sweep --samples N --level 0.2
+5. Sweep throughput: the samples of `fjr sweep --samples N --level 0.2
    --workers 2` without --engine (a new DB: the fused engine), beside a
-   CasADi sweep of the same samples (compiled CVODES at LOOSE, each row made
-   like `fjr sweep`'s, `analysis.evaluate` included) in a pool of 2 forked
-   processes; both include their workers' start. Also the fused engine's
-   block size against throughput, in this process.
-4. The accuracy: every path's tracking error against a tight reference run
-   (Drake RK5, accuracy 1e-10); the fast paths must stay within 1e-5 rad, the
-   peer within 1e-6 rad.
+   CasADi sweep of the same samples (compiled CVODES at the fused engine's
+   matching tolerance, each row made like `fjr sweep`'s, `analysis.evaluate`
+   included) in a pool of 2 forked processes; both include their workers'
+   start. Also the fused engine's block size against throughput, in this process.
+6. The accuracy: every path within 1e-5 rad of the reference, the peer within
+   1e-6 rad at the tolerances timed.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import statistics
@@ -50,6 +58,7 @@ from fjr_drake.sim.batched import simulate_batch
 from fjr_drake.sim.diagram import load_gain
 from fjr_drake.sim.simulate import advance, collect, make_simulator, simulate
 from fjr_drake.studies import casadi_peer
+from fjr_drake.studies import floor as floor_study
 from fjr_drake.studies.sweep.config import STORED_METRICS, SweepConfig
 from fjr_drake.studies.sweep.driver import run_sweep
 from fjr_drake.studies.sweep.local import forked_local_workers
@@ -60,6 +69,9 @@ __all__ = [
     "ACCURACY_TARGET",
     "PEER_ACCURACY",
     "bench_table",
+    "headline",
+    "matching_tolerance",
+    "peer_key",
     "run_bench",
     "scipy_closed_loop",
     "sweep_comparison",
@@ -68,9 +80,15 @@ __all__ = [
 ACCURACY_TARGET = 1e-5  # rad, issue 6: every fast path
 PEER_ACCURACY = 1e-6  # rad, issue 13: the CasADi peer
 SCIPY_RTOLS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+#: CVODES's tolerances (rtol = atol) of the matching-accuracy search (issue 23)
 CASADI_LADDER = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
-#: The issue's targets, as ratios to CasADi interpreted (TIGHT).
-TARGETS = {"drake_run_s": 3.0, "fused_run_s": 1.0}
+CASADI_MODES = ("compiled", "interpreted")
+#: The issue's targets (issue 23): the fused engine over the compiled peer at matching
+#: accuracy, the default path over its pydrake floor, `fjr sweep` over the CasADi sweep.
+TARGETS = {"fused_run_s": 0.5, "drake_run_s_floor": 2.0, "sweep": 1.5}
+#: The paths of the paper's law that are matched with a peer (the improved law has none:
+#: the CasADi loop traces the backstepping laws and the baseline).
+MATCHED_PATHS = ("fused_run_s", "drake_run_s", "drake_steps_run_s", "fused_continuous_run_s")
 
 
 def _median_time(fn, repeats: int):
@@ -147,17 +165,55 @@ def _quiet(message: str) -> None:
     """The default `say` of the bench: no progress."""
 
 
-def _single_runs(
-    scenario: Scenario, gain, repeats: int, include_python: bool, e_ref, improved=None,
-    say=_quiet,
-) -> dict:  # fmt: skip
-    """Every path on the reference run, interleaved rounds, medians and errors.
+def peer_key(mode: str, rtol: float, atol: float, torque: bool = True) -> str:
+    """The results key of the peer in `mode` at (rtol, atol): "casadi_compiled_1e-08_run_s";
+    the earlier benchmarks' TIGHT keeps its old keys ("casadi_run_s" interpreted,
+    "casadi_compiled_run_s"); without the torque map: "..._integration_run_s"."""
+    if (rtol, atol) == casadi_peer.TIGHT and torque:
+        return "casadi_run_s" if mode == "interpreted" else "casadi_compiled_run_s"
+    tol = f"{rtol:g}" if rtol == atol else f"{rtol:g}_{atol:g}"
+    return f"casadi_{mode}_{tol}_{'run' if torque else 'integration_run'}_s"
 
-    `improved`: (gain, e_ref) of the improved law, whose default path and fused engine
-    are timed in the same rounds (keys `improved_*`, errors against its own reference).
-    `say(message)` reports the progress."""
-    paths: dict = {}
-    paths["drake_run_s"] = _drake_default(scenario, gain)
+
+def matching_tolerance(error: float, ladder: list[dict], mode: str) -> float:
+    """The ladder's tolerance (rtol = atol) in `mode` whose error against the reference is
+    closest to `error` on a log scale (equal distances: the tighter one)."""
+    rows = [r for r in ladder if r["mode"] == mode]
+    if not rows:
+        raise ValueError(f"no {mode} rows in the CasADi ladder")
+
+    def distance(row):
+        return (abs(np.log10(row["error_vs_reference_rad"] / error)), row["rtol"])
+
+    return min(rows, key=distance)["rtol"]
+
+
+def _casadi_ladder(scenario, gain, e_ref, modes, say=_quiet) -> tuple[list[dict], dict]:
+    """CVODES at rtol = atol down `CASADI_LADDER` in each mode: counts and errors against
+    the reference (one run each, with the torque); and the loops, by (mode, tolerance)."""
+    rows, loops = [], {}
+    for mode in modes:
+        say(f"CasADi {mode}: the tolerance ladder, {len(CASADI_LADDER)} runs")
+        for tol in CASADI_LADDER:
+            loop = casadi_peer.CasadiLoop(scenario, mode, tol, tol, gain=gain)
+            run = loop.run(torque=True)
+            e = run.q - loop.reference()[0:2]
+            loops[(mode, tol, tol)] = loop
+            rows.append(
+                {
+                    "mode": mode,
+                    "rtol": tol,
+                    "atol": tol,
+                    "error_vs_reference_rad": float(np.max(np.abs(e - e_ref))),
+                    "cvodes": run.stats,
+                }
+            )
+    return rows, loops
+
+
+def _our_paths(scenario: Scenario, gain, improved=None) -> dict:
+    """The package's paths on the reference run (callables returning a SimResult)."""
+    paths: dict = {"drake_run_s": _drake_default(scenario, gain)}
     if improved is not None:
         imp = replace(scenario, controller="improved")
         paths["improved_drake_run_s"] = _drake_default(imp, improved[0])
@@ -165,26 +221,60 @@ def _single_runs(
         paths["improved_fused_run_s"] = lambda: simulate(imp_fused, gain=improved[0])
     if compiler() is not None:  # the opt-in log at the integrator's steps
         paths["drake_steps_run_s"] = lambda: simulate(scenario, gain=gain, log="steps")
-    fused = Scenario(engine="fused")
+    fused = replace(scenario, engine="fused")
     paths["fused_run_s"] = lambda: simulate(fused, gain=gain)
     paths["fused_continuous_run_s"] = lambda: simulate_batch(
-        fused, [fused.plant.params()], gain, method="continuous"
+        fused, [fused.plant_params()], gain, method="continuous"
     ).result(0)
-    loops = {}
-    compiled = compiler() is not None
-    for key, mode, tol in (
-        ("casadi_run_s", "interpreted", casadi_peer.TIGHT),
-        ("casadi_compiled_run_s", "compiled", casadi_peer.TIGHT),
-        ("casadi_loose_run_s", "interpreted", casadi_peer.LOOSE),
-        ("casadi_loose_compiled_run_s", "compiled", casadi_peer.LOOSE),
-    ):
-        if mode == "compiled" and not compiled:
+    return paths
+
+
+def _single_runs(
+    scenario: Scenario, gain, repeats: int, include_python: bool, e_ref, improved=None,
+    say=_quiet,
+) -> dict:  # fmt: skip
+    """Every path on the reference run, interleaved rounds, medians, errors and the
+    matching peers (module docstring, 1 to 3).
+
+    `improved`: (gain, e_ref) of the improved law, whose default path and fused engine
+    are timed in the same rounds (keys `improved_*`, errors against its own reference).
+    `say(message)` reports the progress."""
+    paths = _our_paths(scenario, gain, improved)
+    say(f"warm-up and errors: one run of each of {len(paths)} paths (compiles the C code)")
+    errors, first = {}, {}
+    for key, fn in paths.items():
+        run = first[key] = fn()
+        reference = improved[1] if key.startswith("improved_") else e_ref
+        errors[key] = float(np.max(np.abs(run.q - run.q_desired - reference)))
+    modes = CASADI_MODES if compiler() is not None else ("interpreted",)
+    ladder, loops = _casadi_ladder(scenario, gain, e_ref, modes, say)
+    matched: dict = {}
+    peers: dict = {}
+    for key in MATCHED_PATHS:
+        if key not in errors:
             continue
-        loops[key] = casadi_peer.CasadiLoop(scenario, mode, *tol, gain=gain)
-        paths[key] = loops[key].run
-    say(f"warm-up: one run of each of {len(paths)} paths (compiles and caches the C code)")
-    for fn in paths.values():  # warm-up: compile and cache the C code, load libraries
-        fn()
+        matched[key] = {}
+        for mode in modes:
+            tol = matching_tolerance(errors[key], ladder, mode)
+            name = peer_key(mode, tol, tol)
+            matched[key][mode] = {"key": name, "rtol": tol, "atol": tol}
+            peers[name] = (mode, tol, tol, True)
+    # the fused engine's compiled peer without its torque map too: what CVODES alone costs
+    if "compiled" in modes and "fused_run_s" in matched:
+        tol = matched["fused_run_s"]["compiled"]["rtol"]
+        peers[peer_key("compiled", tol, tol, torque=False)] = ("compiled", tol, tol, False)
+    for mode in modes:  # the earlier benchmarks' 1x, as a second row
+        peers[peer_key(mode, *casadi_peer.TIGHT)] = (mode, *casadi_peer.TIGHT, True)
+    for name, (mode, rtol, atol, torque) in peers.items():
+        loop = loops.get((mode, rtol, atol))
+        if loop is None:
+            loop = loops[(mode, rtol, atol)] = casadi_peer.CasadiLoop(
+                scenario, mode, rtol, atol, gain=gain
+            )
+            loop.run(torque=True)  # warm-up
+        paths[name] = functools.partial(loop.run, torque=torque)
+    empty = floor_study.empty_run(scenario)  # warm-up, and the counts
+    paths["pydrake_floor_empty_run_s"] = lambda: floor_study.empty_run(scenario)
     times: dict = {key: [] for key in paths}
     last: dict = {}
     for k in range(repeats):
@@ -195,34 +285,33 @@ def _single_runs(
             times[key].append(time.perf_counter() - start)
     out: dict = {}
     for key, run in last.items():
-        if key in loops:
-            e = run.q - loops[key].reference()[0:2]
-            extra = {"cvodes": run.stats, "mode": loops[key].mode}
-            extra["rtol"], extra["atol"] = loops[key].rtol, loops[key].atol
+        entry = {"median_s": statistics.median(times[key]), "times_s": times[key]}
+        if key in peers:
+            mode, rtol, atol, torque = peers[key]
+            loop = loops[(mode, rtol, atol)]
+            e = run.q - loop.reference()[0:2]
+            entry.update(cvodes=run.stats, mode=mode, rtol=rtol, atol=atol, torque=torque)
+            entry["error_vs_reference_rad"] = float(np.max(np.abs(e - e_ref)))
+        elif key == "pydrake_floor_empty_run_s":
+            entry["counts"] = {k: v for k, v in empty.items() if k != "wall_s"}
         else:
-            e = run.q - run.q_desired
-            counted = key in ("drake_run_s", "improved_drake_run_s")
-            extra = {"counters": getattr(run, "counters", None)} if counted else {}
-        reference = improved[1] if key.startswith("improved_") else e_ref
-        out[key] = {
-            "median_s": statistics.median(times[key]),
-            "times_s": times[key],
-            "error_vs_reference_rad": float(np.max(np.abs(e - reference))),
-            **extra,
-        }
+            entry["error_vs_reference_rad"] = errors[key]
+            if key in ("drake_run_s", "improved_drake_run_s"):
+                entry["counters"] = getattr(run, "counters", None)
+        out[key] = entry
     if include_python:
-        sc = Scenario(engine="python")
+        sc = replace(scenario, engine="python")
         med, times_p, run = _median_time(lambda: simulate(sc, gain=gain), 1)
         out["python_run_s"] = {
             "median_s": med,
             "times_s": times_p,
             "error_vs_reference_rad": float(np.max(np.abs(run.q - run.q_desired - e_ref))),
         }
-    return out
+    return {"runs": out, "ladder": ladder, "matched": matched}
 
 
 def _fused_counters(scenario, gain) -> dict:
-    """Steps, rejections and evaluations of the stepped loop on the reference run."""
+    """Steps, rejections, evaluations (and Jacobians) of the stepped loop on the run."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
@@ -235,27 +324,8 @@ def _fused_counters(scenario, gain) -> dict:
     simulator.AdvanceTo(scenario.t_end)
     counters = loop.statistics(loop.GetMyContextFromRoot(simulator.get_context()))
     counters["python_callbacks"] = round(scenario.t_end / loop.period)
+    counters["integrator"] = loop.settings.describe()
     return counters
-
-
-def _casadi_ladder(scenario, gain, e_ref) -> list[dict]:
-    """CVODES compiled (or interpreted) at rtol = atol down the ladder: counts, errors."""
-    mode = "compiled" if compiler() is not None else "interpreted"
-    rows = []
-    for tol in CASADI_LADDER:
-        loop = casadi_peer.CasadiLoop(scenario, mode, tol, tol, gain=gain)
-        run = loop.run()
-        e = run.q - loop.reference()[0:2]
-        rows.append(
-            {
-                "mode": mode,
-                "rtol": tol,
-                "atol": tol,
-                "error_vs_reference_rad": float(np.max(np.abs(e - e_ref))),
-                "cvodes": run.stats,
-            }
-        )
-    return rows
 
 
 def _scipy(scenario, repeats, q_d, e_ref) -> dict:
@@ -285,7 +355,11 @@ def _scipy(scenario, repeats, q_d, e_ref) -> dict:
 
 
 def sweep_comparison(
-    n_samples: int, workers: int = 2, level: float = 0.2, before: bool = False
+    n_samples: int,
+    workers: int = 2,
+    level: float = 0.2,
+    before: bool = False,
+    peer_tolerance: tuple[float, float] = casadi_peer.LOOSE,
 ) -> dict:
     """`fjr sweep` without --engine against a CasADi sweep of the same samples.
 
@@ -293,10 +367,11 @@ def sweep_comparison(
     engine and block of a new DB, `resume_options`; workers forked,
     `local.forked_local_workers`), through `run_sweep`: a local Dask cluster
     started for it, SQLite, metrics; the rate includes the cluster's start. The
-    peer: `casadi_peer.casadi_sweep` (compiled CVODES at LOOSE, interpreted
-    without a compiler) in W forked processes, its rate including the pool's
-    start. Also how far their metrics differ. `before`: also
-    `--engine batched` (the fast sweep before issue 13), the same samples."""
+    peer: `casadi_peer.casadi_sweep` (compiled CVODES at `peer_tolerance`, `fjr
+    bench` passes the fused engine's matching one; interpreted without a compiler) in
+    W forked processes, its rate including the pool's start. Also how far their
+    metrics differ. `before`: also `--engine batched` (the fast sweep before issue
+    13), the same samples."""
     out: dict = {"samples": n_samples, "workers": workers, "level": level}
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "bench.db"
@@ -319,12 +394,13 @@ def sweep_comparison(
     }
     mode = "compiled" if compiler() is not None else "interpreted"
     load = _load()
-    peer = casadi_peer.casadi_sweep(n_samples, config, workers=workers, mode=mode)
+    rtol, atol = peer_tolerance
+    peer = casadi_peer.casadi_sweep(n_samples, config, workers, mode, rtol, atol)
     theirs = {r["sample_id"]: r for r in peer["rows"]}
     out["casadi"] = {
         "mode": mode,
-        "rtol": casadi_peer.LOOSE[0],
-        "atol": casadi_peer.LOOSE[1],
+        "rtol": rtol,
+        "atol": atol,
         "samples_per_s": peer["samples_per_s"],
         "samples_per_s_without_startup": peer["samples_per_s_without_startup"],
         "startup_s": peer["startup_s"],
@@ -372,6 +448,11 @@ def block_scan(n_samples: int, blocks=(8, 32, 128)) -> dict:
     return out
 
 
+def _target(ratio: float, target: float, at_least: bool = False) -> dict:
+    met = ratio >= target if at_least else ratio <= target
+    return {"ratio": ratio, "target_ratio": target, "at_least": at_least, "met": met}
+
+
 def run_bench(
     repeats: int = 5,
     include_python: bool = False,
@@ -404,26 +485,44 @@ def run_bench(
     reference_improved = simulate(tight_improved, gain=improved_gain)
     improved = (improved_gain, reference_improved.q - reference_improved.q_desired)
 
-    runs = _single_runs(scenario, gain, repeats, include_python, e_ref, improved, say)
-    base = runs["casadi_run_s"]["median_s"]
+    single = _single_runs(scenario, gain, repeats, include_python, e_ref, improved, say)
+    runs, matched = single["runs"], single["matched"]
+    results["casadi_tolerance_ladder"] = single["ladder"]
+    results["matched_peers"] = matched
     for key, run in runs.items():
         results[key] = run["median_s"]
-        run["ratio_to_casadi_interpreted"] = run["median_s"] / base
     results["runs"] = runs
+    # each path against the peer at matching accuracy, compiled and interpreted, and (a
+    # second row) against the earlier benchmarks' TIGHT peer
+    tight = {mode: peer_key(mode, *casadi_peer.TIGHT) for mode in CASADI_MODES}
+    ratios: dict = {}
+    for key, peers in matched.items():
+        ratios[key] = {
+            f"to_matched_{mode}": runs[key]["median_s"] / runs[peer["key"]]["median_s"]
+            for mode, peer in peers.items()
+        }
+        for mode, name in tight.items():
+            if name in runs:
+                ratios[key][f"to_tight_{mode}"] = runs[key]["median_s"] / runs[name]["median_s"]
+    results["ratios"] = ratios
+    base = runs["casadi_run_s"]["median_s"]  # the earlier benchmarks' 1x (TIGHT, interpreted)
     results["ratios_to_casadi_interpreted"] = {k: v["median_s"] / base for k, v in runs.items()}
-    if "casadi_loose_run_s" in runs:
-        loose = runs["casadi_loose_run_s"]["median_s"]
-        results["ratios_to_casadi_interpreted_loose"] = {
-            k: v["median_s"] / loose for k, v in runs.items()
-        }
+    # the default path against pydrake's floor for its own callbacks (studies.floor)
+    counters = runs["drake_run_s"]["counters"]
+    calls = floor_study.callback_counts(
+        counters["steps"], counters["derivative_evaluations"], counters["publishes"]
+    )
+    empty = runs["pydrake_floor_empty_run_s"]
+    results["pydrake_floor"] = floor_study.floor(empty["times_s"], empty["counts"], calls)
+    results["drake_run_s_over_floor"] = (
+        runs["drake_run_s"]["median_s"] / results["pydrake_floor"]["floor_s"]
+    )
+    compiled = "compiled" if "compiled" in matched.get("fused_run_s", {}) else "interpreted"
     results["targets"] = {
-        key: {
-            "ratio": results["ratios_to_casadi_interpreted"][key],
-            "target_ratio": target,
-            "met": results["ratios_to_casadi_interpreted"][key] <= target,
-        }
-        for key, target in TARGETS.items()
+        "fused_run_s": _target(ratios["fused_run_s"][f"to_matched_{compiled}"], 0.5),
+        "drake_run_s_floor": _target(results["drake_run_s_over_floor"], 2.0),
     }
+    results["targets"]["fused_run_s"]["peer"] = matched["fused_run_s"][compiled]
     # what the improved law costs against the paper's law, path by path (same rounds)
     results["improved_cost"] = {
         "drake_run_s": runs["improved_drake_run_s"]["median_s"] / runs["drake_run_s"]["median_s"],
@@ -433,8 +532,6 @@ def run_bench(
     results["improved_fused_counters"] = _fused_counters(
         Scenario(engine="fused", controller="improved"), improved_gain
     )
-    say(f"CasADi tolerance ladder: {len(CASADI_LADDER)} runs")
-    results["casadi_tolerance_ladder"] = _casadi_ladder(scenario, gain, e_ref)
     results["load_after_single_runs"] = _load()
 
     if scipy:
@@ -452,19 +549,23 @@ def run_bench(
             f"sweeps of {sweep_samples} samples on {workers} workers: fjr sweep, the CasADi "
             f"sweep{', --engine batched' if before else ''}"
         )
-        sweep = sweep_comparison(sweep_samples, workers=workers, before=before)
+        peer = matched["fused_run_s"][compiled]
+        sweep = sweep_comparison(
+            sweep_samples, workers, before=before, peer_tolerance=(peer["rtol"], peer["atol"])
+        )
         say("fused engine: throughput by block size")
         results["sweep"] = sweep
         results["sweep_samples_per_s"] = sweep["fjr_sweep"]["samples_per_s"]
         results["casadi_sweep_samples_per_s"] = sweep["casadi"]["samples_per_s"]
-        results["targets"]["sweep_samples_per_s"] = {
-            "ratio": results["sweep_samples_per_s"] / results["casadi_sweep_samples_per_s"],
-            "target_ratio": 1.0,
-            "met": results["sweep_samples_per_s"] >= results["casadi_sweep_samples_per_s"],
-        }
+        ratio = results["sweep_samples_per_s"] / results["casadi_sweep_samples_per_s"]
+        results["targets"]["sweep"] = _target(ratio, 1.5, at_least=True)
         results["fused_block_scan_samples_per_s"] = block_scan(min(sweep_samples, 128))
 
-    fast = {k: v["error_vs_reference_rad"] for k, v in runs.items() if not k.startswith("casadi")}
+    fast = {
+        k: v["error_vs_reference_rad"]
+        for k, v in runs.items()
+        if not k.startswith(("casadi", "pydrake_floor"))
+    }
     peer = {k: v["error_vs_reference_rad"] for k, v in runs.items() if k.startswith("casadi")}
     results["errors_vs_reference_rad"] = {**fast, **peer}
     results["max_error_vs_reference_rad"] = max(fast.values())
@@ -480,44 +581,91 @@ def run_bench(
 
 
 _LABELS = {
-    "casadi_compiled_run_s": "CasADi compiled, CVODES rtol 1e-10 atol 1e-12",
-    "casadi_run_s": "CasADi interpreted, CVODES rtol 1e-10 atol 1e-12 (the 1x)",
-    "casadi_loose_compiled_run_s": "CasADi compiled, CVODES rtol = atol = 1e-7",
-    "casadi_loose_run_s": "CasADi interpreted, CVODES rtol = atol = 1e-7",
-    "fused_run_s": "`engine: fused` (stepped: compiled BS3 in a discrete update)",
+    "fused_run_s": "`engine: fused` (the compiled stepper in a discrete update)",
     "fused_continuous_run_s": "fused loop as one continuous system, Drake RK3 (before)",
     "drake_run_s": "default path (modular diagram, compiled equations)",
     "drake_steps_run_s": "modular diagram logged at its steps (opt-in `log='steps'`)",
     "python_run_s": "all-Python modular engine",
     "improved_drake_run_s": "improved law: default path (modular diagram, compiled)",
     "improved_fused_run_s": "improved law: `engine: fused`",
+    "pydrake_floor_empty_run_s": "the default path's diagram around empty Python systems",
 }
 
 
+def _label(key: str, run: dict) -> str:
+    if "mode" in run:  # a peer
+        tol = (
+            f"rtol {run['rtol']:g}, atol {run['atol']:g}"
+            if run["rtol"] != run["atol"]
+            else f"rtol = atol = {run['rtol']:g}"
+        )
+        what = "with its torque" if run["torque"] else "integration only, no torque"
+        return f"CasADi {run['mode']}, CVODES {tol} ({what})"
+    return _LABELS.get(key, key)
+
+
+def headline(results: dict) -> str:
+    """One line: the fused engine against the compiled peer at matching accuracy, named."""
+    t = results["targets"]["fused_run_s"]
+    fused = results["runs"]["fused_run_s"]
+    peer = results["runs"][t["peer"]["key"]]
+    return (
+        f"fused engine {1e3 * fused['median_s']:.2f} ms ({fused['error_vs_reference_rad']:.1e} "
+        f"rad from RK5) = {t['ratio']:.2f}x CasADi {peer['mode']} at rtol = atol = "
+        f"{peer['rtol']:g} ({1e3 * peer['median_s']:.2f} ms, {peer['error_vs_reference_rad']:.1e}"
+        f" rad), the matching tolerance; target <= {t['target_ratio']:g}x: "
+        f"{'met' if t['met'] else 'not met'}"
+    )
+
+
 def bench_table(results: dict) -> str:
-    """The results as a markdown table."""
+    """The results as markdown: the headline, the runs, the ratios, the targets."""
     lines = [
+        headline(results),
+        "",
         f"load average {results['load_at_start']:.2f} at start, "
         f"{results['load_at_end']:.2f} at end ({results['cpus']} CPUs); "
         f"medians of {results['repeats']} interleaved rounds",
         "",
-        "| one 4 s run | median | ratio to CasADi interpreted | error vs RK5 [rad] |",
-        "|---|---|---|---|",
+        "| one 4 s run | median | error vs RK5 [rad] |",
+        "|---|---|---|",
     ]
-    order = sorted(results["runs"], key=lambda k: results["runs"][k]["median_s"])
-    for key in order:
-        run = results["runs"][key]
+    runs = results["runs"]
+    for key in sorted(runs, key=lambda k: runs[k]["median_s"]):
+        run = runs[key]
+        error = run.get("error_vs_reference_rad")
         lines.append(
-            f"| {_LABELS.get(key, key)} | {1e3 * run['median_s']:.1f} ms "
-            f"| {run['ratio_to_casadi_interpreted']:.2f} | {run['error_vs_reference_rad']:.1e} |"
+            f"| {_label(key, run)} | {1e3 * run['median_s']:.2f} ms "
+            f"| {'' if error is None else f'{error:.1e}'} |"
         )
     if "scipy_methods" in results:
         for m, v in results["scipy_methods"].items():
             lines.append(
                 f"| scipy solve_ivp {m} (rtol {v['rtol']:g}) | {v['run_s']:.2f} s "
-                f"| {v['run_s'] / results['casadi_run_s']:.0f} "
                 f"| {v['error_vs_reference_rad']:.1e} |"
             )
+    lines += [
+        "",
+        "| path | matching peer (closest error) | / CasADi compiled there | "
+        "/ CasADi interpreted there | / CasADi interpreted TIGHT (earlier 1x) |",
+        "|---|---|---|---|---|",
+    ]
+    for key, ratio in results["ratios"].items():
+        peers = results["matched_peers"][key]
+        tol = ", ".join(f"{mode} {peer['rtol']:g}" for mode, peer in peers.items())
+        cells = [
+            f"{ratio[name]:.2f}x" if name in ratio else "n/a"
+            for name in ("to_matched_compiled", "to_matched_interpreted", "to_tight_interpreted")
+        ]
+        lines.append(f"| {_LABELS.get(key, key)} | rtol = atol: {tol} | {' | '.join(cells)} |")
+    fl = results["pydrake_floor"]
+    lines += [
+        "",
+        f"default path against pydrake's floor for its {fl['calls']:,} Python callbacks: "
+        f"{1e3 * fl['floor_s']:.0f} ms ({1e6 * fl['per_call_s']:.2f} us a callback, from the "
+        f"empty diagram's {1e3 * fl['empty_median_s']:.0f} ms for {fl['empty_calls']:,}): "
+        f"{results['drake_run_s_over_floor']:.2f}x",
+    ]
     if "sweep" in results:
         sw = results["sweep"]
         lines += [
@@ -528,7 +676,8 @@ def bench_table(results: dict) -> str:
             f"| `fjr sweep` without --engine ({sw['fjr_sweep']['engine']}, block "
             f"{sw['fjr_sweep']['block']}; Dask start included) "
             f"| {sw['fjr_sweep']['samples_per_s']:.1f} |",
-            f"| CasADi {sw['casadi']['mode']} sweep, same samples (pool start included) "
+            f"| CasADi {sw['casadi']['mode']} sweep at rtol = atol = {sw['casadi']['rtol']:g} "
+            f"(matching), same samples (pool start included) "
             f"| {sw['casadi']['samples_per_s']:.1f} |",
             f"| the same, without the pool's start "
             f"| {sw['casadi']['samples_per_s_without_startup']:.1f} |",
@@ -545,16 +694,20 @@ def bench_table(results: dict) -> str:
             "",
             f"improved law against the paper's law, same rounds: default path "
             f"{cost['drake_run_s']:.2f}x, fused {cost['fused_run_s']:.2f}x; fused steps "
-            f"{ic['steps']} vs {fc['steps']}, evaluations {ic['evals']} vs {fc['evals']} "
-            "(the improved law's errors are against its own RK5 reference)",
+            f"{ic['steps']} ({ic['integrator']}) vs {fc['steps']} ({fc['integrator']}), "
+            f"evaluations {ic['evals']} vs {fc['evals']} (the improved law's errors are "
+            "against its own RK5 reference)",
         ]
+    what = {
+        "fused_run_s": "fused engine / CasADi compiled at matching accuracy",
+        "drake_run_s_floor": "default path / its pydrake floor",
+        "sweep": "`fjr sweep` / CasADi sweep at matching accuracy",
+    }
     lines += ["", "| target | measured | met |", "|---|---|---|"]
     for key, t in results["targets"].items():
-        if key == "sweep_samples_per_s":
-            what = "`fjr sweep` / CasADi sweep >= 1"
-        else:
-            what = f"{key} <= {t['target_ratio']:g}x CasADi interpreted"
-        lines.append(f"| {what} | {t['ratio']:.2f}x | {t['met']} |")
+        sign = ">=" if t["at_least"] else "<="
+        target = f"{what[key]} {sign} {t['target_ratio']:g}"
+        lines.append(f"| {target} | {t['ratio']:.2f}x | {t['met']} |")
     lines.append(
         f"| fast paths within {ACCURACY_TARGET:g} rad, peer within {PEER_ACCURACY:g} rad "
         f"| {results['max_error_vs_reference_rad']:.1e}, "

@@ -203,8 +203,7 @@ class StepperSettings:
     atol: float = 1e-6
     h_init: float = 1e-4  # s, the Runge-Kutta pairs' first step to try
     # s, rounded to a whole number of log periods: 8 callbacks in 4 s (50 ms, 80
-    # callbacks, cost 1.5 ms more per run, measured); a block of 32 arms holds
-    # 32 x 500 x 10 doubles (1.3 MB)
+    # callbacks, cost 1.5 ms more per run, measured)
     period: float = 0.5
 
     def __post_init__(self) -> None:
@@ -261,16 +260,16 @@ class StepperSettings:
 class SteppedArmLoop(LeafSystem):
     """N flexible-joint arms under the scenario's controller, advanced by compiled code.
 
-    Discrete state 0: the arms' integrators (`codegen.stepper`, n x state_size);
-    discrete state 1: the log samples of the last period (n x m x 10: x[:8], tau),
-    also the output port "log". A periodic discrete update (`period`) advances
-    every arm until its integration covers the next update time; a periodic
-    publish at the same times (and a forced one, for a last partial period)
-    copies the samples into `recorded` (n x samples x 10, the first `filled`; a
-    logger like `VectorLogSink`, without its per-record copy of the whole
-    width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
-    parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
-    are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
+    Discrete state: the arms' integrators (`codegen.stepper`, n x state_size), also the
+    output port "integrators". A periodic discrete update (`period`) advances every arm
+    until its integration covers the next update time, and the compiled code writes the
+    log samples of that interval in place into `recorded` (n x 10 x samples: x[:8] and
+    tau, each signal's samples contiguous; the first `filled` written), a logger like
+    `VectorLogSink` without its per-record copies (the samples went through a discrete
+    state and a publish before: 0.3 ms more per run, measured). The update is a function
+    of the context, so writing the samples it computes is idempotent. The N parameter
+    sets are a numeric parameter (15 N), as in `FusedArmLoop`. The reference and the
+    disturbance are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
     `DisturbanceSpec` edges, values and sides).
     """
 
@@ -289,7 +288,7 @@ class SteppedArmLoop(LeafSystem):
         self.settings = settings
         self.n = len(params)
         self.nz = controller_state_size(scenario.controller)
-        self.width = 8 + self.nz
+        self.width = PLANT_STATE + self.nz
         self.stepper = stepper_function(
             scenario.controller,
             scenario.nominal,
@@ -317,78 +316,59 @@ class SteppedArmLoop(LeafSystem):
         x0 = _initial_loop_states(scenario, params, self.nz)
         self._state = self.stepper.initial_state(x0, settings.h_init)
         self._params = np.array([p.to_vector() for p in params], float)
-        self._log = np.zeros((self.n, self.samples_per_period, LOG_WIDTH))
+        count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
+        # written interval by interval (`filled` samples so far): np.empty, not np.full,
+        # spares a first write of ~10 MB per 32 arms
+        self.recorded = np.empty((self.n, LOG_WIDTH, count))
         self._advance = self.stepper.bind(
-            self.options, self.traj, self.breaks, self.ext, self._params, self._state, self._log
-        )
+            self.options, self.traj, self.breaks, self.ext, self._params, self._state,
+            self.recorded,
+        )  # fmt: skip
         self.evaluations = 0
+        self.filled = 0
+        self._lp = lp
         self._param_index = self.DeclareNumericParameter(BasicVector(self._params.ravel()))
         self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
-        # (its size alone: the update writes it before any publish reads it; a numpy
-        # vector of that size costs ~40 us more per run to convert, measured)
-        self._log_index = self.DeclareDiscreteState(self._log.size)
-        # the grid index of the block's first sample, set by the update that wrote it: a
-        # publish cannot infer it from its own time (a forced publish at t_end = 1.1 with
-        # a 1/2240 s log period sits 4e-15 past the update time 22 x 0.05 and read as the
-        # block before, recording the empty block over the full one)
-        self._first_index = self.DeclareDiscreteState(np.zeros(1))
-        self._lp = lp
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
-        # filled period by period (`filled` samples so far): np.empty, not np.full, spares
-        # a first write of ~10 MB per 32 arms
-        self.recorded = np.empty((self.n, count, LOG_WIDTH))
-        # the grid's last sample is `final_sample`'s when it falls on t_end; otherwise
-        # (t_end between two samples) the last block holds it like any other
-        self._final_on_grid = abs(scenario.t_end - (count - 1) * lp) <= 1e-9 * lp
-        self.filled = 0
-        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
-        self.DeclareForcedPublishEvent(self._record)
-        self.log_port = self.DeclareStateOutputPort("log", DiscreteStateIndex(1))
         self.integrators_port = self.DeclareStateOutputPort("integrators", DiscreteStateIndex(0))
 
     def _update(self, context, discrete_state):
         t0 = context.get_time()
+        t1 = min(t0 + self.period, self.t_end)
         self._state.ravel()[:] = context.get_discrete_state(0).get_value()
         self._params.ravel()[:] = context.get_numeric_parameter(self._param_index).get_value()
-        self.evaluations += self._advance(t0, min(t0 + self.period, self.t_end))
+        self.evaluations += self._advance(t0, t1)
         discrete_state.get_mutable_vector(0).SetFromVector(self._state.ravel())
-        discrete_state.get_mutable_vector(1).SetFromVector(self._log.ravel())
-        # the compiled loop's first sample of [t0, t1): ceil(t0 / lp - 1e-9)
-        first = np.ceil(t0 / self._lp - 1e-9)
-        discrete_state.get_mutable_vector(2).SetAtIndex(0, first)
-
-    def _record(self, context):
-        """The samples of the period before now (written by the update at its start)."""
-        if context.get_time() <= 0.0:
-            return  # nothing advanced yet
-        m = self.samples_per_period
-        first = int(context.get_discrete_state(2).get_value()[0])
-        # a block holds samples before t_end only
-        take = min(m, self.recorded.shape[1] - int(self._final_on_grid) - first)
-        if take > 0:
-            block = context.get_discrete_state(1).get_value().reshape(self.n, m, LOG_WIDTH)
-            self.recorded[:, first : first + take] = block[:, :take]
-            self.filled = max(self.filled, first + take)
+        # the samples the compiled code wrote: k lp < t1, k < count (ceil(t1 / lp - 1e-9))
+        written = min(self.recorded.shape[2], int(np.ceil(t1 / self._lp - 1e-9)))
+        self.filled = max(self.filled, written)
 
     def integrator_states(self, context) -> np.ndarray:
         """(n, state_size): the arms' integrators in `context` (a copy)."""
         return context.get_discrete_state(0).CopyToVector().reshape(self.n, -1)
 
-    def failure_times(self, context) -> np.ndarray:
-        """(n,): the time each arm left the bound, NaN for the arms still running."""
-        fail = self.integrator_states(context)[:, self.stepper.index["fail"]]
+    def failure_times(self, context, state: np.ndarray | None = None) -> np.ndarray:
+        """(n,): the time each arm left the bound, NaN for the arms still running (`state`:
+        `integrator_states(context)` when read already)."""
+        state = self.integrator_states(context) if state is None else state
+        fail = state[:, self.stepper.index["fail"]]
         return np.where(fail >= 0.0, fail, np.nan)
 
-    def final_sample(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(times reached (n,), x (n, nx), tau (n, nj)) at the end of each arm's integration."""
-        state = self.integrator_states(context)
+    def final_sample(
+        self, context, state: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times reached (n,), x (n, nx), tau (n, nj)) at the end of each arm's integration
+        (`state`: `integrator_states(context)` when read already)."""
+        state = self.integrator_states(context) if state is None else state
         params = context.get_numeric_parameter(self._param_index).CopyToVector()
         tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
         return state[:, S_T], state[:, S_X : S_X + PLANT_STATE], tau
 
     def statistics(self, context) -> dict:
-        """Accepted and rejected steps and derivative evaluations, summed over the arms."""
+        """Accepted and rejected steps and derivative evaluations (4,001 of them the log's
+        torques on a 4 s run), summed over the arms; for "bdf" also its Jacobians and
+        factorisations."""
         state = self.integrator_states(context)
         i = self.stepper.index
-        return {k: int(state[:, i[k]].sum()) for k in ("steps", "rejects", "evals")}
+        names = ["steps", "rejects", "evals"] + (["jacs", "lus"] if "jacs" in i else [])
+        return {k: int(state[:, i[k]].sum()) for k in names}

@@ -82,13 +82,13 @@ def test_a_step_evaluates_the_traced_loop(gain, controller):
     h = 1e-9
     options = np.array([1.0, 1.0, h, 1e3, 1e-3, h, 1.0])
     state = stepper.initial_state(x0[None, :], h)
-    log = np.zeros((1, 1, 10))
+    log = np.zeros((1, 10, 1))
     stepper.bind(options, traj, breaks, ext, params, state, log)(0.0, h)
     row = np.concatenate([x0, reference_at(spec, 0.0).ravel(), [3.0, -2.0, 1.5, -1.0], params[0]])
     out = loop(row)
     np.testing.assert_allclose((state[0, 1 : 1 + w] - x0) / h, out[:w], rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(log[0, 0, :8], x0[:8])  # the t = 0 sample, and its torque
-    np.testing.assert_allclose(log[0, 0, 8:], out[w:], rtol=1e-12)
+    np.testing.assert_allclose(log[0, :8, 0], x0[:8])  # the t = 0 sample, and its torque
+    np.testing.assert_allclose(log[0, 8:, 0], out[w:], rtol=1e-12)
 
 
 @pytest.mark.parametrize("method", ["bs3", "bdf"])
@@ -230,7 +230,7 @@ def test_the_stiff_stepper_restarts_at_each_edge(gain):
     x0[0] = dyn.static_equilibrium(np.asarray(spec.q0, float), NOMINAL)
     options = np.array([1e-8, 1e-8, 0.01, 1e3, 1e-3, 1e-4, SHORT.t_end])
     state = stepper.initial_state(x0, 1e-4)
-    log = np.zeros((1, 700, 10))
+    log = np.zeros((1, 10, 700))
     advance = stepper.bind(options, traj, breaks, ext, params, state, log)
     lay = layout(stepper.width, "bdf")
     edge = breaks[1]
