@@ -549,6 +549,17 @@ static int fjr_newton(fjr_ctx* c, long piece, double tn, const double* yp, doubl
     return converged;
 }}
 
+/* the longest step on `piece`: h_max, and in a sinusoid's piece a twentieth of its
+   period (a multistep method's error estimate compares the step with its history, and a
+   step of about the period, in phase with it, passes it: measured, a 10 Hz sine under
+   0.1 s steps ended 0.06 rad off) */
+static double fjr_piece_hmax(const fjr_ctx* c, long piece, double hmax) {{
+    const double omega = fabs(c->ext[EXTW * piece + NJ]);
+    if (omega == 0.0) return hmax;
+    const double cap = 2.0 * 3.141592653589793 / omega / 20.0;
+    return cap < hmax ? cap : hmax;
+}}
+
 /* start (again) at order 1 at t = S_T on `piece`: xdot there, the first step from it
    and a second evaluation (Hairer, Norsett and Wanner, Solving ODEs I, II.4), at most
    h_max and the time to `stop` */
@@ -710,7 +721,7 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
         if (piece + 1 < c->nb && c->breaks[piece + 1] < stop) stop = c->breaks[piece + 1];
         fjr_jacobian(c, s[S_T], s + S_X, piece, s + S_J);
         s[S_JACS] += 1.0;
-        evals += fjr_bdf_start(c, s, piece, stop, rtol, atol, hmax);
+        evals += fjr_bdf_start(c, s, piece, stop, rtol, atol, fjr_piece_hmax(c, piece, hmax));
         s[S_DTA] = s[S_T]; s[S_DH] = 0.0; s[S_DK] = 0.0; s[S_DPIECE] = piece;
         for (int i = 0; i < W; ++i) s[S_DPOLY + i] = s[S_X + i];
     }}
@@ -724,9 +735,10 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
         const long piece = fjr_piece(c, t);
         double stop = t_end;
         if (piece + 1 < c->nb && c->breaks[piece + 1] < stop) stop = c->breaks[piece + 1];
+        const double cap = fjr_piece_hmax(c, piece, hmax);
         if (s[S_PIECE] != (double)piece)  /* a disturbance edge: the history ends */
-            evals += fjr_bdf_start(c, s, piece, stop, rtol, atol, hmax);
-        if (!fjr_bdf_step(c, s, piece, stop, rtol, atol, hmax, ntol, eps_t, &evals)) {{
+            evals += fjr_bdf_start(c, s, piece, stop, rtol, atol, cap);
+        if (!fjr_bdf_step(c, s, piece, stop, rtol, atol, cap, ntol, eps_t, &evals)) {{
             s[S_FAIL] = t;
             break;
         }}
@@ -977,8 +989,8 @@ class Stepper:
 _CACHE: dict[str, Stepper] = {}
 
 
-def _needed_lines(tape, outputs) -> list[str]:
-    """The tape's lines that `outputs` depend on, in order (the others are dropped)."""
+def _needed(tape, outputs) -> list[int]:
+    """The indices of the tape's lines that `outputs` depend on, in order."""
     index = {name: i for i, (name, _, _) in enumerate(tape.ops)}
     needed = set()
     todo = [y.name for y in outputs if isinstance(y, Sym)]
@@ -989,7 +1001,7 @@ def _needed_lines(tape, outputs) -> list[str]:
             continue
         needed.add(i)
         todo.extend(a for a in tape.ops[i][2] if isinstance(a, str))
-    return [line for i, line in enumerate(tape.lines) if i in needed]
+    return sorted(needed)
 
 
 def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[str, int, int]:
@@ -1001,9 +1013,8 @@ def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[
     stores = [f"out[{k}] = {_c(y)};" for k, y in enumerate(outputs)]
     body = "\n    ".join(tape.lines + stores)
     torque = outputs[width:]
-    tau_body = "\n    ".join(
-        _needed_lines(tape, torque) + [f"tau[{k}] = {_c(y)};" for k, y in enumerate(torque)]
-    )
+    needed = [tape.lines[i] for i in _needed(tape, torque)]
+    tau_body = "\n    ".join(needed + [f"tau[{k}] = {_c(y)};" for k, y in enumerate(torque)])
     src = (
         "static void fjr_loop_eval(const double* restrict in, double* restrict out) {\n"
         f"    {body}\n}}\n"

@@ -76,11 +76,13 @@ class FusedSpec:
     """How `engine: fused` integrates: `method` one of FUSED_METHODS, or "" for the
     controller's measured choice (`systems.fused.STEPPER_CHOICE`: bdf for the paper's law
     and ce, dp5 for the baseline, bs3 for the others); `rtol` and `atol` of its error
-    control, 0 for that method's default. The other engines ignore it."""
+    control and its longest step `max_step` (s), 0 for that method's default (bdf: 0.1 s,
+    the others: `simulator.max_step_size`). The other engines ignore it."""
 
     method: str = ""
     rtol: float = 0.0
     atol: float = 0.0
+    max_step: float = 0.0
 
     def __post_init__(self) -> None:
         if self.method not in ("", *FUSED_METHODS):
@@ -94,6 +96,10 @@ class FusedSpec:
                 raise ValueError(
                     f"fused.{name} must be in [0, 1) (0: the method's default), got {v!r}"
                 )
+        if not (math.isfinite(self.max_step) and self.max_step >= 0.0):
+            raise ValueError(
+                f"fused.max_step must be >= 0 s (0: the method's default), got {self.max_step!r}"
+            )
 
 
 @dataclass

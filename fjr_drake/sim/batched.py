@@ -99,7 +99,7 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
     reached = context.get_time()
     lp = scenario.log_period
     count = int(np.floor(reached / lp + 1e-9)) + 1
-    grid = np.arange(count) * lp
+    grid, ref, dist = _signals_on_grid(loop, count, lp)
     samples = loop.recorded[:, :, :count]
     samples[:, :, loop.filled :] = np.nan  # none recorded there (a run stopped early)
     loop_context = loop.GetMyContextFromRoot(context)
@@ -117,8 +117,6 @@ def _simulate_stepped(scenario, params, gain, settings) -> BatchResult:
             failures.append(f"step size underflow at t = {t_fail:.4f} s")
         else:
             failures.append(f"diverged at t = {t_fail:.4f} s")
-    # the reference and the disturbance the compiled loop saw, on the grid
-    ref, dist = _signals_on_grid(loop, count, lp)
     wall = time.perf_counter() - start
     halted = stopped[-1] if stopped else ""
     reason = halted or next((f for f in failures if f), "")
@@ -137,9 +135,9 @@ _SIGNALS_KEPT = 8
 
 
 def _signals_on_grid(loop: SteppedArmLoop, count: int, lp: float):
-    """(reference, disturbance) of `loop` on the grid k lp, k < count: computed once per
-    trajectory, disturbance and grid (0.3 ms a run, measured) and shared, read-only, by
-    the results (a copy cost 0.18 ms a run, measured)."""
+    """(grid, reference, disturbance) of `loop` on the grid k lp, k < count: the signals
+    the compiled loop saw, computed once per trajectory, disturbance and grid (0.3 ms a
+    run, measured) and shared, read-only, by the results (a copy cost 0.18 ms a run)."""
     key = (loop.traj.tobytes(), loop.breaks.tobytes(), loop.ext.tobytes(), count, lp)
     if key not in _SIGNALS:
         if len(_SIGNALS) >= _SIGNALS_KEPT:
@@ -147,8 +145,9 @@ def _signals_on_grid(loop: SteppedArmLoop, count: int, lp: float):
         grid = np.arange(count) * lp
         ref = loop.stepper.reference(loop.traj, grid)
         dist = np.ascontiguousarray(disturbance_on(loop.breaks, loop.ext, grid))
-        ref.flags.writeable = dist.flags.writeable = False
-        _SIGNALS[key] = (ref, dist)
+        for a in (grid, ref, dist):
+            a.flags.writeable = False
+        _SIGNALS[key] = (grid, ref, dist)
     return _SIGNALS[key]
 
 

@@ -55,6 +55,7 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.scenario import FusedSpec, Scenario
 
 __all__ = [
+    "METHOD_MAX_STEP",
     "METHOD_TOLERANCE",
     "STEPPER_CHOICE",
     "FusedArmLoop",
@@ -78,13 +79,15 @@ def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -
     improved law's observers set from that first measurement (its bumpless start, as
     its LeafSystem's initialization event does)."""
     q0 = np.asarray(scenario.trajectory.q0, float)
+    improved = scenario.controller == "improved"
+    if improved:  # (once, not per arm)
+        gains, nominal = _controller_constants(scenario), scenario.nominal
     rows = []
     for p in params:
         x0 = dyn.static_equilibrium(q0, p)
         z0 = np.zeros(nz)
-        if scenario.controller == "improved":
-            gains = _controller_constants(scenario)
-            z0 = np.asarray(initial_observer_state(x0, scenario.nominal, gains), float)
+        if improved:
+            z0 = np.asarray(initial_observer_state(x0, nominal, gains), float)
         rows.append(np.concatenate([x0, z0]))
     return np.array(rows)
 
@@ -159,20 +162,25 @@ class FusedArmLoop(LeafSystem):
 
 
 #: The compiled stepper's measured choice per controller (`StepperSettings.for_controller`):
-#: (method, rtol = atol). The laws whose steps an explicit pair holds short (the paper's
-#: law and Theorem 1 alone: their ~3,000 1/s modes) take the stiff "bdf"; the others the
-#: explicit pair that was cheaper at the same accuracy (docs/performance.md).
+#: (method, rtol = atol, longest step in s or None: the scenario's simulator.max_step_size).
+#: The rule (class docstring): the cheapest of the measured configurations whose worst
+#: tracking error on the paper's five plants is no larger than that of the explicit pair
+#: the controller had before (docs/performance.md).
 STEPPER_CHOICE = {
-    "proposed": ("bdf", 1e-7),
-    "ce": ("bdf", 1e-7),
-    "paper_robust": ("bs3", 1e-6),
-    "baseline": ("dp5", 1e-6),
-    "improved": ("bs3", 1e-6),
+    "proposed": ("bdf", 1e-8, 0.1),
+    "ce": ("bdf", 1e-7, None),
+    "paper_robust": ("bs3", 1e-6, None),
+    "baseline": ("dp5", 1e-6, None),
+    "improved": ("bs3", 1e-6, None),
 }
-
-
 #: The default rtol = atol of a method a scenario names without its tolerances.
-METHOD_TOLERANCE = {"bs3": 1e-6, "dp5": 1e-6, "bdf": 1e-7}
+METHOD_TOLERANCE = {"bs3": 1e-6, "dp5": 1e-6, "bdf": 1e-8}
+#: The default longest step of a method a scenario names (s; None: the scenario's
+#: simulator.max_step_size). The stiff "bdf" is held by accuracy alone: its steps at
+#: rest grow past the 10 ms that bound the others (measured on the paper's run, bdf
+#: 1e-7: 0.71 ms of compiled integration with a 10 ms bound, 0.51 ms with 50 ms, 0.49 ms
+#: with 1 s); 0.1 s keeps them short of the motions and pulses a scenario holds.
+METHOD_MAX_STEP = {"bs3": None, "dp5": None, "bdf": 0.1}
 
 
 @dataclass(frozen=True)
@@ -205,47 +213,63 @@ class StepperSettings:
     # s, rounded to a whole number of log periods: 8 callbacks in 4 s (50 ms, 80
     # callbacks, cost 1.5 ms more per run, measured)
     period: float = 0.5
+    # s, the longest step; None: the scenario's simulator.max_step_size (10 ms), which
+    # the explicit pairs' stability holds them below anyway
+    h_max: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"the stepper's method must be one of {METHODS}, got {self.method!r}")
-        for name in ("rtol", "atol", "h_init", "period"):
+        for name in ("rtol", "atol", "h_init", "period", "h_max"):
             value = getattr(self, name)
+            if name == "h_max" and value is None:
+                continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"the stepper's {name} must be > 0, got {value!r}")
 
     @classmethod
     def for_controller(cls, controller: str) -> StepperSettings:
         """The measured default of `controller` (`STEPPER_CHOICE`, class docstring)."""
-        method, tol = STEPPER_CHOICE.get(controller, ("bs3", 1e-6))
-        return cls(method=method, rtol=tol, atol=tol)
+        method, tol, h_max = STEPPER_CHOICE.get(controller, ("bs3", 1e-6, None))
+        return cls(method=method, rtol=tol, atol=tol, h_max=h_max)
 
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> StepperSettings:
-        """The scenario's `fused:` settings; what it leaves empty, the controller's choice
-        (a method's default tolerance: `METHOD_TOLERANCE`)."""
+        """The scenario's `fused:` settings; what it leaves empty, the controller's choice,
+        or for another method its defaults (`METHOD_TOLERANCE`, `METHOD_MAX_STEP`)."""
         spec = scenario.fused
         chosen = cls.for_controller(scenario.controller)
         if not spec.method or spec.method == chosen.method:
-            method, tol = chosen.method, chosen.rtol
+            method, tol, h_max = chosen.method, chosen.rtol, chosen.h_max
         else:
-            method, tol = spec.method, METHOD_TOLERANCE[spec.method]
-        return cls(method=method, rtol=spec.rtol or tol, atol=spec.atol or tol)
+            method = spec.method
+            tol, h_max = METHOD_TOLERANCE[method], METHOD_MAX_STEP[method]
+        return cls(
+            method=method, rtol=spec.rtol or tol, atol=spec.atol or tol,
+            h_max=spec.max_step or h_max,
+        )  # fmt: skip
 
     def spec(self) -> FusedSpec:
         """These settings as a scenario's `fused:` section."""
-        return FusedSpec(method=self.method, rtol=self.rtol, atol=self.atol)
+        return FusedSpec(self.method, self.rtol, self.atol, self.h_max or 0.0)
+
+    def max_step(self, scenario: Scenario) -> float:
+        """The longest step in `scenario`: `h_max`, else its simulator's max_step_size."""
+        return scenario.simulator.max_step_size if self.h_max is None else self.h_max
 
     def describe(self) -> str:
         """What fixes the numbers (a sweep's identity): the method and its tolerances (and
-        a Runge-Kutta pair's first step); `from_description` reads it back."""
+        a Runge-Kutta pair's first step, a longest step of its own); `from_description`
+        reads it back."""
         text = f"{self.method} rtol {self.rtol:g} atol {self.atol:g}"
-        return text if self.method == "bdf" else f"{text} h_init {self.h_init:g}"
+        if self.method != "bdf":
+            text += f" h_init {self.h_init:g}"
+        return text if self.h_max is None else f"{text} h_max {self.h_max:g}"
 
     @classmethod
     def from_description(cls, text: str) -> StepperSettings:
         """The settings `describe` wrote (a sweep DB's): "bs3 rtol 1e-06 atol 1e-06 h_init
-        0.0001", "bdf rtol 1e-07 atol 1e-07"."""
+        0.0001", "bdf rtol 1e-07 atol 1e-07 h_max 0.1"."""
         words = text.split()
         try:
             values = {k: float(v) for k, v in zip(words[1::2], words[2::2], strict=True)}
@@ -307,7 +331,7 @@ class SteppedArmLoop(LeafSystem):
         self.options[:] = [
             settings.rtol,
             settings.atol,
-            scenario.simulator.max_step_size,
+            settings.max_step(scenario),
             scenario.divergence_bound,
             lp,
             settings.h_init,
@@ -360,8 +384,9 @@ class SteppedArmLoop(LeafSystem):
         """(times reached (n,), x (n, nx), tau (n, nj)) at the end of each arm's integration
         (`state`: `integrator_states(context)` when read already)."""
         state = self.integrator_states(context) if state is None else state
-        params = context.get_numeric_parameter(self._param_index).CopyToVector()
-        tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
+        params = context.get_numeric_parameter(self._param_index).get_value()
+        self._params.ravel()[:] = params
+        tau = self.stepper.tau(self.traj, self.breaks, self.ext, self._params, state)
         return state[:, S_T], state[:, S_X : S_X + PLANT_STATE], tau
 
     def statistics(self, context) -> dict:

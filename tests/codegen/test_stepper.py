@@ -250,10 +250,18 @@ def test_the_scenarios_fused_section_chooses_the_integrator(gain):
     choose = StepperSettings.for_scenario
     assert choose(SHORT).method == STEPPER_CHOICE["proposed"][0] == "bdf"
     assert choose(replace(SHORT, controller="baseline")).method == "dp5"
+    chosen = STEPPER_CHOICE["proposed"]
+    default = choose(SHORT)
+    assert (default.rtol, default.atol, default.h_max) == (chosen[1], chosen[1], chosen[2])
     named = choose(replace(SHORT, fused=FusedSpec(method="bs3")))
-    assert (named.method, named.rtol, named.atol) == ("bs3", 1e-6, 1e-6)
-    tight = choose(replace(SHORT, fused=FusedSpec(rtol=1e-9)))
-    assert (tight.method, tight.rtol, tight.atol) == ("bdf", 1e-9, 1e-7)
+    assert (named.method, named.rtol, named.atol, named.h_max) == ("bs3", 1e-6, 1e-6, None)
+    assert named.max_step(SHORT) == SHORT.simulator.max_step_size
+    tight = choose(replace(SHORT, fused=FusedSpec(rtol=1e-9, max_step=0.02)))
+    assert (tight.method, tight.rtol, tight.atol) == ("bdf", 1e-9, chosen[1])
+    assert tight.max_step(SHORT) == 0.02
+    # ce's choice has its own tolerance and the simulator's longest step
+    ce = choose(replace(SHORT, controller="ce"))
+    assert (ce.method, ce.rtol, ce.h_max) == STEPPER_CHOICE["ce"]
     assert StepperSettings.from_description(named.describe()) == named
     assert StepperSettings.from_description(tight.describe()) == tight
     with pytest.raises(ValueError, match="unreadable stepper settings 'rk4 fast'"):
