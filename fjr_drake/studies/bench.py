@@ -59,7 +59,7 @@ from fjr_drake.sim.diagram import load_gain
 from fjr_drake.sim.simulate import advance, collect, make_simulator, simulate
 from fjr_drake.studies import casadi_peer
 from fjr_drake.studies import floor as floor_study
-from fjr_drake.studies.sweep.config import STORED_METRICS, SweepConfig
+from fjr_drake.studies.sweep.config import STORED_METRICS, SweepConfig, draw_factors
 from fjr_drake.studies.sweep.driver import run_sweep
 from fjr_drake.studies.sweep.local import forked_local_workers
 from fjr_drake.studies.sweep.store import SweepStore, resume_options
@@ -354,25 +354,8 @@ def _scipy(scenario, repeats, q_d, e_ref) -> dict:
     return {"methods": runs, "best": best}
 
 
-def sweep_comparison(
-    n_samples: int,
-    workers: int = 2,
-    level: float = 0.2,
-    before: bool = False,
-    peer_tolerance: tuple[float, float] = casadi_peer.LOOSE,
-) -> dict:
-    """`fjr sweep` without --engine against a CasADi sweep of the same samples.
-
-    Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
-    engine and block of a new DB, `resume_options`; workers forked,
-    `local.forked_local_workers`), through `run_sweep`: a local Dask cluster
-    started for it, SQLite, metrics; the rate includes the cluster's start. The
-    peer: `casadi_peer.casadi_sweep` (compiled CVODES at `peer_tolerance`, `fjr
-    bench` passes the fused engine's matching one; interpreted without a compiler) in
-    W forked processes, its rate including the pool's start. Also how far their
-    metrics differ. `before`: also `--engine batched` (the fast sweep before issue
-    13), the same samples."""
-    out: dict = {"samples": n_samples, "workers": workers, "level": level}
+def _fjr_sweep_round(n_samples: int, workers: int, level: float) -> tuple[dict, dict]:
+    """One `fjr sweep --samples N --level L --workers W --db NEW`: its rate and rows."""
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "bench.db"
         engine, block = resume_options(db)
@@ -383,31 +366,72 @@ def sweep_comparison(
         with forked_local_workers():  # as `fjr sweep` starts its local workers
             summary = run_sweep(db, n_samples, config, workers=workers, progress=False)
         with SweepStore(db, create=False) as store:
-            ours = {r["sample_id"]: r for r in store.rows()}
-    out["fjr_sweep"] = {
+            rows = {r["sample_id"]: r for r in store.rows()}
+    run = {
         "engine": engine,
         "block": block,
+        "stepper": config.stepper,
         "samples_per_s": summary.rate,
         "wall_s": summary.wall_s,
         "failed": summary.failed,
         "load_before": load,
     }
+    return run, rows
+
+
+def sweep_comparison(
+    n_samples: int,
+    workers: int = 2,
+    level: float = 0.2,
+    before: bool = False,
+    peer_tolerance: tuple[float, float] = casadi_peer.LOOSE,
+    rounds: int = 3,
+) -> dict:
+    """`fjr sweep` without --engine against a CasADi sweep of the same samples, in
+    `rounds` interleaved rounds (one sweep of each per round; medians of the rates).
+
+    Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
+    engine and block of a new DB, `resume_options`; workers forked,
+    `local.forked_local_workers`), through `run_sweep`: a local Dask cluster
+    started for it, SQLite, metrics; the rate includes the cluster's start. The
+    peer: `casadi_peer.casadi_sweep` (compiled CVODES at `peer_tolerance`, `fjr
+    bench` passes the fused engine's matching one; interpreted without a compiler) in
+    W forked processes, its rate including the pool's start. Also how far their
+    metrics differ. `before`: also `--engine batched` (the fast sweep before issue
+    13), the same samples, once."""
+    out: dict = {"samples": n_samples, "workers": workers, "level": level, "rounds": rounds}
     mode = "compiled" if compiler() is not None else "interpreted"
-    load = _load()
     rtol, atol = peer_tolerance
-    peer = casadi_peer.casadi_sweep(n_samples, config, workers, mode, rtol, atol)
-    theirs = {r["sample_id"]: r for r in peer["rows"]}
+    ours_runs, peer_runs = [], []
+    for _ in range(rounds):
+        run, ours = _fjr_sweep_round(n_samples, workers, level)
+        ours_runs.append(run)
+        config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(level), "fused")
+        load = _load()
+        peer = casadi_peer.casadi_sweep(n_samples, config, workers, mode, rtol, atol)
+        peer["load_before"] = load
+        peer_runs.append(peer)
+    theirs = {r["sample_id"]: r for r in peer_runs[-1]["rows"]}
+    out["fjr_sweep"] = {
+        **ours_runs[-1],
+        "samples_per_s": statistics.median(r["samples_per_s"] for r in ours_runs),
+        "samples_per_s_rounds": [r["samples_per_s"] for r in ours_runs],
+    }
+    last = peer_runs[-1]
     out["casadi"] = {
         "mode": mode,
         "rtol": rtol,
         "atol": atol,
-        "samples_per_s": peer["samples_per_s"],
-        "samples_per_s_without_startup": peer["samples_per_s_without_startup"],
-        "startup_s": peer["startup_s"],
-        "failed": peer["failed"],
-        "processes_seen": peer["processes_seen"],
-        "cvodes_steps_median": statistics.median(r["cvodes_steps"] for r in peer["rows"]),
-        "load_before": load,
+        "samples_per_s": statistics.median(r["samples_per_s"] for r in peer_runs),
+        "samples_per_s_rounds": [r["samples_per_s"] for r in peer_runs],
+        "samples_per_s_without_startup": statistics.median(
+            r["samples_per_s_without_startup"] for r in peer_runs
+        ),
+        "startup_s": statistics.median(r["startup_s"] for r in peer_runs),
+        "failed": last["failed"],
+        "processes_seen": last["processes_seen"],
+        "cvodes_steps_median": statistics.median(r["cvodes_steps"] for r in last["rows"]),
+        "load_before": [r["load_before"] for r in peer_runs],
     }
     if before:
         with tempfile.TemporaryDirectory() as tmp:
@@ -428,6 +452,30 @@ def sweep_comparison(
             diffs[name] = float(np.nanmax(d))
     out["same_samples"] = same and set(ours) == set(theirs)
     out["max_metric_difference"] = diffs
+    return out
+
+
+def per_sample_costs(n_samples: int, peer_tolerance: tuple[float, float], rounds: int = 3):
+    """Seconds per sweep sample in this process, without any cluster or pool: the fused
+    engine's rows (`worker.run_fused`, simulation and `evaluate`) and the CasADi peer's
+    (`casadi_peer._run_samples`, the same rows), the same samples, medians of
+    interleaved rounds; and `evaluate` alone, which both rows include."""
+    from fjr_drake.analysis.evaluate import evaluate
+
+    config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(0.2), engine="fused")
+    gain = load_gain(config.scenario)
+    ids = list(range(n_samples))
+    casadi_peer._init_worker(config.to_json(), "compiled", *peer_tolerance)
+    run_fused(config, ids[:2], gain)  # warm-up
+    casadi_peer._run_samples(ids[:2])
+    sample = simulate(config.sample_scenario(0, draw_factors(config, 0)), gain=gain)
+    times: dict = {"fused": [], "casadi": [], "evaluate": []}
+    for _ in range(rounds):
+        times["fused"].append(_median_time(lambda: run_fused(config, ids, gain), 1)[0])
+        times["casadi"].append(_median_time(lambda: casadi_peer._run_samples(ids), 1)[0])
+        times["evaluate"].append(_median_time(lambda: evaluate(sample), 1)[0] * n_samples)
+    out = {k: statistics.median(v) / n_samples for k, v in times.items()}
+    out["ratio"] = out["casadi"] / out["fused"]
     return out
 
 
@@ -552,6 +600,10 @@ def run_bench(
         peer = matched["fused_run_s"][compiled]
         sweep = sweep_comparison(
             sweep_samples, workers, before=before, peer_tolerance=(peer["rtol"], peer["atol"])
+        )
+        say("sweep samples in this process: fused rows against CasADi rows")
+        results["sweep_per_sample_s"] = per_sample_costs(
+            min(sweep_samples, 128), (peer["rtol"], peer["atol"])
         )
         say("fused engine: throughput by block size")
         results["sweep"] = sweep
@@ -687,6 +739,14 @@ def bench_table(results: dict) -> str:
                 f"| `fjr sweep --engine batched` (before), same samples "
                 f"| {sw['batched']['samples_per_s']:.1f} |"
             )
+        per = results.get("sweep_per_sample_s")
+        if per:
+            lines += [
+                "",
+                f"per sample in one process, no cluster: fused rows {1e3 * per['fused']:.2f} ms, "
+                f"CasADi rows {1e3 * per['casadi']:.2f} ms ({per['ratio']:.2f}x), of which "
+                f"`evaluate` {1e3 * per['evaluate']:.2f} ms in both",
+            ]
     if "improved_cost" in results:
         cost = results["improved_cost"]
         fc, ic = results["fused_counters"], results["improved_fused_counters"]

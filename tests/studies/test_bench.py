@@ -66,7 +66,7 @@ def test_the_matching_tolerance_is_the_closest_error_on_a_log_scale():
 
 @pytest.mark.dask
 def test_the_sweep_comparison_runs_the_same_samples():
-    out = bench.sweep_comparison(3, workers=1)
+    out = bench.sweep_comparison(3, workers=1, rounds=1)
     assert out["same_samples"] and out["fjr_sweep"]["engine"] == "fused"
     assert out["fjr_sweep"]["samples_per_s"] > 0 and out["casadi"]["samples_per_s"] > 0
     assert out["max_metric_difference"]["rms_error"] < 1e-6
