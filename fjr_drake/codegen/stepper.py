@@ -709,10 +709,12 @@ static long fjr_arm(fjr_ctx* c, double* s, double* lg, long m, double t0, double
                     const double* opt) {{
     const double rtol = opt[0], atol = opt[1], hmax = opt[2], bound = opt[3], lp = opt[4];
     const double t_end = opt[6];
-    /* Newton's tolerance: a fraction of the error test's, not below rounding */
+    /* Newton's tolerance, in the error test's norm (whose bound is 1): 0.03, not below
+       rounding (ode15s tightens it to sqrt(rtol) for small rtol; measured on the five
+       plants at rtol 1e-8, that spends 20 % more evaluations and twice the Jacobians for
+       a worst error of 2.9e-8 rad against 3.1e-8) */
     const double ntol0 = 10.0 * 2.220446049250313e-16 / rtol;
-    const double ntol1 = sqrt(rtol) < 0.03 ? sqrt(rtol) : 0.03;
-    const double ntol = ntol0 > ntol1 ? ntol0 : ntol1;
+    const double ntol = ntol0 > 0.03 ? ntol0 : 0.03;
     const double eps_t = 1e-12 * (fabs(t_end) + 1.0);
     long evals = 0, next = (long)ceil(t0 / lp - 1e-9);
     if (s[S_PIECE] < 0.0) {{  /* the start: the Jacobian, the first step, the t = S_T sample */

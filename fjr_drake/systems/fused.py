@@ -176,35 +176,41 @@ STEPPER_CHOICE = {
 #: The default rtol = atol of a method a scenario names without its tolerances.
 METHOD_TOLERANCE = {"bs3": 1e-6, "dp5": 1e-6, "bdf": 1e-8}
 #: The default longest step of a method a scenario names (s; None: the scenario's
-#: simulator.max_step_size). The stiff "bdf" is held by accuracy alone: its steps at
-#: rest grow past the 10 ms that bound the others (measured on the paper's run, bdf
-#: 1e-7: 0.71 ms of compiled integration with a 10 ms bound, 0.51 ms with 50 ms, 0.49 ms
-#: with 1 s); 0.1 s keeps them short of the motions and pulses a scenario holds.
+#: simulator.max_step_size, 10 ms). The stiff "bdf" is held by accuracy alone and its
+#: steps at rest grow past the 10 ms that bound the explicit pairs; 0.1 s keeps them
+#: short of the motions and pulses a scenario holds (measured on the paper's run, medians
+#: of 15 interleaved rounds, load 2.9: bdf 1e-8 2.23 ms with 0.1 s, 2.27 ms with 10 ms;
+#: bdf 1e-7 2.28 ms with 10 ms, but with 0.05 s its worst error on the five plants rose
+#: past the explicit pair's, 1.3e-7 rad on the nominal plant alone).
 METHOD_MAX_STEP = {"bs3": None, "dp5": None, "bdf": 0.1}
 
 
 @dataclass(frozen=True)
 class StepperSettings:
     """How `SteppedArmLoop` integrates: the integrator (`codegen.stepper.METHODS`), its
-    tolerances, the Runge-Kutta pairs' first step and the update period.
+    tolerances, the Runge-Kutta pairs' first step, the longest step and the update
+    period.
 
-    `for_controller` gives the measured choice (`STEPPER_CHOICE`): for each controller
-    the cheapest (method, decade of rtol = atol) whose tracking error on the paper's
-    five plants stays well within 1e-6 rad of the RK5 1e-10 reference (a tenth of the
-    fast paths' 1e-5 rad, for the perturbed plants of a sweep). Measured worst case over
-    the five plants and the compiled advance's CPU time on the nominal run
-    (`docs/performance.md`): the paper's law, bdf 1e-7: 1.1e-7 rad, 769 steps, 1,857
-    evaluations and 45 Jacobians besides the log's 4,001 torques, 1.6 ms (bs3 1e-6:
-    1.1e-7 rad, 3,029 steps, 9,314 evaluations, 2.3 ms; dp5 is no cheaper: the
-    explicit pairs' steps are held short by the ~3,000 1/s modes); Theorem 1 alone
-    (ce), bdf 1e-7: 8.4e-8 rad, 1.2 ms (bs3 1e-6: 1.1e-7 rad, 1.5 ms); the baseline,
-    dp5 1e-6: 4.8e-7 rad, 0.8 ms (bs3 1e-6: 3.6e-6 rad; bdf 1e-8: 1.4e-7 rad, 1.7 ms);
-    the improved law, bs3 1e-6: 1.25e-7 rad, 1.9 ms (bdf 1e-7: 1.9e-7 rad, 2.7 ms:
-    its 16-entry state makes the Newton algebra dear; dp5 1e-6: 5.1e-7 rad;
-    docs/improved.md); III.C as written (paper_robust), bs3 1e-6 (bdf 1e-7 takes 11,405
-    steps against the pair's 12,409, 10 ms against 6.3 ms: its switching terms hold
-    every method's steps short). The period changes no number (the steps never stop
-    at it), only the cost: one Python callback and one log record per period."""
+    `for_controller` gives the measured choice (`STEPPER_CHOICE`): for each controller the
+    fastest measured (method, decade of rtol = atol) whose worst tracking error on the
+    paper's five plants (against RK5 at 1e-10) is no larger than that of the explicit pair
+    it had before (chosen then as well within 1e-6 rad, a tenth of the fast paths' 1e-5
+    rad); of two that cost the same within the noise, the more accurate. Measured
+    (`docs/performance.md`; worst error over the five plants; time: the nominal run through
+    `sim.batched.simulate_batch`, medians of 15 interleaved rounds, the log's 4,001 torques
+    included, load about 3): the paper's law, bdf 1e-8 with steps up to 0.1 s: 3.1e-8 rad
+    (2.1e-8 on the nominal plant), 2.23 ms (bdf 1e-7, 10 ms steps: 1.03e-7 rad, 2.28 ms; bdf
+    1e-8, 10 ms steps: 2.5e-8 rad, 2.27 ms; bs3 1e-6, before: 1.08e-7 rad, 3,029 steps,
+    9,314 evaluations, 2.7 ms at its fastest against bdf 1e-8's 1.8 ms; dp5 1e-6: 1.16e-7
+    rad; bdf 1e-6: 1.15e-6 rad); Theorem 1 alone (ce), bdf 1e-7: 8.4e-8 rad, 1.62 ms (bs3
+    1e-6: 1.06e-7 rad, 2.12 ms; these two from an earlier run: the compiled advance alone,
+    the fastest of 7, load about 2); the baseline, dp5 1e-6: 4.8e-7 rad, 0.76 ms (bdf 1e-7:
+    1.7e-6 rad; bdf 1e-8: 1.7e-7 rad, 1.44 ms); the improved law, bs3 1e-6: 1.25e-7 rad,
+    1.82 ms (bdf 1e-7: 1.09e-7 rad in 6,549 evaluations against 10,945, yet 2.10 ms: its
+    16-entry state makes the Newton algebra dear); III.C as written (paper_robust), bs3
+    1e-6: 5.83 ms (bdf 1e-7: 8.49 ms, 11,277 steps: its switching terms hold every method's
+    steps short; neither is within 1e-4 rad of RK5 there). The period changes no number (the
+    steps never stop at it), only the cost: one Python callback per period."""
 
     method: str = "bs3"
     rtol: float = 1e-6
