@@ -385,10 +385,13 @@ def sweep_comparison(
     level: float = 0.2,
     before: bool = False,
     peer_tolerance: tuple[float, float] = casadi_peer.LOOSE,
-    rounds: int = 3,
+    rounds: int = 5,
 ) -> dict:
     """`fjr sweep` without --engine against a CasADi sweep of the same samples, in
-    `rounds` interleaved rounds (one sweep of each per round; medians of the rates).
+    `rounds` interleaved rounds (one sweep of each per round, which goes first
+    alternating; medians of the rates, and `ratio`: the median of the rounds' own
+    ratios, each of two sweeps run back to back under the same load: on the shared
+    machine other jobs came and went within a bench, and one round's rates moved 2x).
 
     Ours: what `fjr sweep --samples N --level L --workers W --db NEW` runs (the
     engine and block of a new DB, `resume_options`; workers forked,
@@ -403,14 +406,26 @@ def sweep_comparison(
     mode = "compiled" if compiler() is not None else "interpreted"
     rtol, atol = peer_tolerance
     ours_runs, peer_runs = [], []
-    for _ in range(rounds):
-        run, ours = _fjr_sweep_round(n_samples, workers, level)
-        ours_runs.append(run)
-        config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(level), "fused")
+    config = SweepConfig(0, "proposed", Scenario(), Uncertainty.uniform(level), "fused")
+
+    def peer_round() -> None:
         load = _load()
         peer = casadi_peer.casadi_sweep(n_samples, config, workers, mode, rtol, atol)
         peer["load_before"] = load
         peer_runs.append(peer)
+
+    for k in range(rounds):
+        if k % 2:
+            peer_round()
+        run, ours = _fjr_sweep_round(n_samples, workers, level)
+        ours_runs.append(run)
+        if not k % 2:
+            peer_round()
+    paired = [
+        a["samples_per_s"] / b["samples_per_s"] for a, b in zip(ours_runs, peer_runs, strict=True)
+    ]
+    out["ratio_rounds"] = paired
+    out["ratio"] = statistics.median(paired)
     theirs = {r["sample_id"]: r for r in peer_runs[-1]["rows"]}
     out["fjr_sweep"] = {
         **ours_runs[-1],
@@ -609,8 +624,7 @@ def run_bench(
         results["sweep"] = sweep
         results["sweep_samples_per_s"] = sweep["fjr_sweep"]["samples_per_s"]
         results["casadi_sweep_samples_per_s"] = sweep["casadi"]["samples_per_s"]
-        ratio = results["sweep_samples_per_s"] / results["casadi_sweep_samples_per_s"]
-        results["targets"]["sweep"] = _target(ratio, 1.5, at_least=True)
+        results["targets"]["sweep"] = _target(sweep["ratio"], 1.5, at_least=True)
         results["fused_block_scan_samples_per_s"] = block_scan(min(sweep_samples, 128))
 
     fast = {
@@ -733,6 +747,11 @@ def bench_table(results: dict) -> str:
             f"| {sw['casadi']['samples_per_s']:.1f} |",
             f"| the same, without the pool's start "
             f"| {sw['casadi']['samples_per_s_without_startup']:.1f} |",
+            "",
+            f"the rounds' own ratios (each pair back to back): "
+            f"{', '.join(f'{r:.2f}' for r in sw['ratio_rounds'])}; median {sw['ratio']:.2f}x "
+            f"(the medians' ratio: "
+            f"{sw['fjr_sweep']['samples_per_s'] / sw['casadi']['samples_per_s']:.2f}x)",
         ]
         if "batched" in sw:
             lines.append(
@@ -761,7 +780,7 @@ def bench_table(results: dict) -> str:
     what = {
         "fused_run_s": "fused engine / CasADi compiled at matching accuracy",
         "drake_run_s_floor": "default path / its pydrake floor",
-        "sweep": "`fjr sweep` / CasADi sweep at matching accuracy",
+        "sweep": "`fjr sweep` / CasADi sweep at matching accuracy (median of the rounds)",
     }
     lines += ["", "| target | measured | met |", "|---|---|---|"]
     for key, t in results["targets"].items():

@@ -66,7 +66,12 @@ def test_the_matching_tolerance_is_the_closest_error_on_a_log_scale():
 
 @pytest.mark.dask
 def test_the_sweep_comparison_runs_the_same_samples():
-    out = bench.sweep_comparison(3, workers=1, rounds=1)
+    out = bench.sweep_comparison(3, workers=1, rounds=2)
     assert out["same_samples"] and out["fjr_sweep"]["engine"] == "fused"
+    # the target's ratio: the median of each round's own ratio (the peer went first in the
+    # second round)
+    ours, theirs = out["fjr_sweep"]["samples_per_s_rounds"], out["casadi"]["samples_per_s_rounds"]
+    assert out["ratio_rounds"] == [a / b for a, b in zip(ours, theirs, strict=True)]
+    assert out["ratio"] == pytest.approx(sum(out["ratio_rounds"]) / 2)
     assert out["fjr_sweep"]["samples_per_s"] > 0 and out["casadi"]["samples_per_s"] > 0
     assert out["max_metric_difference"]["rms_error"] < 1e-6
