@@ -44,7 +44,10 @@ from fjr_drake.sim.results import DivergenceMonitor, SimResult, failure_text
 
 __all__ = ["LOG_MODES", "PreparedRun", "advance", "collect", "make_simulator", "simulate"]
 
-#: How the modular diagram is logged (module docstring).
+#: How the modular diagram is logged (module docstring). "periodic" stays the default:
+#: "steps" is within 1e-5 rad of RK5 (7.3e-7 rad) but its interpolated states move the
+#: torque's total variation, a recorded metric, by up to 5.7e-3 relative (proposed, nominal
+#: plant: 125.25 against 124.54, RK5 1e-10 123.89), past the 1e-3 a re-record may move.
 LOG_MODES = ("periodic", "steps")
 
 
