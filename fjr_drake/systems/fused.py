@@ -24,6 +24,7 @@ are a discrete state, which the system's own periodic publish event records.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +35,10 @@ from fjr_drake.codegen.functions import (
     loop_function,
 )
 from fjr_drake.codegen.stepper import (
+    METHODS,
     N_OPTIONS,
+    S_T,
+    S_X,
     disturbance_pieces,
     log_width,
     stepper_function,
@@ -46,9 +50,16 @@ from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.dynamics import n_joints
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.designs import improved_rule
-from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.scenario import FusedSpec, Scenario
 
-__all__ = ["FusedArmLoop", "SteppedArmLoop", "StepperSettings"]
+__all__ = [
+    "METHOD_MAX_STEP",
+    "METHOD_TOLERANCE",
+    "STEPPER_CHOICE",
+    "FusedArmLoop",
+    "SteppedArmLoop",
+    "StepperSettings",
+]
 
 
 def _controller_constants(scenario: Scenario):
@@ -62,17 +73,19 @@ def _controller_constants(scenario: Scenario):
 
 
 def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -> np.ndarray:
-    """(n, 8 + nz): each arm at rest at the static equilibrium of q0; z = 0, or the
+    """(n, 4q + nz): each arm at rest at the static equilibrium of q0; z = 0, or the
     improved law's observers set from that first measurement (its bumpless start, as
     its LeafSystem's initialization event does)."""
     q0 = np.asarray(scenario.trajectory.q0, float)
+    improved = scenario.controller == "improved"
+    if improved:  # (once, not per arm)
+        gains, nominal = _controller_constants(scenario), scenario.nominal
     rows = []
     for p in params:
         x0 = dyn.static_equilibrium(q0, p)
         z0 = np.zeros(nz)
-        if scenario.controller == "improved":
-            gains = _controller_constants(scenario)
-            z0 = np.asarray(initial_observer_state(x0, scenario.nominal, gains), float)
+        if improved:
+            z0 = np.asarray(initial_observer_state(x0, nominal, gains), float)
         rows.append(np.concatenate([x0, z0]))
     return np.array(rows)
 
@@ -150,54 +163,146 @@ class FusedArmLoop(LeafSystem):
         output.SetFromVector(self._evaluate(context)[:, self.width :].ravel())
 
 
+#: The compiled stepper's measured choice per controller (`StepperSettings.for_controller`):
+#: (method, rtol = atol, longest step in s or None: the scenario's simulator.max_step_size).
+#: The rule (class docstring): the cheapest of the measured configurations whose worst
+#: tracking error on the paper's five plants is no larger than that of the explicit pair
+#: the controller had before (docs/performance.md).
+STEPPER_CHOICE = {
+    "proposed": ("bdf", 1e-8, 0.1),
+    "ce": ("bdf", 1e-7, None),
+    "paper_robust": ("bs3", 1e-6, None),
+    "baseline": ("dp5", 1e-6, None),
+    "improved": ("bs3", 1e-6, None),
+}
+#: The default rtol = atol of a method a scenario names without its tolerances.
+METHOD_TOLERANCE = {"bs3": 1e-6, "dp5": 1e-6, "bdf": 1e-8}
+#: The default longest step of a method a scenario names (s; None: the scenario's
+#: simulator.max_step_size, 10 ms). The stiff "bdf" is held by accuracy alone and its
+#: steps at rest grow past the 10 ms that bound the explicit pairs; 0.1 s keeps them
+#: short of the motions and pulses a scenario holds (measured on the paper's run, medians
+#: of 15 interleaved rounds, load 2.9: bdf 1e-8 2.23 ms with 0.1 s, 2.27 ms with 10 ms;
+#: bdf 1e-7 2.28 ms with 10 ms, but with 0.05 s its worst error on the five plants rose
+#: past the explicit pair's, 1.3e-7 rad on the nominal plant alone).
+METHOD_MAX_STEP = {"bs3": None, "dp5": None, "bdf": 0.1}
+
+
 @dataclass(frozen=True)
 class StepperSettings:
-    """How `SteppedArmLoop` integrates: the Runge-Kutta pair (`codegen.stepper.TABLEAUX`),
-    its tolerances, its first step and the update period.
+    """How `SteppedArmLoop` integrates: the integrator (`codegen.stepper.METHODS`), its
+    tolerances, the Runge-Kutta pairs' first step, the longest step and the update
+    period.
 
-    `for_controller` gives the measured choice: for each controller the cheapest
-    (pair, decade of rtol = atol) whose tracking error on the paper's five plants
-    stays well within 1e-6 rad of the RK5 1e-10 reference (a tenth of the fast
-    paths' 1e-5 rad, for the perturbed plants of a sweep). Measured worst case
-    over the five plants (`docs/performance.md`): backstepping laws, bs3 1e-6:
-    1.1e-7 rad (bs3 1e-5: 9.7e-7; dp5 is no cheaper, its steps are held by the
-    ~3000 rad/s modes like bs3's); baseline, dp5 1e-6: 4.8e-7 rad with 7,400
-    evaluations (bs3 needs 1e-7 for 6.1e-7 rad, 11,700 evaluations); the improved
-    law, bs3 1e-6: 1.25e-7 rad (bs3 1e-5: 9.2e-7, dp5 1e-6: 5.1e-7; docs/improved.md).
-    The period
-    changes no number (the steps never stop at it), only the cost: one Python
-    callback and one log record per period."""
+    `for_controller` gives the measured choice (`STEPPER_CHOICE`): for each controller the
+    fastest measured (method, decade of rtol = atol) whose worst tracking error on the
+    paper's five plants (against RK5 at 1e-10) is no larger than that of the explicit pair
+    it had before (chosen then as well within 1e-6 rad, a tenth of the fast paths' 1e-5
+    rad); of two that cost the same within the noise, the more accurate. Measured
+    (`docs/performance.md`; worst error over the five plants; time: the nominal run through
+    `sim.batched.simulate_batch`, medians of 15 interleaved rounds, the log's 4,001 torques
+    included, load about 3): the paper's law, bdf 1e-8 with steps up to 0.1 s: 3.1e-8 rad
+    (2.1e-8 on the nominal plant), 2.23 ms (bdf 1e-7, 10 ms steps: 1.03e-7 rad, 2.28 ms; bdf
+    1e-8, 10 ms steps: 2.5e-8 rad, 2.27 ms; bs3 1e-6, before: 1.08e-7 rad, 3,029 steps,
+    9,314 evaluations, 2.7 ms at its fastest against bdf 1e-8's 1.8 ms; dp5 1e-6: 1.16e-7
+    rad; bdf 1e-6: 1.15e-6 rad); Theorem 1 alone (ce), bdf 1e-7: 8.4e-8 rad, 1.62 ms (bs3
+    1e-6: 1.06e-7 rad, 2.12 ms; these two from an earlier run: the compiled advance alone,
+    the fastest of 7, load about 2); the baseline, dp5 1e-6: 4.8e-7 rad, 0.76 ms (bdf 1e-7:
+    1.7e-6 rad; bdf 1e-8: 1.7e-7 rad, 1.44 ms); the improved law, bs3 1e-6: 1.25e-7 rad,
+    1.82 ms (bdf 1e-7: 1.09e-7 rad in 6,549 evaluations against 10,945, yet 2.10 ms: its
+    16-entry state makes the Newton algebra dear); III.C as written (paper_robust), bs3
+    1e-6: 5.83 ms (bdf 1e-7: 8.49 ms, 11,277 steps: its switching terms hold every method's
+    steps short; neither is within 1e-4 rad of RK5 there). The period changes no number (the
+    steps never stop at it), only the cost: one Python callback per period."""
 
     method: str = "bs3"
     rtol: float = 1e-6
     atol: float = 1e-6
-    h_init: float = 1e-4  # s, the first step to try
-    period: float = 0.05  # s, rounded to a whole number of log periods
+    h_init: float = 1e-4  # s, the Runge-Kutta pairs' first step to try
+    # s, rounded to a whole number of log periods: 8 callbacks in 4 s (50 ms, 80
+    # callbacks, cost 1.5 ms more per run, measured)
+    period: float = 0.5
+    # s, the longest step; None: the scenario's simulator.max_step_size (10 ms), which
+    # the explicit pairs' stability holds them below anyway
+    h_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"the stepper's method must be one of {METHODS}, got {self.method!r}")
+        for name in ("rtol", "atol", "h_init", "period", "h_max"):
+            value = getattr(self, name)
+            if name == "h_max" and value is None:
+                continue
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"the stepper's {name} must be > 0, got {value!r}")
 
     @classmethod
     def for_controller(cls, controller: str) -> StepperSettings:
-        """The measured default of `controller` (class docstring)."""
-        return cls(method="dp5") if controller == "baseline" else cls()
+        """The measured default of `controller` (`STEPPER_CHOICE`, class docstring)."""
+        method, tol, h_max = STEPPER_CHOICE.get(controller, ("bs3", 1e-6, None))
+        return cls(method=method, rtol=tol, atol=tol, h_max=h_max)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> StepperSettings:
+        """The scenario's `fused:` settings; what it leaves empty, the controller's choice,
+        or for another method its defaults (`METHOD_TOLERANCE`, `METHOD_MAX_STEP`)."""
+        spec = scenario.fused
+        chosen = cls.for_controller(scenario.controller)
+        if not spec.method or spec.method == chosen.method:
+            method, tol, h_max = chosen.method, chosen.rtol, chosen.h_max
+        else:
+            method = spec.method
+            tol, h_max = METHOD_TOLERANCE[method], METHOD_MAX_STEP[method]
+        return cls(
+            method=method, rtol=spec.rtol or tol, atol=spec.atol or tol,
+            h_max=spec.max_step or h_max,
+        )  # fmt: skip
+
+    def spec(self) -> FusedSpec:
+        """These settings as a scenario's `fused:` section."""
+        return FusedSpec(self.method, self.rtol, self.atol, self.h_max or 0.0)
+
+    def max_step(self, scenario: Scenario) -> float:
+        """The longest step in `scenario`: `h_max`, else its simulator's max_step_size."""
+        return scenario.simulator.max_step_size if self.h_max is None else self.h_max
 
     def describe(self) -> str:
-        """What fixes the numbers (a sweep's identity): the pair and its tolerances."""
-        return f"{self.method} rtol {self.rtol:g} atol {self.atol:g} h_init {self.h_init:g}"
+        """What fixes the numbers (a sweep's identity): the method and its tolerances (and
+        a Runge-Kutta pair's first step, a longest step of its own); `from_description`
+        reads it back."""
+        text = f"{self.method} rtol {self.rtol:g} atol {self.atol:g}"
+        if self.method != "bdf":
+            text += f" h_init {self.h_init:g}"
+        return text if self.h_max is None else f"{text} h_max {self.h_max:g}"
+
+    @classmethod
+    def from_description(cls, text: str) -> StepperSettings:
+        """The settings `describe` wrote (a sweep DB's): "bs3 rtol 1e-06 atol 1e-06 h_init
+        0.0001", "bdf rtol 1e-07 atol 1e-07 h_max 0.1"."""
+        words = text.split()
+        try:
+            values = {k: float(v) for k, v in zip(words[1::2], words[2::2], strict=True)}
+            return cls(method=words[0], **values)
+        except (IndexError, TypeError, ValueError):
+            raise ValueError(
+                f"unreadable stepper settings {text!r}: expected e.g. "
+                "'bdf rtol 1e-07 atol 1e-07' or 'bs3 rtol 1e-06 atol 1e-06 h_init 0.0001'"
+            ) from None
 
 
 class SteppedArmLoop(LeafSystem):
     """N flexible-joint arms under the scenario's controller, advanced by compiled code.
 
-    Discrete state 0: the arms' integrators (`codegen.stepper`, n x state_size);
-    discrete state 1: the log samples of the last period (n x m x 10: x[:8], tau),
-    also the output port "log". A periodic discrete update (`period`) advances
-    every arm until its integration covers the next update time; a periodic
-    publish at the same times (and a forced one, for a last partial period)
-    copies the samples into `recorded` (n x samples x 10, the first `filled`; a
-    logger like `VectorLogSink`, without its per-record copy of the whole
-    width, ~1 MB per period for 64 arms). The N parameter sets are a numeric
-    parameter (15 N), as in `FusedArmLoop`. The reference and the disturbance
-    are the scenario's, in closed form in the compiled code (`TrajectorySpec`,
-    `DisturbanceSpec` edges, values and sides).
+    Discrete state: the arms' integrators (`codegen.stepper`, n x state_size), also the
+    output port "integrators". A periodic discrete update (`period`) advances every arm
+    until its integration covers the next update time, and the compiled code writes the
+    log samples of that interval in place into `recorded` (n x 5q x samples for arms of
+    q joints: x[:4q] and tau, each signal's samples contiguous; the first `filled`
+    written), a logger like `VectorLogSink` without its per-record copies (the samples
+    went through a discrete state and a publish before: 0.3 ms more per run, measured).
+    The update is a function of the context, so writing the samples it computes is
+    idempotent. The N parameter sets are a numeric parameter (N times the plant's), as in
+    `FusedArmLoop`. The reference and the disturbance are the scenario's, in closed form
+    in the compiled code (`TrajectorySpec`, `DisturbanceSpec` edges, values and sides).
     """
 
     def __init__(
@@ -211,7 +316,7 @@ class SteppedArmLoop(LeafSystem):
         if not params:
             raise ValueError("SteppedArmLoop needs at least one parameter set")
         if settings is None:
-            settings = StepperSettings.for_controller(scenario.controller)
+            settings = StepperSettings.for_scenario(scenario)
         self.settings = settings
         self.n = len(params)
         q = self.joints = n_joints(scenario.nominal)
@@ -235,7 +340,7 @@ class SteppedArmLoop(LeafSystem):
         self.options[:] = [
             settings.rtol,
             settings.atol,
-            scenario.simulator.max_step_size,
+            settings.max_step(scenario),
             scenario.divergence_bound,
             lp,
             settings.h_init,
@@ -244,77 +349,61 @@ class SteppedArmLoop(LeafSystem):
         x0 = _initial_loop_states(scenario, params, self.nz)
         self._state = self.stepper.initial_state(x0, settings.h_init)
         self._params = np.array([p.to_vector() for p in params], float)
+        count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
+        # written interval by interval (`filled` samples so far): np.empty, not np.full,
+        # spares a first write of ~10 MB per 32 arms
         self.log_width = log_width(q)
-        self._log = np.zeros((self.n, self.samples_per_period, self.log_width))
+        self.recorded = np.empty((self.n, self.log_width, count))
         self._advance = self.stepper.bind(
-            self.options, self.traj, self.breaks, self.ext, self._params, self._state, self._log
-        )
+            self.options, self.traj, self.breaks, self.ext, self._params, self._state,
+            self.recorded,
+        )  # fmt: skip
         self.evaluations = 0
+        self.filled = 0
+        self._lp = lp
         self._param_index = self.DeclareNumericParameter(BasicVector(self._params.ravel()))
         self._integrators = self.DeclareDiscreteState(BasicVector(self._state.ravel()))
-        self._log_index = self.DeclareDiscreteState(np.full(self._log.size, np.nan))
-        # the grid index of the block's first sample, set by the update that wrote it: a
-        # publish cannot infer it from its own time (a forced publish at t_end = 1.1 with
-        # a 1/2240 s log period sits 4e-15 past the update time 22 x 0.05 and read as the
-        # block before, recording the empty block over the full one)
-        self._first_index = self.DeclareDiscreteState(np.zeros(1))
-        self._lp = lp
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        count = int(np.floor(scenario.t_end / lp + 1e-9)) + 1
-        # filled period by period (`filled` samples so far): np.empty, not np.full, spares
-        # a first write of ~10 MB per 32 arms
-        self.recorded = np.empty((self.n, count, self.log_width))
-        # the grid's last sample is `final_sample`'s when it falls on t_end; otherwise
-        # (t_end between two samples) the last block holds it like any other
-        self._final_on_grid = abs(scenario.t_end - (count - 1) * lp) <= 1e-9 * lp
-        self.filled = 0
-        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._record)
-        self.DeclareForcedPublishEvent(self._record)
-        self.log_port = self.DeclareStateOutputPort("log", DiscreteStateIndex(1))
         self.integrators_port = self.DeclareStateOutputPort("integrators", DiscreteStateIndex(0))
 
     def _update(self, context, discrete_state):
         t0 = context.get_time()
+        t1 = min(t0 + self.period, self.t_end)
         self._state.ravel()[:] = context.get_discrete_state(0).get_value()
         self._params.ravel()[:] = context.get_numeric_parameter(self._param_index).get_value()
-        self.evaluations += self._advance(t0, min(t0 + self.period, self.t_end))
+        self.evaluations += self._advance(t0, t1)
         discrete_state.get_mutable_vector(0).SetFromVector(self._state.ravel())
-        discrete_state.get_mutable_vector(1).SetFromVector(self._log.ravel())
-        # the compiled loop's first sample of [t0, t1): ceil(t0 / lp - 1e-9)
-        first = np.ceil(t0 / self._lp - 1e-9)
-        discrete_state.get_mutable_vector(2).SetAtIndex(0, first)
-
-    def _record(self, context):
-        """The samples of the period before now (written by the update at its start)."""
-        if context.get_time() <= 0.0:
-            return  # nothing advanced yet
-        m = self.samples_per_period
-        first = int(context.get_discrete_state(2).get_value()[0])
-        # a block holds samples before t_end only
-        take = min(m, self.recorded.shape[1] - int(self._final_on_grid) - first)
-        if take > 0:
-            block = context.get_discrete_state(1).get_value().reshape(self.n, m, self.log_width)
-            self.recorded[:, first : first + take] = block[:, :take]
-            self.filled = max(self.filled, first + take)
+        # the samples the compiled code wrote: k lp < t1, k < count (ceil(t1 / lp - 1e-9))
+        written = min(self.recorded.shape[2], int(np.ceil(t1 / self._lp - 1e-9)))
+        self.filled = max(self.filled, written)
 
     def integrator_states(self, context) -> np.ndarray:
         """(n, state_size): the arms' integrators in `context` (a copy)."""
         return context.get_discrete_state(0).CopyToVector().reshape(self.n, -1)
 
-    def failure_times(self, context) -> np.ndarray:
-        """(n,): the time each arm left the bound, NaN for the arms still running."""
-        fail = self.integrator_states(context)[:, self.stepper.index["fail"]]
+    def failure_times(self, context, state: np.ndarray | None = None) -> np.ndarray:
+        """(n,): the time each arm left the bound, NaN for the arms still running (`state`:
+        `integrator_states(context)` when read already)."""
+        state = self.integrator_states(context) if state is None else state
+        fail = state[:, self.stepper.index["fail"]]
         return np.where(fail >= 0.0, fail, np.nan)
 
-    def final_sample(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(times reached (n,), x (n, 4q), tau (n, q)) at the end of each arm's integration."""
-        state = self.integrator_states(context)
-        params = context.get_numeric_parameter(self._param_index).CopyToVector()
-        tau = self.stepper.tau(self.traj, self.breaks, self.ext, params.reshape(self.n, -1), state)
-        return state[:, 0], state[:, 1 : 1 + 4 * self.joints], tau
+    def final_sample(
+        self, context, state: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times reached (n,), x (n, 4q), tau (n, q)) at the end of each arm's integration
+        (`state`: `integrator_states(context)` when read already)."""
+        state = self.integrator_states(context) if state is None else state
+        params = context.get_numeric_parameter(self._param_index).get_value()
+        self._params.ravel()[:] = params
+        tau = self.stepper.tau(self.traj, self.breaks, self.ext, self._params, state)
+        return state[:, S_T], state[:, S_X : S_X + 4 * self.joints], tau
 
     def statistics(self, context) -> dict:
-        """Accepted and rejected steps and derivative evaluations, summed over the arms."""
+        """Accepted and rejected steps and derivative evaluations (4,001 of them the log's
+        torques on a 4 s run), summed over the arms; for "bdf" also its Jacobians and
+        factorisations."""
         state = self.integrator_states(context)
         i = self.stepper.index
-        return {k: int(state[:, i[k]].sum()) for k in ("steps", "rejects", "evals")}
+        names = ["steps", "rejects", "evals"] + (["jacs", "lus"] if "jacs" in i else [])
+        return {k: int(state[:, i[k]].sum()) for k in names}
