@@ -30,7 +30,9 @@
    CasADi sweep of the same samples (compiled CVODES at the fused engine's
    matching tolerance, each row made like `fjr sweep`'s, `analysis.evaluate`
    included) in a pool of 2 forked processes; both include their workers'
-   start. Also the fused engine's block size against throughput, in this process.
+   start; 5 interleaved rounds, the target the median of the rounds' own ratios
+   (`sweep_comparison`). Also the fused engine's block size against throughput,
+   in this process.
 6. The accuracy: every path within 1e-5 rad of the reference, the peer within
    1e-6 rad at the tolerances timed.
 """
