@@ -57,10 +57,12 @@ def test_shipped_scenarios_load_as_written(name, tmp_path):
             assert scenario.backstepping.variant == ""  # folded into controller
             continue
         loaded = scenario
-        for key in keys:
-            loaded = getattr(loaded, key)
-        if isinstance(value, list):
+        for key in keys:  # sections are dataclasses; a mapping key (arm.weld) a dict's
+            loaded = loaded[key] if isinstance(loaded, dict) else getattr(loaded, key)
+        if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
             loaded = np.asarray(loaded, dtype=float).tolist()
+        elif isinstance(value, list):
+            loaded = list(loaded)
         assert loaded == value, f"{name}: {'.'.join(keys)} is {loaded!r}, the file says {value!r}"
         checked += 1
     assert checked >= 2  # every shipped file gives at least two values
