@@ -50,9 +50,9 @@ def command(args) -> int:
         from fjr_drake.output.animation import write_animation
 
         arm = arm_model(base) if base is not None else None
-        written.append(
-            write_animation(out / "runs" / "proposed_nominal.npz", out / "animation.html", arm=arm)
-        )
+        tip = (base.arm.tip_frame or None) if base is not None else None
+        run = out / "runs" / "proposed_nominal.npz"
+        written.append(write_animation(run, out / "animation.html", arm=arm, tip_frame=tip))
     elapsed = time.perf_counter() - start
     for row in rows:
         if not row.get("ok", True):

@@ -176,7 +176,8 @@ def command(args) -> int:
     if args.html:
         from fjr_drake.output.animation import write_animation
 
-        written.append(write_animation(path, out / "animation.html", arm=arm_model(scenario)))
+        arm, tip = arm_model(scenario), scenario.arm.tip_frame or None
+        written.append(write_animation(path, out / "animation.html", arm=arm, tip_frame=tip))
     targets = targets_for(scenario.plant == PlantSpec(), torque_scale(scenario.nominal))
     plant_kind = "nominal" if scenario.plant == PlantSpec() else "perturbed"
     print(f"metrics (targets: the paper's experiment, {plant_kind} plant):")

@@ -45,30 +45,43 @@ def _chromium() -> str:
     pytest.skip("chromium is not on PATH (apt-get install chromium); CI runs this test")
 
 
+#: s: one headless Chromium screenshot (~8 s for the Panda's 16 MB page on 2 loaded cores);
+#: and how many times to try: Chromium 156's --virtual-time-budget now and then never
+#: expires (measured here: 3 hangs in 15 runs of the Panda's page, the same flags and
+#: page passing on the next run), so a hung attempt is killed and run again.
+SCREENSHOT_TIMEOUT, SCREENSHOT_ATTEMPTS = 60, 3
+
+
 def screenshot(html: Path, png: Path, profile: Path, virtual_ms: int = 10_000) -> None:
     """Headless Chromium loads `html` from disk and saves an 800 x 600 screenshot
     after `virtual_ms` of virtual time (the page's timers, animation included)."""
-    subprocess.run(
-        [
-            _chromium(),
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            f"--user-data-dir={profile}",
-            f"--virtual-time-budget={virtual_ms}",
-            "--window-size=800,600",
-            f"--screenshot={png}",
-            html.resolve().as_uri(),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=180,
-    )
+    for attempt in range(SCREENSHOT_ATTEMPTS):
+        try:
+            subprocess.run(
+                [
+                    _chromium(),
+                    "--headless",
+                    "--no-sandbox",
+                    "--disable-gpu",
+                    "--disable-quic",
+                    "--no-first-run",
+                    "--disable-background-networking",
+                    "--disable-component-update",
+                    "--disable-sync",
+                    f"--user-data-dir={profile}_{attempt}",
+                    f"--virtual-time-budget={virtual_ms}",
+                    "--window-size=800,600",
+                    f"--screenshot={png}",
+                    html.resolve().as_uri(),
+                ],
+                check=True,
+                capture_output=True,
+                timeout=SCREENSHOT_TIMEOUT,
+            )
+            return
+        except subprocess.TimeoutExpired:
+            if attempt + 1 == SCREENSHOT_ATTEMPTS:
+                raise
 
 
 def _pixels_of(image: np.ndarray, rgba) -> np.ndarray:
