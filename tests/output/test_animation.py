@@ -47,7 +47,7 @@ def _chromium() -> str:
 
 #: s: one headless Chromium screenshot (~8 s for the Panda's 16 MB page on 2 loaded cores);
 #: and how many times to try: Chromium 156's --virtual-time-budget now and then never
-#: expires (measured here: 3 hangs in 15 runs of the Panda's page, the same flags and
+#: expires (measured here: 4 hangs in 17 runs of the Panda's page, the same flags and
 #: page passing on the next run), so a hung attempt is killed and run again.
 SCREENSHOT_TIMEOUT, SCREENSHOT_ATTEMPTS = 60, 3
 
