@@ -1033,6 +1033,14 @@ def _needed(tape, outputs) -> list[int]:
     return sorted(needed)
 
 
+#: The traced Jacobian's size (the loop's operations x its state width) above which "bdf"
+#: takes forward differences of the compiled loop instead: the paper's arm's proposed law
+#: is 1,006 x 8 (traced: exact, and cheap to compile); the Panda's is 44,012 x 28, whose
+#: traced Jacobian made a 35.8 MB C file that gcc had not compiled after 24 minutes (load
+#: 25), where the differences cost 28 loop evaluations per Jacobian.
+TRACED_JACOBIAN_LIMIT = 200_000
+
+
 def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[str, int, int]:
     """C of `fjr_loop_eval(in, out)` (the traced loop) and, with `jacobian`, of
     `fjr_loop_jac(in, out, jac)` (the same, and d xdot / d x, row-major, w x w for the
@@ -1051,7 +1059,27 @@ def _loop_source(controller, nominal, constants, gain, jacobian: bool) -> tuple[
         "static void fjr_loop_tau(const double* restrict in, double* restrict tau) {\n"
         f"    {tau_body}\n}}\n"
     )
-    if jacobian:
+    if jacobian and len(tape.lines) * width > TRACED_JACOBIAN_LIMIT:
+        # forward differences of the compiled loop, one column per state entry, each step
+        # relative to the entry's size (sqrt of the rounding unit): Newton needs the
+        # Jacobian only to converge, the step's error test uses the loop itself
+        n_in, n_out = tape.n_inputs, len(outputs)
+        src += (
+            "static void fjr_loop_jac(const double* restrict in, double* restrict out,\n"
+            "                         double* restrict jac) {\n"
+            f"    double probe[{n_in}], moved[{n_out}];\n"
+            "    fjr_loop_eval(in, out);\n"
+            f"    for (int i = 0; i < {n_in}; ++i) probe[i] = in[i];\n"
+            f"    for (int j = 0; j < {width}; ++j) {{\n"
+            "        const double h = 1.4901161193847656e-08 * (fabs(in[j]) + 1.0);\n"
+            "        probe[j] = in[j] + h;\n"
+            "        fjr_loop_eval(probe, moved);\n"
+            f"        for (int i = 0; i < {width}; ++i)\n"
+            f"            jac[i * {width} + j] = (moved[i] - out[i]) / h;\n"
+            "        probe[j] = in[j];\n"
+            "    }\n}\n"
+        )
+    elif jacobian:
         rows = tangents(tape, outputs[:width], width)
         jac = [
             f"jac[{i * width + j}] = {_c(v)};" for i, r in enumerate(rows) for j, v in enumerate(r)
