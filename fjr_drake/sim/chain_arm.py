@@ -63,6 +63,7 @@ __all__ = [
     "chain_model",
     "chain_summary",
     "chain_tuned_constants",
+    "check_limits",
     "resolve_chain_scenario",
 ]
 
@@ -124,6 +125,30 @@ def check_dimensions(scenario: Scenario, n: int) -> None:
     limit = scenario.realism.torque_limit
     if limit and len(limit) != n:
         raise ValueError(f"realism.torque_limit has {len(limit)} values; the arm has {n} joints")
+
+
+def check_limits(scenario: Scenario, model: ChainModel) -> None:
+    """The motion stays inside the file's joint limits (its `limits`), where they span
+    less than a turn: the design's box is those limits, so a pose outside them would be
+    neither reachable by the arm nor covered by the certificate."""
+    traj = make_trajectory(scenario.trajectory, scenario.t_end)
+    t = np.linspace(traj.start_time(), traj.end_time(), 201)
+    q = np.hstack([traj.value(ti) for ti in t])
+    for i, (name, (lo, hi)) in enumerate(zip(model.joint_names, model.limits, strict=True)):
+        if hi - lo >= 2.0 * math.pi - 1e-12:
+            continue  # a whole turn: every angle is one of the box's
+        # 1e-9 rad: a pose written on the limit is inside it
+        poses = {"q0": scenario.trajectory.q0[i], "qf": scenario.trajectory.qf[i]}
+        bad = [(k, v) for k, v in poses.items() if not lo - 1e-9 <= v <= hi + 1e-9]
+        outside = np.flatnonzero((q[i] < lo - 1e-9) | (q[i] > hi + 1e-9))
+        if not bad and outside.size:  # the poses are inside, the motion between is not
+            bad = [(f"the motion at t = {t[outside[0]]:.3g} s", q[i, outside[0]])]
+        for where, value in bad[:1]:
+            raise ValueError(
+                f"trajectory: {where} puts joint {i} ('{name}') at {value:.4g} rad, outside "
+                f"the file's limits [{lo:.4g}, {hi:.4g}] rad: choose trajectory.q0 and "
+                "trajectory.qf inside them"
+            )
 
 
 # --------------------------------------------------------------------------
@@ -394,6 +419,8 @@ def resolve_chain_scenario(
                 for name in scenario.by_rule
             }
     limits = None if model is None else model.limits
+    if model is not None:
+        check_limits(sc, model)
     if not sc.design.file:
         design, path, design_record = chain_design(sc, limits, progress)
         sc = dataclasses.replace(sc, design=dataclasses.replace(sc.design, file=path))

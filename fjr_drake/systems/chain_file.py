@@ -46,7 +46,13 @@ from fjr_drake.model import rigid_body
 from fjr_drake.model.chain import ChainJoint, ChainParams, ChainStructure
 from fjr_drake.systems.model_file import installed_packages, parse_into, resolve
 
-__all__ = ["ChainModel", "installed_packages", "load_chain_model", "parse_chain_file"]
+__all__ = [
+    "ChainModel",
+    "design_range",
+    "installed_packages",
+    "load_chain_model",
+    "parse_chain_file",
+]
 
 #: The extraction must reproduce the file's M, C dq and G to this relative error.
 CROSS_CHECK_RTOL = 1e-9
@@ -71,7 +77,8 @@ class ChainModel:
     base_welded: bool  # whether the file left it free and it was welded to the world
     sources: Mapping[str, str]  # where each per-joint value came from
     cross_check: Mapping[str, float]  # the worst relative errors against the file's plant
-    limits: np.ndarray = field(default=None, repr=False)  # (n, 2) rad: the file's joint limits
+    # (n, 2) rad: the file's joint limits as one interval of at most a turn (`design_range`)
+    limits: np.ndarray = field(default=None, repr=False)
     packages: Mapping[str, str] = field(default_factory=dict, repr=False)
     ignored: Mapping[str, int] = field(default_factory=dict)  # tags Drake read past: count
 
@@ -380,13 +387,7 @@ def load_chain_model(
             f"errors {errors}, limit {CROSS_CHECK_RTOL:g})"
         )
     limits = np.array(
-        [
-            [
-                max(-math.pi, float(j.position_lower_limits()[0])),
-                min(math.pi, float(j.position_upper_limits()[0])),
-            ]
-            for j in chosen
-        ]
+        [design_range(j.position_lower_limits()[0], j.position_upper_limits()[0]) for j in chosen]
     )
     return ChainModel(
         params=params,
@@ -402,6 +403,18 @@ def load_chain_model(
         packages=dict(packages or {}),
         ignored=ignored,
     )
+
+
+def design_range(lower: float, upper: float) -> list[float]:
+    """The angles a joint with the file's limits [lower, upper] can take, as one interval
+    of at most a turn: [lower, upper] itself when it spans less than a turn (a Kinova's
+    [0.82, 5.46] rad stays whole: clipping it to [-pi, pi] would cut off the poses past
+    pi), else [-pi, pi], which holds every pose of a revolute joint once (the dynamics are
+    2 pi-periodic in its angle), as for a continuous joint without limits."""
+    lower, upper = float(lower), float(upper)
+    if math.isfinite(lower) and math.isfinite(upper) and upper - lower < 2.0 * math.pi:
+        return [lower, upper]
+    return [-math.pi, math.pi]
 
 
 def cross_check(params: ChainParams, plant, context, joints, samples: int = 20, seed: int = 0):

@@ -43,6 +43,16 @@ _DISTRIBUTIONS = {"example-robot-data": "cmeel.prefix/share/example-robot-data"}
 _IGNORED_TAG = re.compile(
     r"The tag '([^']+)' found as a child of '([^']+)' is currently unsupported"
 )
+#: Drake's other warnings for what a URDF gives and MultibodyPlant leaves out (example-robot-
+#: data's xarm7.urdf, z1.urdf and kinova.urdf carry all three), and the key each is counted
+#: under: a joint's dynamics friction, a transmission's gear ratio (the package's motor
+#: inertia is the reflected one, arm.motor_inertia), a transmission on a fixed joint.
+_IGNORED_VALUES = (
+    (re.compile(r"non-zero value for the 'friction' attribute"), "<dynamics friction> of <joint>"),
+    (re.compile(r"contains a mechanicalReduction element"), "<mechanicalReduction> of <actuator>"),
+    (re.compile(r"Skipping transmission since it's attached to a fixed joint"),
+     "<transmission> of a fixed joint"),
+)  # fmt: skip
 
 
 def installed_packages() -> dict[str, str]:
@@ -75,17 +85,22 @@ def make_parser(plant, scene_graph=None, packages=None) -> Parser:
 
 
 class _IgnoredTags(logging.Filter):
-    """Collects (and hides) Drake's warnings of ignored tags while a file is parsed."""
+    """Collects (and hides) Drake's warnings of ignored tags and values while a file is
+    parsed."""
 
     def __init__(self) -> None:
         super().__init__()
         self.tags: dict[str, int] = {}
 
     def filter(self, record: logging.LogRecord) -> bool:
-        match = _IGNORED_TAG.search(record.getMessage())
-        if match is None:
-            return True
-        key = f"<{match.group(1)}> of <{match.group(2)}>"
+        message = record.getMessage()
+        match = _IGNORED_TAG.search(message)
+        if match is not None:
+            key = f"<{match.group(1)}> of <{match.group(2)}>"
+        else:
+            key = next((k for pattern, k in _IGNORED_VALUES if pattern.search(message)), None)
+            if key is None:
+                return True
         self.tags[key] = self.tags.get(key, 0) + 1
         return False
 

@@ -9,9 +9,10 @@ import pytest
 
 from fjr_drake.errors import ModelFileError
 from fjr_drake.model import rigid_body as rb
-from fjr_drake.systems.chain_file import installed_packages, load_chain_model
+from fjr_drake.systems.chain_file import design_range, installed_packages, load_chain_model
 
 PANDA = "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
+KINOVA = "package://example-robot-data/robots/kinova_description/robots/kinova.urdf"
 needs_robots = pytest.mark.skipif(
     "example-robot-data" not in installed_packages(),
     reason="needs example-robot-data (pip install example-robot-data, in the test extra)",
@@ -135,3 +136,32 @@ def test_what_cannot_be_handled_is_refused_in_one_line(sdf_arm, options, message
 def test_a_missing_file_names_the_key(tmp_path):
     with pytest.raises(ModelFileError, match=r"model file not found: .*\(arm\.model\)"):
         load_chain_model(tmp_path / "none.urdf", stiffness=1.0, motor_inertia=1.0)
+
+
+@pytest.mark.parametrize(
+    ("lower", "upper", "expected"),
+    [
+        (0.82, 5.46, [0.82, 5.46]),  # a Kinova joint: past pi, less than a turn, kept whole
+        (-2.9, 2.9, [-2.9, 2.9]),
+        (-2 * np.pi, 2 * np.pi, [-np.pi, np.pi]),  # two turns: every angle once
+        (-np.inf, np.inf, [-np.pi, np.pi]),  # a continuous joint
+    ],
+)
+def test_the_design_range_is_the_files_limits_within_a_turn(lower, upper, expected):
+    np.testing.assert_allclose(design_range(lower, upper), expected)
+
+
+@needs_robots
+def test_limits_past_pi_and_drakes_ignored_values_on_the_kinova(caplog):
+    """kinova.urdf: a free base, continuous joints, limits past pi and transmissions whose
+    gear ratios (and those on fixed finger joints) Drake reads past: listed, not printed."""
+    with caplog.at_level("WARNING", logger="drake"):
+        arm = load_chain_model(
+            KINOVA, stiffness=5000.0, motor_inertia=0.07, tip_frame="j2s6s200_end_effector"
+        )
+    assert not [r for r in caplog.records if "mechanicalReduction" in r.getMessage()]
+    assert arm.ignored["<mechanicalReduction> of <actuator>"] == 6
+    assert arm.ignored["<transmission> of a fixed joint"] == 4
+    assert arm.n == 6 and arm.base_welded
+    np.testing.assert_allclose(arm.limits[1], [0.820304748437, 5.46288055874])
+    np.testing.assert_allclose(arm.limits[0], [-np.pi, np.pi])  # continuous
