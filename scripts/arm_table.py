@@ -1,6 +1,7 @@
 """The table of docs/arm.md: the paper's experiment (`fjr paper`) on every arm tried.
 
     python scripts/arm_table.py --out out/arms [--arms desktop,arm50] [--workers 2]
+    python scripts/arm_table.py --chains --out out/chains [--arms ur5,z1]
 
 The arms: every scenario of scenarios/arms/, the Acrobot (scenarios/acrobot_flexible.yaml)
 and, when the package example-robot-data is installed, its double pendulum
@@ -14,6 +15,17 @@ Lambda, or why its rule refuses the arm), the design's seconds, and per controll
 many of the five cases meet the paper's targets (the torque limit scaled to the arm) and
 the worst recovery, oscillation count, final error and peak torque. `--quick`: the first
 arm only, on a 2.5 s horizon with the fused engine (what the test suite runs).
+
+`--chains`: the arms of n joints instead (the table of docs/arm.md's n-joint section):
+scenarios/panda_flexible.yaml and every scenario of studies/otherarms/ (UR5, UR10, xArm7,
+Kinova Jaco 2, Unitree Z1 from example-robot-data), each run with the fused engine. Per
+arm: its joints, the seconds of its two designs (the paper's law's and the improved
+law's; 0 when both came from the cache), the sampled certificate of each (the worst
+eigenvalue of (9) / m0^2 at fresh random states and by the adversarial search), per
+controller how many of the five cases meet the targets and the worst final error,
+recovery and oscillation count, the slowest run's and all 15 runs' seconds.
+`--summarize`: the table from the outputs already in OUT (`fjr paper --out OUT/NAME`
+for each arm), without running anything.
 """
 
 from __future__ import annotations
@@ -26,6 +38,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ARMS = ROOT / "scenarios" / "arms"
+#: the arms of n joints: the shipped Panda and the arms tried beside it
+CHAINS = ROOT / "studies" / "otherarms"
 CONTROLLERS = ("proposed", "improved", "baseline")
 
 
@@ -76,6 +90,99 @@ def arm_scenarios(out: Path) -> dict[str, Path]:
     return found
 
 
+def chain_scenarios() -> dict[str, Path]:
+    """{name: scenario file} of every arm of n joints tried."""
+    return {
+        "panda": ROOT / "scenarios" / "panda_flexible.yaml",
+        **{p.stem: p for p in sorted(CHAINS.glob("*.yaml"))},
+    }
+
+
+def _controllers(rows: list[dict]) -> dict:
+    out = {}
+    for controller in CONTROLLERS:
+        runs = [r for r in rows if r["controller"] == controller]
+        if not runs:
+            continue
+        out[controller] = {
+            "ran": all(r["ok"] for r in runs),
+            "met": sum(bool(r.get("targets_met")) for r in runs),
+            "missed": sorted(
+                {f.split(" =")[0] for r in runs for f in r.get("target_failures") or []}
+            ),
+            "recovery_s": max(r["recovery_time"] for r in runs),
+            "oscillations": max(r["oscillations"] for r in runs),
+            "final_error_rad": max(r["final_error"] for r in runs),
+            "peak_torque_Nm": max(r["peak_torque"] for r in runs),
+            "run_s": max(r.get("wall_s") or 0.0 for r in runs),
+        }
+    return out
+
+
+def _certificate(path: str | None) -> dict:
+    """The sampled certificate stored in a design file (empty without one)."""
+    if not path or not Path(path).is_file():
+        return {}
+    c = json.loads(Path(path).read_text()).get("certificate", {})
+    return {k: c.get(k) for k in ("worst_sampled_eig", "adversarial_eig", "n_samples")}
+
+
+def summarize_chain(name: str, rows: list[dict], record: dict) -> dict:
+    """The n-joint table's entry of one arm from `fjr paper`'s rows and arm.json."""
+    design, improved = record["design"], record.get("improved", {})
+    return {
+        "arm": name,
+        "joints": len(record["arm"]["joints"]),
+        "mass_kg": sum(record["arm"]["mass"]),
+        "design_s": design.get("seconds") if design.get("computed") else 0.0,
+        "design_recorded_s": design.get("seconds"),
+        "certificate": _certificate(design.get("path")),
+        "improved": {
+            **improved,
+            "design_s": improved.get("seconds") if improved.get("computed") else 0.0,
+            "certificate": _certificate(improved.get("path")),
+        },
+        "controllers": _controllers(rows),
+        "runs_s": sum(r.get("wall_s") or 0.0 for r in rows),
+    }
+
+
+def chain_table_markdown(entries: list[dict]) -> str:
+    lines = [
+        "| arm | joints | design [s] (law's, improved's) | certificate: sampled, adversarial "
+        "| controller | met (of 5) | worst final err. [rad] | recovery [s] | osc. | "
+        "slowest run [s] | all runs [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in entries:
+        imp = e["improved"]
+
+        def cert(c):
+            if not c:
+                return "-"
+            return f"{c['worst_sampled_eig']:.3g}, {c['adversarial_eig']:.3g}"
+
+        improved_s = f"{imp['seconds']:.0f}" if "seconds" in imp else "-"
+        design = f"{e['design_recorded_s']:.0f}, {improved_s}"
+        certificate = f"{cert(e['certificate'])}; improved's {cert(imp['certificate'])}"
+        if "refused" in imp:
+            certificate += f" (improved refused: {imp['refused']})"
+        for k, (controller, c) in enumerate(e["controllers"].items()):
+            met = (
+                "-"
+                if controller == "baseline"
+                else f"{c['met']}" + (f" ({', '.join(c['missed'])})" if c["missed"] else "")
+            )
+            head = [e["arm"], f"{e['joints']}", design, certificate] if k == 0 else ["", "", "", ""]
+            tail = [f"{e['runs_s']:.0f}"] if k == 0 else [""]
+            cells = [
+                *head, controller, met, f"{c['final_error_rad']:.2g}", f"{c['recovery_s']:.3g}",
+                f"{c['oscillations']}", f"{c['run_s']:.2g}", *tail,
+            ]  # fmt: skip
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def summarize(name: str, rows: list[dict], record: dict) -> dict:
     """The table's entry of one arm from `fjr paper`'s rows and arm.json."""
     arm = record["arm"]
@@ -88,23 +195,8 @@ def summarize(name: str, rows: list[dict], record: dict) -> dict:
         "dq_max": design["bounds"]["dq_max"],
         "design_s": design.get("seconds"),
         "improved": improved,
-        "controllers": {},
+        "controllers": _controllers(rows),
     }
-    for controller in CONTROLLERS:
-        runs = [r for r in rows if r["controller"] == controller]
-        if not runs:
-            continue
-        entry["controllers"][controller] = {
-            "ran": all(r["ok"] for r in runs),
-            "met": sum(bool(r.get("targets_met")) for r in runs),
-            "missed": sorted(
-                {f.split(" =")[0] for r in runs for f in r.get("target_failures") or []}
-            ),
-            "recovery_s": max(r["recovery_time"] for r in runs),
-            "oscillations": max(r["oscillations"] for r in runs),
-            "final_error_rad": max(r["final_error"] for r in runs),
-            "peak_torque_Nm": max(r["peak_torque"] for r in runs),
-        }
     return entry
 
 
@@ -154,6 +246,8 @@ def main(argv=None) -> int:
     parser.add_argument("--arms", help="comma-separated names (default: every arm)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="the first arm, 2.5 s, fused")
+    parser.add_argument("--chains", action="store_true", help="the arms of n joints, fused")
+    parser.add_argument("--summarize", action="store_true", help="tabulate OUT's outputs only")
     args = parser.parse_args(argv)
 
     from fjr_drake.scenario.scenario import load_scenario
@@ -161,7 +255,7 @@ def main(argv=None) -> int:
     from fjr_drake.studies.paper import run_paper
 
     out = Path(args.out)
-    scenarios = arm_scenarios(out)
+    scenarios = chain_scenarios() if args.chains else arm_scenarios(out)
     names = args.arms.split(",") if args.arms else list(scenarios)
     if args.quick:
         names = names[:1]
@@ -170,21 +264,31 @@ def main(argv=None) -> int:
         parser.error(f"unknown arm(s) {unknown}; the arms: {', '.join(scenarios)}")
     entries = []
     for name in names:
+        if args.summarize:
+            rows = json.loads((out / name / "metrics.json").read_text())
+            arm_json = json.loads((out / name / "arm.json").read_text())
+            summary = summarize_chain if args.chains else summarize
+            entries.append(summary(name, rows, arm_json))
+            continue
         base = load_scenario(scenarios[name])
         if args.quick:
             base = dataclasses.replace(base, t_end=2.5, engine="fused")
+        if args.chains:
+            base = dataclasses.replace(base, engine="fused")
         record: dict = {}
-        base = resolve_scenario(base, record=record)
+        base = resolve_scenario(base, record=record, progress=print)
         rows = run_paper(
             out / name, base=base, workers=args.workers, arm_record=record, progress=False
         )
         arm_json = json.loads((out / name / "arm.json").read_text())
-        entries.append(summarize(name, rows, arm_json))
+        entries.append((summarize_chain if args.chains else summarize)(name, rows, arm_json))
         print(f"{name}: " + ", ".join(
             f"{c} {v['met']}/5" for c, v in entries[-1]["controllers"].items() if c != "baseline"
         ))  # fmt: skip
     (out / "table.json").write_text(json.dumps(entries, indent=2))
-    (out / "table.md").write_text(table_markdown(entries))
+    (out / "table.md").write_text(
+        (chain_table_markdown if args.chains else table_markdown)(entries)
+    )
     print(f"wrote {out / 'table.md'}")
     return 0
 

@@ -118,3 +118,33 @@ def test_arm_table_script_quick(tmp_path, run_python):
         "proposed", "improved", "baseline"
     }  # fmt: skip
     assert entries[0]["arm"] in proc.stdout and (tmp_path / "table.md").is_file()
+
+
+def test_arm_table_tabulates_chain_outputs(tmp_path, run_python):
+    """scripts/arm_table.py --chains --summarize: the n-joint table from `fjr paper`'s
+    outputs (written here: two controllers' five rows), the worst case per controller."""
+    out = tmp_path / "panda"
+    out.mkdir()
+    rows = [
+        {"controller": c, "ok": True, "targets_met": k != 3, "recovery_time": 0.1 * (k + 1),
+         "oscillations": k % 3, "final_error": 1e-3 * k, "peak_torque": 10.0 + k,
+         "wall_s": 0.5 + k, "target_failures": ["recovery_time = 0.7 s"] if k == 3 else []}
+        for c in ("proposed", "baseline") for k in range(5)
+    ]  # fmt: skip
+    (out / "metrics.json").write_text(json.dumps(rows))
+    record = {
+        "arm": {"joints": [f"j{i}" for i in range(7)], "mass": [1.0] * 7},
+        "design": {"seconds": 61.0, "computed": True, "path": ""},
+        "improved": {"refused": "its s-loop is too slow"},
+    }
+    (out / "arm.json").write_text(json.dumps(record))
+    run_python("scripts/arm_table.py", "--chains", "--summarize", "--arms", "panda",
+               "--out", tmp_path)  # fmt: skip
+    (entry,) = json.loads((tmp_path / "table.json").read_text())
+    proposed = entry["controllers"]["proposed"]
+    assert entry["joints"] == 7 and proposed["met"] == 4 and proposed["missed"] == ["recovery_time"]
+    assert proposed["recovery_s"] == 0.5 and proposed["oscillations"] == 2
+    assert proposed["final_error_rad"] == 0.004 and proposed["run_s"] == 4.5
+    assert entry["runs_s"] == 2 * sum(0.5 + k for k in range(5))
+    table = (tmp_path / "table.md").read_text()
+    assert "improved refused: its s-loop is too slow" in table and "| panda | 7 | 61, - |" in table
