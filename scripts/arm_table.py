@@ -104,16 +104,26 @@ def _controllers(rows: list[dict]) -> dict:
         runs = [r for r in rows if r["controller"] == controller]
         if not runs:
             continue
+        ran = [r for r in runs if r["ok"]]  # a diverged run has no metrics: counted apart
+
+        def worst(key, ran=ran):
+            return max((r[key] for r in ran), default=float("nan"))
+
         out[controller] = {
-            "ran": all(r["ok"] for r in runs),
+            "ran": len(ran) == len(runs),
+            "diverged": len(runs) - len(ran),
             "met": sum(bool(r.get("targets_met")) for r in runs),
             "missed": sorted(
-                {f.split(" =")[0] for r in runs for f in r.get("target_failures") or []}
+                {
+                    f.split(" =")[0].split(" at t")[0]
+                    for r in runs
+                    for f in r.get("target_failures") or []
+                }
             ),
-            "recovery_s": max(r["recovery_time"] for r in runs),
-            "oscillations": max(r["oscillations"] for r in runs),
-            "final_error_rad": max(r["final_error"] for r in runs),
-            "peak_torque_Nm": max(r["peak_torque"] for r in runs),
+            "recovery_s": worst("recovery_time"),
+            "oscillations": worst("oscillations"),
+            "final_error_rad": worst("final_error"),
+            "peak_torque_Nm": worst("peak_torque"),
             "run_s": max(r.get("wall_s") or 0.0 for r in runs),
         }
     return out
@@ -173,6 +183,8 @@ def chain_table_markdown(entries: list[dict]) -> str:
                 if controller == "baseline"
                 else f"{c['met']}" + (f" ({', '.join(c['missed'])})" if c["missed"] else "")
             )
+            if c.get("diverged"):
+                met += f"; {c['diverged']} diverged: the worst of the others"
             head = [e["arm"], f"{e['joints']}", design, certificate] if k == 0 else ["", "", "", ""]
             tail = [f"{e['runs_s']:.0f}"] if k == 0 else [""]
             cells = [
