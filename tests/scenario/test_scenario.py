@@ -57,10 +57,12 @@ def test_shipped_scenarios_load_as_written(name, tmp_path):
             assert scenario.backstepping.variant == ""  # folded into controller
             continue
         loaded = scenario
-        for key in keys:
-            loaded = getattr(loaded, key)
-        if isinstance(value, list):
+        for key in keys:  # a mapping field (arm.weld) by its keys
+            loaded = loaded[key] if isinstance(loaded, dict) else getattr(loaded, key)
+        if isinstance(value, list) and not all(isinstance(v, str) for v in value):
             loaded = np.asarray(loaded, dtype=float).tolist()
+        elif isinstance(value, list):  # names (arm.joints), compared as they are
+            loaded = list(loaded)
         assert loaded == value, f"{name}: {'.'.join(keys)} is {loaded!r}, the file says {value!r}"
         checked += 1
     assert checked >= 2  # every shipped file gives at least two values
