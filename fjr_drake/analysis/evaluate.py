@@ -52,8 +52,13 @@ def reference_scenario(scenario: Scenario) -> Scenario:
 
 def is_reference(scenario: Scenario) -> bool:
     """Whether `scenario` is its own nominal run (`reference_scenario`)."""
-    own = replace(scenario, name="reference", seed=0)
-    return dump_scenario(own) == dump_scenario(reference_scenario(scenario))
+    # the fields `reference_scenario` sets (name and seed aside), compared as values: two
+    # YAML dumps per run cost a sweep of the 7-joint arm ~0.1 s a sample
+    reference = reference_scenario(scenario)
+    return all(
+        getattr(scenario, name) == getattr(reference, name)
+        for name in ("plant", "realism", "improved")
+    )
 
 
 @functools.cache

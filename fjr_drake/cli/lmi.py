@@ -63,12 +63,16 @@ def command(args) -> int:
 
     from fjr_drake.design.sdp import solve_design
     from fjr_drake.design.spec import DesignSpec, load_design_spec
+    from fjr_drake.model.dynamics import is_chain
 
     start = time.perf_counter()
+    arm_scenario = _arm_scenario(args) if args.arm else None
+    if arm_scenario is not None and is_chain(arm_scenario.nominal):
+        return _chain_command(args, arm_scenario, start)
     spec = load_design_spec(args.scenario) if args.scenario else DesignSpec()
     arm_design, gains = None, None
-    if args.arm:
-        spec, arm_design, gains = _arm_spec(args, spec)
+    if arm_scenario is not None:
+        spec, arm_design, gains = _arm_spec(args, spec, arm_scenario)
     if args.period is not None and arm_design is None:
         from fjr_drake.design.period import period_design_spec
 
@@ -100,30 +104,112 @@ def command(args) -> int:
     return 0
 
 
-def _arm_spec(args, spec):
-    """(spec, design or None, the period rule's numbers or None) for `--arm FILE`: with
-    `--scenario`, the scenario's design section on the arm; else the arm's own design by
-    the rules (the one its runs use, with --gamma and --solver as its design.gamma and
-    design.solver), or with `--period` the improved law's design for that period on it."""
+def _chain_command(args, scenario, start: float) -> int:
+    """`fjr lmi --arm FILE` on an arm of n joints: its sampled design (the one `fjr run`
+    uses, from the cache or computed), or with --period the improved law's for that
+    period; solved again when --solver or --gamma ask for another than the cached one.
+    Prints the design and its sampled certificate; writes the design as JSON."""
+    import dataclasses
+    import time
+
+    from fjr_drake.design.sampled import solve_sampled_design
+    from fjr_drake.scenario.designs import chain_improved_rule, scenario_design
+
+    if args.scenario:
+        raise ValueError(
+            "--scenario with --arm on an arm of n joints: its design section holds the "
+            "two-link arms' vertex design; leave out --scenario (the arm's design: keys "
+            "are in the --arm file)"
+        )
+    if args.backend != "drake":
+        raise ValueError(
+            "--backend cvxpy: an arm of n joints is designed by LMIs at sampled states, "
+            "formulated in Drake's MathematicalProgram only; leave out --backend"
+        )
+
+    out = out_file(args.out)
+    n = scenario.nominal.n
+    if args.period is None:
+        design, path = scenario_design(scenario), scenario.design.file
+        what = "the arm's design (the paper's law)"
+    else:
+        (gains, design, rule), path = chain_improved_rule(scenario), scenario.improved.design
+        what = f"the improved law's design for T = {args.period:g} s"
+    print(f"arm of {args.arm}: {n} joints; {what}: {path}")
+    changes: dict = {}
+    if args.solver and args.solver != design.spec.solver:
+        changes["solver"] = args.solver
+    if args.gamma is not None and args.gamma != design.gamma:
+        changes["gamma"] = float(args.gamma)
+    if changes:
+        asked = ", ".join(f"--{k} {v}" for k, v in changes.items())
+        print(f"solving it again with {asked} (the cached design is not replaced)")
+        design = solve_sampled_design(dataclasses.replace(design.spec, **changes), _progress)
+    print(design.summary())
+    if args.period is not None:
+        print(
+            f"period rule: T_d = {1e3 * gains.design_period:.4g} ms, alpha1 = alpha2 = "
+            f"{gains.alpha1:.4g} 1/s, Lambda = {gains.lam[0]:.4g} 1/s, s-loop cap "
+            f"{1.0 / gains.compression:.4g} 1/s; slow compressed s-loop mode at q_f "
+            f"{rule['slow_mode_reached']:.4g} 1/s (asked {rule['slow_mode_target']:.4g})"
+        )
+    if not args.no_compare:
+        print(
+            "  (no comparison on the sector polytopes: they are a construction of the two-link arm)"
+        )
+    out.write_text(design.to_json())
+    print(f"wrote {out} ({time.perf_counter() - start:.2f} s)")
+    return 0
+
+
+def _progress(message: str) -> None:
+    """A long design's progress (what `resolve_scenario` and the design say while they
+    work), without the summary of the arm that `load_scenario` prints after."""
+    if not message.startswith("arm"):
+        print(message, flush=True)
+
+
+def _arm_scenario(args):
+    """The `--arm` file's scenario, resolved (its design from the cache or computed, with
+    progress), with --solver and --gamma as its design.solver and design.gamma and, with
+    --period, the improved law's design for that period."""
     import dataclasses
 
-    from fjr_drake.sim.arm import design_bounds
+    from fjr_drake.sim.arm import arm_model
+    from fjr_drake.systems.chain_file import ChainModel
 
     def adjust(sc):
         if sc.is_paper_arm:
             raise ValueError("--arm: the file has no `arm:` other than the paper's")
+        if isinstance(arm_model(sc), ChainModel):
+            # a chain's design is solved again with them (`_chain_command`), not resolved so
+            return _with_period(sc)
         design = dataclasses.replace(
             sc.design,
             solver=args.solver or sc.design.solver,
             gamma=sc.design.gamma if args.gamma is None else float(args.gamma),
         )
-        sc = dataclasses.replace(sc, design=design)
-        if args.period is not None:
-            improved = dataclasses.replace(sc.improved, period=args.period, lmi_rule=args.rule)
-            sc = dataclasses.replace(sc, controller="improved", improved=improved)
-        return sc
+        return _with_period(dataclasses.replace(sc, design=design))
 
-    arm_scenario, _ = load_scenario(args.arm, say=lambda _msg: None, adjust=adjust)
+    def _with_period(sc):
+        if args.period is None:
+            return sc
+        improved = dataclasses.replace(sc.improved, period=args.period, lmi_rule=args.rule)
+        return dataclasses.replace(sc, controller="improved", improved=improved)
+
+    return load_scenario(args.arm, say=_progress, adjust=adjust)[0]
+
+
+def _arm_spec(args, spec, arm_scenario):
+    """(spec, design or None, the period rule's numbers or None) for `--arm FILE` of a
+    two-link arm (`arm_scenario`, `_arm_scenario`): with `--scenario`, the scenario's
+    design section on the arm; else the arm's own design by the rules (the one its runs
+    use, with --gamma and --solver as its design.gamma and design.solver), or with
+    `--period` the improved law's design for that period on it."""
+    import dataclasses
+
+    from fjr_drake.sim.arm import design_bounds
+
     if args.scenario:
         if args.period is not None:
             raise ValueError(

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from fjr_drake.cli.common import CONTROLLER_HELP, load_scenario, out_dir
+from fjr_drake.cli.run import apply_overrides
 from fjr_drake.cli.run import command as run_command
 
 __all__ = [
@@ -183,10 +184,15 @@ def _sweep_db(args) -> str:
     return args.db
 
 
-def _cmd_sweep_scenario(args):
+def _cmd_sweep_scenario(args, controller: str):
+    """The base scenario, resolved for `controller` (on an arm other than the paper's its
+    design is computed or read from the cache, and for `improved` its period rule's design
+    too; paper_robust is refused there in one line)."""
     from fjr_drake.scenario.scenario import Scenario
 
-    return load_scenario(args.scenario)[0] if args.scenario else Scenario()
+    if not args.scenario:
+        return Scenario()
+    return load_scenario(args.scenario, adjust=lambda sc: apply_overrides(sc, controller))[0]
 
 
 def _uncertainty_arm(scenario, arm, path):
@@ -248,7 +254,7 @@ def command(args) -> int:
         uncertainty = load_uncertainty(args.uncertainty)
     else:
         uncertainty = Uncertainty.uniform(0.2 if args.level is None else args.level)
-    scenario = _cmd_sweep_scenario(args)
+    scenario = _cmd_sweep_scenario(args, args.controller)
     if not uncertainty.arm.is_empty:
         scenario = _uncertainty_arm(scenario, uncertainty.arm, args.uncertainty)
     engine, block = resume_options(args.db, args.engine, args.block, scenario)
@@ -322,7 +328,8 @@ def curve(args) -> int:
     from fjr_drake.studies.sweep.local import forked_local_workers
 
     levels = parse_levels(args.levels)
-    scenario = _cmd_sweep_scenario(args)
+    # the improved law's design is resolved too (the other controllers ignore it)
+    scenario = _cmd_sweep_scenario(args, "improved")
     out_dir(args.out)
     args.interrupted = f"finished samples are in {args.out}/*.db; re-run to resume"
     with forked_local_workers():

@@ -165,8 +165,7 @@ _DRIVER = r"""
 #define NREF {n_ref}
 #define NPAR {n_par}
 #define NEXT {n_ext}
-#define LOGW {log_w}
-#define NX (LOGW - 2)         /* the plant's state (a log sample is it and tau) */
+#define LOGW {log_w}          /* a log sample: the plant's state (NX) and tau (NQ) */
 #define EXTW {ext_w}
 /* the state of one arm's integrator (STATE_SIZE entries) */
 #define S_T 0                 /* time reached */

@@ -66,12 +66,13 @@ def _initial_loop_states(scenario: Scenario, params: list[ArmParams], nz: int) -
     improved law's observers set from that first measurement (its bumpless start, as
     its LeafSystem's initialization event does)."""
     q0 = np.asarray(scenario.trajectory.q0, float)
+    # the improved law's numbers once, not per arm (on a chain its rule costs ~60 ms)
+    gains = _controller_constants(scenario) if scenario.controller == "improved" else None
     rows = []
     for p in params:
         x0 = dyn.static_equilibrium(q0, p)
         z0 = np.zeros(nz)
-        if scenario.controller == "improved":
-            gains = _controller_constants(scenario)
+        if gains is not None:
             z0 = np.asarray(initial_observer_state(x0, scenario.nominal, gains), float)
         rows.append(np.concatenate([x0, z0]))
     return np.array(rows)

@@ -70,7 +70,8 @@ def replay_differences(stored: dict, row: dict, engine: str = "drake") -> list[s
             diffs.append(f"in_certified_box = {a!r} != stored {b!r}")
     replayed = dict(row)
     if "box_usage" in row:  # stored as its largest fraction; a non-finite one as null (nan)
-        usage = max(row["box_usage"].values())
+        # a failed run's fractions come back from metrics.json as null
+        usage = max(math.nan if v is None else v for v in row["box_usage"].values())
         replayed["box_usage"] = usage if math.isfinite(usage) else math.nan
     for name in (*STORED_METRICS, "box_usage"):
         if name == "box_usage" and name not in stored["metrics"]:

@@ -204,7 +204,9 @@ def rate_text(summary: dict) -> str:
 
 def summary_markdown(db: Path, config, meta: dict, summary: dict, figures: list[str]) -> str:
     sc = config.scenario
-    targets = ", ".join(f"{k} <= {v:g}" for k, v in targets_for(nominal=False).items())
+    targets = ", ".join(
+        f"{k} <= {v:g}" for k, v in targets_for(nominal=False, scale=arm_scale(config)).items()
+    )
     lines = [
         f"# Monte Carlo sweep: {config.controller} controller",
         "",
@@ -317,11 +319,19 @@ def _target(ax, bound, values, vertical: bool, note: bool = True) -> None:
         )
 
 
-def plot_histograms(rows: list[dict], path: Path, title: str) -> Path:
+def _plotted(scale: float) -> list[tuple]:
+    """PLOTTED with the torque limit scaled to the sweep's arm (`judge`'s `scale`)."""
+    return [
+        (key, label, bound * scale if key == "peak_torque" else bound)
+        for key, label, bound in PLOTTED
+    ]
+
+
+def plot_histograms(rows: list[dict], path: Path, title: str, scale: float = 1.0) -> Path:
     """Histograms of the RMS error, recovery time, peak torque and final error, with the
-    target bounds."""
+    target bounds (the torque limit scaled by `scale`, as in `judge`)."""
     fig, axes = plt.subplots(1, len(PLOTTED), figsize=(4 * len(PLOTTED), 3.6))
-    for ax, (key, label, bound) in zip(axes, PLOTTED, strict=True):
+    for ax, (key, label, bound) in zip(axes, _plotted(scale), strict=True):
         values = _values(rows, key)
         values = values[np.isfinite(values)]
         if values.size:
@@ -340,14 +350,15 @@ def plot_histograms(rows: list[dict], path: Path, title: str) -> Path:
     return path
 
 
-def plot_scatter(rows: list[dict], path: Path, title: str) -> Path:
-    """Each plotted metric against each sampled factor; failed runs as ticks on top."""
-    success = np.array([not judge(row) for row in rows], dtype=bool)
+def plot_scatter(rows: list[dict], path: Path, title: str, scale: float = 1.0) -> Path:
+    """Each plotted metric against each sampled factor; failed runs as ticks on top
+    (`scale` as in `judge`)."""
+    success = np.array([not judge(row, scale) for row in rows], dtype=bool)
     failed = np.array([row["status"] != STATUS_OK for row in rows], dtype=bool)
     fig, axes = plt.subplots(
         len(PLOTTED), len(FACTORS), figsize=(13, 10), sharex="col", sharey="row", squeeze=False
     )
-    for i, (key, label, bound) in enumerate(PLOTTED):
+    for i, (key, label, bound) in enumerate(_plotted(scale)):
         y = _values(rows, key)
         for j, factor in enumerate(FACTORS):
             ax = axes[i, j]
@@ -389,15 +400,16 @@ def write_report(db: str | Path, out: str | Path) -> dict:
     the summary."""
     db, out = Path(db), Path(out)
     config, meta, rows = load_sweep(db)
-    summary = summarize(rows, arm_scale(config))
+    scale = arm_scale(config)
+    summary = summarize(rows, scale)
     rows = [row for row in rows if row["status"] != STATUS_LOST]
     if not rows:
         raise ValueError(f"{db} holds no finished sample yet")
     out.mkdir(parents=True, exist_ok=True)
     title = f"{config.controller}: {config.uncertainty.describe()} (N = {len(rows)})"
     figures = [
-        plot_histograms(rows, out / "metrics_hist.png", title).name,
-        plot_scatter(rows, out / "metrics_vs_params.png", title).name,
+        plot_histograms(rows, out / "metrics_hist.png", title, scale).name,
+        plot_scatter(rows, out / "metrics_vs_params.png", title, scale).name,
     ]
     (out / "summary.md").write_text(summary_markdown(db, config, meta, summary, figures))
     record = {"db": str(db), "controller": config.controller, "seed": config.seed, **summary}
@@ -415,8 +427,8 @@ def curve_points(out: str | Path, levels, controllers) -> list[dict]:
     points = []
     for ctrl in controllers:
         for level in levels:
-            _, _, rows = load_sweep(curve_db(out, ctrl, level))
-            s = summarize(rows)
+            config, _, rows = load_sweep(curve_db(out, ctrl, level))
+            s = summarize(rows, arm_scale(config))
             points.append(
                 {
                     "controller": ctrl,

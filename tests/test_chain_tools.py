@@ -1,0 +1,163 @@
+"""Every `fjr` tool on an arm of n joints, on a small chain (three of the Panda's joints,
+`small_chain` in conftest.py: its designs take seconds). The 7-joint Panda's heavy runs
+are marked slow."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_drake import cli
+from fjr_drake.cli.common import load_scenario
+from fjr_drake.cli.run import apply_overrides
+
+ROOT = Path(__file__).resolve().parents[1]
+PANDA = ROOT / "scenarios" / "panda_flexible.yaml"
+
+
+def _resolved(path, controller):
+    return load_scenario(
+        str(path), say=lambda _m: None, adjust=lambda s: apply_overrides(s, controller)
+    )[0]
+
+
+@pytest.mark.parametrize("controller", ["proposed", "improved"])
+def test_the_fused_engine_logs_what_the_compiled_engine_logs_on_a_chain(small_chain, controller):
+    """The stepped engine's log row is [x (4n), tau (n)] for any n: on a chain its state
+    and torque match the compiled diagram's (its log once held the controller's states
+    where tau belongs, and wrote past the row: issue 19)."""
+    from fjr_drake.sim.simulate import simulate
+
+    sc = _resolved(small_chain, controller)
+    compiled = simulate(replace(sc, engine="compiled"))
+    fused = simulate(replace(sc, engine="fused"))
+    assert compiled.ok and fused.ok, (compiled.error, fused.error)
+    assert fused.x.shape == compiled.x.shape == (12, compiled.t.size)
+    np.testing.assert_allclose(fused.q, compiled.q, rtol=0, atol=1e-6)
+    # the torque at a sample on the pulse's edges is the one before or after it (the
+    # engines' steps end at the edge from either side): those samples aside
+    d = sc.disturbance
+    lp = compiled.t[1] - compiled.t[0]
+    away = np.all([np.abs(compiled.t - e) > 1.5 * lp for e in (d.start, d.start + d.duration)], 0)
+    peak = np.max(np.abs(compiled.tau))
+    np.testing.assert_allclose(fused.tau[:, away], compiled.tau[:, away], rtol=0, atol=1e-3 * peak)
+
+
+def test_a_fused_batch_of_chains_runs_each_arm_as_alone(small_chain):
+    """40 arms in one stepped simulation (more than a log period's rows: the overrun of
+    the log corrupted the heap there) give each arm's own run."""
+    from fjr_drake.sim.batched import simulate_batch
+    from fjr_drake.sim.simulate import simulate
+
+    sc = replace(_resolved(small_chain, "improved"), t_end=0.3)
+    rng = np.random.default_rng(0)
+    plants = [replace(sc.plant, mass=float(f)) for f in rng.uniform(0.8, 1.2, 40)]
+    batch = simulate_batch(sc, [p.params(sc.nominal) for p in plants])
+    for i in (0, 39):
+        alone = simulate(replace(sc, plant=plants[i], engine="fused"))
+        np.testing.assert_array_equal(batch.result(i).x, alone.x)
+        np.testing.assert_array_equal(batch.result(i).tau, alone.tau)
+
+
+def test_fjr_sweep_runs_the_improved_law_on_a_chain_and_replays_a_sample(
+    small_chain, tmp_path, capsys
+):
+    """The sweep resolves the controller's design for the chain (the improved law's own),
+    judges the torque against the arm's scaled limit, and a sample replays exactly."""
+    db = tmp_path / "s.db"
+    argv = ["sweep", "--samples", "3", "--scenario", str(small_chain), "--controller",
+            "improved", "--workers", "0", "--db", str(db), "--no-progress"]  # fmt: skip
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "3 samples run" in out and "success of samples 0 to 2" in out
+    assert cli.main(["sweep", "report", "--db", str(db), "--out", str(tmp_path / "r")]) == 0
+    text = (tmp_path / "r" / "summary.md").read_text()
+    from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT
+    from fjr_drake.design.tuning import torque_scale
+
+    scale = torque_scale(_resolved(small_chain, "improved").nominal)
+    assert scale > 1.5  # the Panda's joints carry more than the paper's arm
+    assert f"peak_torque <= {PEAK_TORQUE_LIMIT * scale:g}" in text
+    capsys.readouterr()
+    assert cli.main(["sweep", "replay", "--db", str(db), "--sample", "1", "--out",
+                     str(tmp_path / "k")]) == 0  # fmt: skip
+    assert "matches the stored row exactly" in capsys.readouterr().out
+
+
+def test_a_failed_sample_replays_against_its_stored_row():
+    """A failed run's box usage comes back from metrics.json as nulls: compared as NaN."""
+    from fjr_drake.studies.sweep.replay import replay_differences
+
+    stored = {"status": "failed", "metrics": {"box_usage": None, "in_certified_box": False}}
+    row = {"ok": False, "in_certified_box": False, "box_usage": {"q1": None, "dq1": None}}
+    assert replay_differences(stored, row, "fused") == []
+    stored["metrics"]["box_usage"] = 0.5
+    assert replay_differences(stored, row, "fused") == ["box_usage = nan != stored 0.5"]
+
+
+@pytest.mark.parametrize("controller", ["paper_robust"])
+def test_paper_robust_is_refused_on_a_chain_in_one_line(small_chain, tmp_path, capsys, controller):
+    """controller: paper_robust names the key and says what to use, in `fjr run` (YAML and
+    flag) and `fjr sweep`."""
+    yaml_file = tmp_path / "pr.yaml"
+    yaml_file.write_text(
+        small_chain.read_text().replace("controller: proposed", "controller: paper_robust")
+    )
+    runs = [
+        ["run", "--scenario", str(yaml_file), "--out", str(tmp_path / "a")],
+        ["run", "--scenario", str(small_chain), "--controller", controller, "--out",
+         str(tmp_path / "b")],
+        ["sweep", "--samples", "1", "--scenario", str(small_chain), "--controller", controller,
+         "--workers", "0", "--db", str(tmp_path / "pr.db")],
+    ]  # fmt: skip
+    for argv in runs:
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1, err
+        assert "controller 'paper_robust'" in err and "use controller proposed" in err
+    assert not (tmp_path / "pr.db").exists()
+
+
+def test_fjr_lmi_arm_prints_the_chains_sampled_certificate(small_chain, tmp_path, capsys):
+    """`fjr lmi --arm` on a chain: its sampled design and certificate, written as JSON; a
+    --solver other than the cached design's solves it again with that solver first."""
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--arm", str(small_chain), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "LMIs at sampled states (n = 3 joints)" in text
+    assert "sampled certificate (evidence, not a proof)" in text
+    data = json.loads(out.read_text())
+    cert = data["certificate"]
+    assert cert["n_samples"] >= 10_000
+    assert cert["worst_sampled_eig"] < 0 and cert["adversarial_eig"] < 0
+    assert data["solver"] == "clarabel"
+    out2 = tmp_path / "g.json"
+    gamma = round(1.5 * data["gamma"], 3)
+    assert cli.main(["lmi", "--arm", str(small_chain), "--gamma", str(gamma), "--no-compare",
+                     "--out", str(out2)]) == 0  # fmt: skip
+    again = json.loads(out2.read_text())
+    assert again["gamma"] == pytest.approx(gamma) and again["gamma"] != data["gamma"]
+    assert "solving it again with --gamma" in capsys.readouterr().out
+    assert (
+        cli.main(["lmi", "--arm", str(small_chain), "--backend", "cvxpy", "--out", str(out)]) == 2
+    )
+    assert "--backend cvxpy" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["scs", "csdp"])
+def test_fjr_lmi_arm_honours_the_solver_on_a_chain(small_chain, tmp_path, capsys, solver):
+    """--solver on a chain: the design is solved again with that solver tried first
+    (minutes with scs)."""
+    out = tmp_path / "d.json"
+    argv = ["lmi", "--arm", str(small_chain), "--solver", solver, "--no-compare", "--out", str(out)]
+    assert cli.main(argv) == 0
+    data = json.loads(out.read_text())
+    assert data["spec"]["solver"] == solver
+    assert data["certificate"]["worst_sampled_eig"] < 0
+    assert math.isfinite(data["certificate"]["adversarial_eig"])
