@@ -161,3 +161,123 @@ def test_fjr_lmi_arm_honours_the_solver_on_a_chain(small_chain, tmp_path, capsys
     assert data["spec"]["solver"] == solver
     assert data["certificate"]["worst_sampled_eig"] < 0
     assert math.isfinite(data["certificate"]["adversarial_eig"])
+
+
+def test_the_sensor_models_act_on_every_joint_of_a_chain():
+    """The encoder rounds the 2 n angles and leaves the 2 n speeds; the noise has one
+    column per state (4 n) and the paper arm's table is what it was (the first 8 columns
+    of the same seed's draws)."""
+    from fjr_drake.scenario.realism import RealismSpec, noise_table, quantize_angles
+
+    x = np.linspace(0.1234567, 2.3456789, 12)  # 3 joints
+    y = quantize_angles(x, 0.01)
+    np.testing.assert_allclose(y[:6], np.round(x[:6] / 0.01) * 0.01)
+    np.testing.assert_array_equal(y[6:], x[6:])
+    spec = RealismSpec(control_period=1e-3, angle_noise_std=1e-5, speed_noise_std=1e-3)
+    std = spec.noise_std(3)
+    np.testing.assert_array_equal(std, [1e-5] * 6 + [1e-3] * 6)
+    assert noise_table(7, 5, std).shape == (5, 12)
+    paper = noise_table(7, 5, spec.noise_std())
+    assert paper.shape == (5, 8)
+    np.testing.assert_array_equal(
+        paper, np.random.default_rng(7).standard_normal((5, 8)) * spec.noise_std()
+    )
+    with pytest.raises(ValueError, match="one limit per joint"):
+        RealismSpec(control_period=1e-3, torque_limit=[100.0])
+
+
+def test_fjr_rates_runs_a_chain_at_a_rate(small_chain, tmp_path):
+    """The rate study on a chain: the drive's encoder, noise and speed difference on its
+    3 joints, the stable flag judged on all of them."""
+    from fjr_drake.studies.rates import run_rates
+
+    base = _resolved(small_chain, "proposed")
+    summary = run_rates(tmp_path, base=base, rates=[1000], cases=("nominal",), workers=1,
+                        controllers=("baseline",), progress=False)  # fmt: skip
+    run = summary["results"]["baseline"]["1000"]["nominal"]
+    assert run["ok"], run["error"]
+    assert (tmp_path / "rates.md").is_file() and (tmp_path / "rates.png").is_file()
+    with np.load(next((tmp_path / "runs").glob("*.npz"))) as log:
+        assert log["x"].shape[0] == 12 and log["tau"].shape[0] == 3
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="laws/discrete.py sizes the improved law's state as IMPROVED_STATE_SIZE (16, two "
+    "joints); on n joints it is 8 n",
+)
+def test_the_improved_law_runs_as_a_drive_on_a_chain(small_chain):
+    from fjr_drake.scenario.realism import RealismSpec
+    from fjr_drake.sim.simulate import simulate
+    from fjr_drake.studies.rates import rate_scenarios
+
+    base = replace(_resolved(small_chain, "proposed"), t_end=0.05)
+    (sc,) = rate_scenarios(base, rates=[1000], cases=("nominal",), controllers=("improved",))
+    assert isinstance(sc.realism, RealismSpec) and sc.improved.design
+    assert simulate(sc).ok
+
+
+def test_fjr_export_writes_a_chains_controller_that_runs_as_the_package_runs_it(
+    small_chain, tmp_path, capsys
+):
+    """`fjr export` on a chain: the C of its discrete controller (3 joints: 15 reference
+    entries), compiled, and `fjr run --sil` with it gives the package's run exactly."""
+    from fjr_drake.codegen.tape import compiler
+
+    if compiler() is None:
+        pytest.skip("needs a C compiler")
+    text = small_chain.read_text().replace("controller: proposed", "controller: baseline")
+    path = tmp_path / "drive.yaml"
+    path.write_text(text.replace("t_end: 1.0", "t_end: 0.3\nrealism:\n  control_period: 1e-3"))
+    assert (
+        cli.main(["export", "--scenario", str(path), "--out", str(tmp_path / "c"), "--check"]) == 0
+    )
+    header = (tmp_path / "c" / "fjr_controller.h").read_text()
+    assert "#define FJR_CONTROLLER_N_REF 15" in header and "joints = panda_joint2" in header
+    assert cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "a")]) == 0
+    assert cli.main(["run", "--scenario", str(path), "--sil", str(tmp_path / "c"), "--out",
+                     str(tmp_path / "b")]) == 0  # fmt: skip
+    capsys.readouterr()
+    with np.load(tmp_path / "a" / "runs" / "baseline_panda3.npz") as a:
+        with np.load(tmp_path / "b" / "runs" / "baseline_panda3.npz") as b:
+            np.testing.assert_array_equal(a["x"], b["x"])
+            np.testing.assert_array_equal(a["tau"], b["tau"])
+
+
+def test_the_l2gain_study_poses_and_motions_of_a_chain(small_chain):
+    """On n joints: the motion's end poses (and seeded poses in the design's box), each
+    signal on every joint, pulses along the motion and back at the paper's fractions."""
+    from fjr_drake.studies.l2gain import (
+        CHAIN_RANDOM_POSES,
+        MOTION_PULSE_TIMES,
+        _motions,
+        signals_at_rest,
+        study_poses,
+    )
+
+    base = _resolved(small_chain, "proposed")
+    assert study_poses(base, quick=True) == [(-0.785, -2.356, 1.571), (-0.3, -1.8, 1.9)]
+    poses = study_poses(base)
+    assert len(poses) == 2 + CHAIN_RANDOM_POSES and all(len(p) == 3 for p in poses)
+    assert poses == study_poses(base)  # seeded
+    assert {s.joints[0] for s in signals_at_rest(quick=True, joints=3)} == {0, 1, 2}
+    motions = _motions(base)
+    assert [m[1].start for m in motions[:-1]] == pytest.approx(
+        [t / 4.0 for t in MOTION_PULSE_TIMES]
+    )
+    assert motions[-1][0].q0 == base.trajectory.qf and motions[-1][1].joints == [0, 1, 2]
+
+
+@pytest.mark.slow
+def test_fjr_l2gain_on_a_chain(small_chain, tmp_path, capsys):
+    """`fjr l2gain --quick` on a chain: the search on every joint, the linear norms by
+    central differences, the pose plot by numbered poses."""
+    argv = ["l2gain", "--scenario", str(small_chain), "--quick", "--controllers", "baseline",
+            "--workers", "2", "--out", str(tmp_path)]  # fmt: skip
+    assert cli.main(argv) == 0
+    data = json.loads((tmp_path / "l2gain.json").read_text())
+    assert len(data["poses"]) == 2 and len(data["poses"][0]) == 3
+    linear = data["controllers"]["baseline"]["linear"]
+    assert all(row["stable"] and math.isfinite(row["hinf_norm"]) for row in linear)
+    assert "central differences" in (tmp_path / "l2gain.md").read_text()
+    assert (tmp_path / "l2gain_pose.png").is_file()

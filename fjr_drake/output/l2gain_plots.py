@@ -51,8 +51,11 @@ def _finish(fig, ax, path) -> Path:
 
 
 def plot_pose(summary: dict, path: str | Path) -> Path:
-    """The linearised loop's H-infinity norm against q2 (poses with q1 = 0), per controller."""
+    """The linearised loop's H-infinity norm against q2 (poses with q1 = 0), per controller;
+    on an arm of n joints (`summary["poses"]`) against the study's numbered poses."""
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    if summary.get("poses"):
+        return _plot_numbered_poses(summary, fig, ax, path)
     for c, r in summary["controllers"].items():
         rows = sorted(
             (row for row in r["linear"] if row["pose"][0] == 0.0), key=lambda x: x["pose"][1]
@@ -67,4 +70,25 @@ def plot_pose(summary: dict, path: str | Path) -> Path:
     ax.set_xlabel("q2 [rad] (q1 = 0, at rest)")
     ax.set_ylabel("H-infinity norm, w -> z")
     ax.set_title("Linearised closed loop (Drake's Linearize)")
+    return _finish(fig, ax, path)
+
+
+def _plot_numbered_poses(summary: dict, fig, ax, path) -> Path:
+    """`plot_pose` on an arm of n joints: the norm at each of the study's poses (1 and 2:
+    the motion's start and end), per controller."""
+    poses = [tuple(round(v, 6) for v in p) for p in summary["poses"]]
+    for c, r in summary["controllers"].items():
+        by_pose = {tuple(round(v, 6) for v in row["pose"]): row for row in r["linear"]}
+        norm = [
+            by_pose[p]["hinf_norm"] if p in by_pose and by_pose[p]["stable"] else math.nan
+            for p in poses
+        ]
+        ax.plot(range(1, len(poses) + 1), norm, marker="o", label=c,
+                color=STYLES.get(c, {}).get("color"))  # fmt: skip
+    ax.axhline(summary["gamma"], color="k", ls="--", lw=1, label=f"gamma = {summary['gamma']:g}")
+    ax.set_yscale("log")
+    ax.set_xticks(range(1, len(poses) + 1))
+    ax.set_xlabel(f"pose at rest ({len(poses[0])} joints; l2gain.md lists them; 1, 2: start, end)")
+    ax.set_ylabel("H-infinity norm, w -> z")
+    ax.set_title("Linearised closed loop (central differences of the loop)")
     return _finish(fig, ax, path)

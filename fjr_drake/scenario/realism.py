@@ -49,7 +49,6 @@ import numpy as np
 
 from fjr_drake.design.period import MIN_DESIGN_PERIOD
 from fjr_drake.laws.discrete import DELAYS, SPEED_SOURCES, Sampling
-from fjr_drake.model.dynamics import N_STATE
 
 __all__ = [
     "DRIVE_SPEED_FILTER_RATIO",
@@ -70,8 +69,9 @@ ENCODER_COUNTS = 2**17
 #: 16 corners of +-20 % (seed 0): 300 1/s leaves 3 oscillations at the heavy, soft corners,
 #: 500 1/s at most 1, 1000 1/s at most 1 with twice the torque variation (docs/improved.md).
 DRIVE_SPEED_FILTER_RATIO = 0.5
-#: The four measured angles q1, q2, theta1, theta2 in the state (the package's order); the
-#: speeds dq1 .. dtheta2 are the other four.
+#: The paper's arm: its four measured angles q1, q2, theta1, theta2 in the state (the
+#: package's order), the speeds dq1 .. dtheta2 the other four. An arm of n joints has 2 n
+#: angles, the first half of its state (`quantize_angles`, `RealismSpec.noise_std`).
 N_ANGLES = 4
 
 
@@ -107,10 +107,11 @@ class RealismSpec:
                 f"realism.control_period must be a finite period >= 0 s (0: continuous), "
                 f"got {self.control_period!r}"
             )
-        if len(self.torque_limit) not in (0, 2):
+        # one limit per joint: the arm's joint count is checked where the arm is known
+        # (`Scenario`, `sim.chain_arm`); a list of one value is no arm's
+        if len(self.torque_limit) == 1:
             raise ValueError(
-                f"realism.torque_limit must be [] or one limit per joint (2 values), "
-                f"got {self.torque_limit!r}"
+                f"realism.torque_limit must be [] or one limit per joint, got {self.torque_limit!r}"
             )
         for v in self.torque_limit:
             if not (v > 0.0):  # also rejects nan; .inf is allowed (no limit on that joint)
@@ -184,9 +185,10 @@ class RealismSpec:
             torque_limit=tuple(self.torque_limit),
         )
 
-    def noise_std(self) -> np.ndarray:
-        """Per-state standard deviations: angles (rad) then speeds (rad/s)."""
-        return np.repeat([self.angle_noise_std, self.speed_noise_std], N_ANGLES)
+    def noise_std(self, n_joints: int = 2) -> np.ndarray:
+        """Per-state standard deviations of an arm of `n_joints`: its 2 n angles (rad),
+        then its 2 n speeds (rad/s)."""
+        return np.repeat([self.angle_noise_std, self.speed_noise_std], 2 * n_joints)
 
     @classmethod
     def realistic_sensors(cls, control_period: float, torque_limit=()) -> "RealismSpec":
@@ -225,18 +227,22 @@ class RealismSpec:
 
 
 def quantize_angles(x, resolution: float) -> np.ndarray:
-    """The state with its four angles rounded to the encoder's grid (speeds unchanged)."""
+    """The state [q, theta, dq, dtheta] (4 n) with its 2 n angles rounded to the encoder's
+    grid (speeds unchanged)."""
     y = np.array(x, dtype=float)
+    angles = y.shape[0] // 2
     if resolution > 0.0:
-        y[:N_ANGLES] = np.round(y[:N_ANGLES] / resolution) * resolution
+        y[:angles] = np.round(y[:angles] / resolution) * resolution
     return y
 
 
 def noise_table(seed: int, n_samples: int, std) -> np.ndarray:
-    """(n_samples, 8) Gaussian noise, row k the noise of control sample k; a function of
-    `seed` only (numpy's PCG64), scaled by the per-state `std`."""
+    """(n_samples, len(std)) Gaussian noise, row k the noise of control sample k; a
+    function of `seed` only (numpy's PCG64), scaled by the per-state `std` (4 n entries,
+    `RealismSpec.noise_std`)."""
+    std = np.asarray(std, float)
     rng = np.random.default_rng(int(seed))
-    return rng.standard_normal((int(n_samples), N_STATE)) * np.asarray(std, float)
+    return rng.standard_normal((int(n_samples), std.size)) * std
 
 
 def sample_index(t: float, period: float) -> int:

@@ -208,14 +208,21 @@ def ApplySensorConfig(realism: RealismSpec, scenario: Scenario, builder: Diagram
     if realism.noisy:
         noise = builder.AddNamedSystem(
             "sensor_noise",
-            SensorNoise(realism.noise_std(), realism.control_period, scenario.t_end, scenario.seed),
+            SensorNoise(
+                realism.noise_std(measured.size() // 4),
+                realism.control_period,
+                scenario.t_end,
+                scenario.seed,
+            ),
         )
         noisy = builder.AddNamedSystem("add_noise", Adder(2, measured.size()))
         builder.Connect(measured, noisy.get_input_port(0))
         builder.Connect(noise.get_output_port(), noisy.get_input_port(1))
         measured = noisy.get_output_port()
     if realism.encoder_resolution > 0.0:
-        encoder = builder.AddNamedSystem("encoder", EncoderQuantizer(realism.encoder_resolution))
+        encoder = builder.AddNamedSystem(
+            "encoder", EncoderQuantizer(realism.encoder_resolution, measured.size())
+        )
         builder.Connect(measured, encoder.get_input_port())
         measured = encoder.get_output_port()
     return measured

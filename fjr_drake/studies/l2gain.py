@@ -17,6 +17,7 @@ beside the linearised loop's H-infinity norm:
   disturbance (zero at rest for a law that holds the pose exactly), w = -tau_ext
   (the nominal plant has no model error). Every ratio is a lower bound of the gain.
 - **The local picture** (`sim.linear.linearize_at_rest`): Drake's `Linearize` of
+  (on an arm of n joints, central differences of)
   the loop at rest at each pose, from w to the controller's "z" port, and its
   H-infinity norm (`analysis.hinf.hinf_norm`). At small amplitudes the search's
   ratios approach these norms (`agreement` in the JSON).
@@ -38,6 +39,7 @@ from fjr_drake.analysis.hinf import hinf_norm, sigma_max
 from fjr_drake.analysis.l2gain import empirical_l2_gain
 from fjr_drake.codegen.tape import compiler
 from fjr_drake.laws.backstepping import BacksteppingConstants, performance_output
+from fjr_drake.model.dynamics import is_chain, n_joints
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.l2gain_plots import plot_frequency, plot_pose
 from fjr_drake.scenario.scenario import Scenario, dump_scenario, scenario_from_yaml
@@ -85,6 +87,8 @@ REFINE_PERIODS, MIN_REFINE_S = 10, 2.0
 #: Pulse times along the paper's motion (s), and the other motion of the issue's example.
 MOTION_PULSE_TIMES = (0.5, 1.0, 1.5, 2.3)
 OTHER_MOTION = TrajectorySpec(q0=[0.0, 0.0], qf=[-math.pi / 2, math.pi], duration=1.0)
+#: An arm of n joints: seeded random poses at rest beside its motion's two end poses.
+CHAIN_RANDOM_POSES = 4
 #: Wall-clock budget of one run, s (a stiff, diverging law must not stall the study).
 RUN_BUDGET_S = 60.0
 
@@ -106,11 +110,13 @@ def _horizon(signal: DisturbanceSpec) -> float:
     return signal.start + signal.duration + (0.5 if signal.shape == "sine" else SETTLE_S)
 
 
-def signals_at_rest(amplitude_scale: float = 1.0, quick: bool = False) -> list[DisturbanceSpec]:
-    """The disturbances tried at each pose, on each joint."""
+def signals_at_rest(
+    amplitude_scale: float = 1.0, quick: bool = False, joints: int = 2
+) -> list[DisturbanceSpec]:
+    """The disturbances tried at each pose, on each of the arm's `joints`."""
     signals = []
     frequencies = FREQUENCIES_HZ[::3] if quick else FREQUENCIES_HZ
-    for joint in (0, 1):
+    for joint in range(joints):
         base = DisturbanceSpec(start=LEAD_S, joints=[joint])
         for amp in PULSE_AMPLITUDES[1:2] if quick else PULSE_AMPLITUDES:
             for dur in PULSE_DURATIONS[1:2] if quick else PULSE_DURATIONS:
@@ -247,7 +253,8 @@ def run_l2gain(
     out.mkdir(parents=True, exist_ok=True)
     base = Scenario() if base is None else base
     base_yaml = dump_scenario(base)
-    poses = POSES[::3] if quick else POSES
+    poses = study_poses(base, quick)
+    n = len(poses[0])
     gamma = float(scenario_design(base).gamma)
 
     # The linear picture first: its worst directions seed the search's refinement.
@@ -263,19 +270,54 @@ def run_l2gain(
     tasks = []
     for controller in controllers:
         for pose in poses:
-            signals = signals_at_rest(quick=quick)
+            signals = signals_at_rest(quick=quick, joints=n)
             tasks.append((controller, [_rest(pose)] * len(signals), signals))
-        motion = [(TrajectorySpec(), DisturbanceSpec(start=t)) for t in MOTION_PULSE_TIMES]
-        motion.append((OTHER_MOTION, DisturbanceSpec(start=1.3)))
+        motion = _motions(base)
         tasks.append((controller, [m[0] for m in motion], [m[1] for m in motion]))
         tasks.append((controller, *_refinement(linear[controller])))
     rows = _run_tasks(base_yaml, tasks, workers, progress)
     summary = _summarize(rows, linear, gamma, controllers, base)
+    # an arm of n joints: the poses by number in the table and the plot
+    summary["poses"] = [list(p) for p in poses] if is_chain(base.nominal) else None
     (out / "l2gain.json").write_text(json.dumps(jsonable(summary), indent=2))
     (out / "l2gain.md").write_text(l2gain_markdown(summary))
     plot_frequency(summary, out / "l2gain_frequency.png")
     plot_pose(summary, out / "l2gain_pose.png")
     return summary
+
+
+def study_poses(base: Scenario, quick: bool = False) -> list[tuple[float, ...]]:
+    """The poses at rest of the study: on the paper's arm POSES (every third when
+    `quick`); on another arm of n joints its trajectory's two end poses and, unless
+    `quick`, CHAIN_RANDOM_POSES seeded poses uniform in its design's joint box."""
+    if n_joints(base.nominal) == 2 and not is_chain(base.nominal):
+        return list(POSES[::3] if quick else POSES)
+    ends = [tuple(map(float, base.trajectory.q0)), tuple(map(float, base.trajectory.qf))]
+    if quick:
+        return ends
+    box = np.asarray(scenario_design(base).spec.q_range, float)
+    rng = np.random.default_rng(0)
+    extra = rng.uniform(box[:, 0], box[:, 1], (CHAIN_RANDOM_POSES, box.shape[0]))
+    return ends + [tuple(map(float, q)) for q in extra]
+
+
+def _motions(base: Scenario) -> list[tuple[TrajectorySpec, DisturbanceSpec]]:
+    """Pulses along motions: the paper's motion at MOTION_PULSE_TIMES and OTHER_MOTION; on
+    another arm of n joints its own motion at the same fractions of its duration (the
+    paper's 2 s motion: 0.25, 0.5, 0.75, 1.15) and the way back, each pulse on every joint
+    at the scenario's weights."""
+    if not is_chain(base.nominal):
+        motion = [(TrajectorySpec(), DisturbanceSpec(start=t)) for t in MOTION_PULSE_TIMES]
+        return [*motion, (OTHER_MOTION, DisturbanceSpec(start=1.3))]
+    spec, d = base.trajectory, base.disturbance
+    pulse = DisturbanceSpec(joints=list(d.joints), weights=list(d.weights))
+    paper = TrajectorySpec().duration
+    motion = [
+        (spec, replace(pulse, start=spec.t0 + t / paper * spec.duration))
+        for t in MOTION_PULSE_TIMES
+    ]
+    back = replace(spec, q0=list(spec.qf), qf=list(spec.q0))
+    return [*motion, (back, replace(pulse, start=back.t0 + 1.3 / paper * back.duration))]
 
 
 def _refinement(linear_rows: list) -> tuple[list, list]:
@@ -294,7 +336,7 @@ def _refinement(linear_rows: list) -> tuple[list, list]:
         for amp in (SINE_AMPLITUDE, *SMALL_AMPLITUDES):
             sine = DisturbanceSpec(
                 start=LEAD_S, shape="sine", amplitude=amp, frequency=f, duration=duration,
-                joints=[0, 1], weights=worst["direction"]["weights"],
+                joints=list(range(len(pose))), weights=worst["direction"]["weights"],
                 phases=worst["direction"]["phases"],
             )  # fmt: skip
             if peak == 0:  # the worst is DC: a step in the worst direction
@@ -392,7 +434,13 @@ def l2gain_markdown(summary: dict) -> str:
         "",
         f"gamma = {gamma:g} certifies: {summary['certifies']}. Each ratio below is one",
         "disturbance's sqrt(int |dz|^2 / int |w|^2), a lower bound of the closed loop's",
-        "gain; the linear norms are those of Drake's `Linearize` of the loop at rest.",
+        "gain; the linear norms are those of "
+        + (
+            "the loop at rest linearised by central differences (its plant, MultibodyPlant "
+            "links, does not convert to AutoDiffXd for Drake's `Linearize`)."
+            if summary.get("poses")
+            else "Drake's `Linearize` of the loop at rest."
+        ),
         "",
         "| controller | worst ratio found | signal | pose (rad) | > gamma | worst linear "
         "H-inf norm (pose, Hz) | small-amplitude search / linear |",
@@ -401,11 +449,11 @@ def l2gain_markdown(summary: dict) -> str:
     for c, r in summary["controllers"].items():
         s = r["signal"] or {}
         what = _describe(s) if s else "n/a"
-        pose = "n/a" if r["pose"] is None else f"({r['pose'][0]:.3g}, {r['pose'][1]:.3g})"
+        pose = "n/a" if r["pose"] is None else _pose_text(r["pose"])
         lw = r["linear_worst"]
         lin = (
             "unstable at every pose" if lw is None
-            else f"{lw['hinf_norm']:.3g} ({lw['pose'][0]:.3g}, {lw['pose'][1]:.3g}; "
+            else f"{lw['hinf_norm']:.3g} ({_pose_text(lw['pose'])[1:-1]}; "
             f"{lw['peak_hz']:.3g} Hz)"
         )  # fmt: skip
         ag = r["agreement"]
@@ -429,25 +477,36 @@ def l2gain_markdown(summary: dict) -> str:
         cells = " | ".join(f"{fam[k]:.4g}" for k in ("pulse", "step", "sine", "worst direction"))
         lines.append(f"| {c} | {cells} | {r['runs']} ({r['failed_runs']}) |")
     lines += ["", "Linear H-infinity norm at rest, by pose:", ""]
-    lines += ["| controller | " + " | ".join(f"q = ({p[0]:.2f}, {p[1]:.2f})" for p in POSES) + " |"]
-    lines += ["|---|" + "---|" * len(POSES)]
+    poses = [tuple(p) for p in (summary.get("poses") or POSES)]
+    names = [f"pose {k + 1}" if len(p) > 2 else f"q = ({p[0]:.2f}, {p[1]:.2f})"
+             for k, p in enumerate(poses)]  # fmt: skip
+    lines += ["| controller | " + " | ".join(names) + " |"]
+    lines += ["|---|" + "---|" * len(poses)]
     for c, r in summary["controllers"].items():
         by_pose = {tuple(round(v, 6) for v in row["pose"]): row for row in r["linear"]}
         cells = []
-        for p in POSES:
+        for p in poses:
             row = by_pose.get(tuple(round(v, 6) for v in p))
             cells.append(
                 "" if row is None else (f"{row['hinf_norm']:.3g}" if row["stable"] else "unstable")
             )
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    if len(poses[0]) > 2:  # n joints: the poses named above
+        lines += ["", "The poses (rad): " + "; ".join(
+            f"pose {k + 1} = {_pose_text(p)}" for k, p in enumerate(poses)
+        ) + " (1 and 2: the motion's start and end)."]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _pose_text(pose) -> str:
+    return "(" + ", ".join(f"{v:.3g}" for v in pose) + ")"
 
 
 def _describe(s: dict) -> str:
     if s.get("weights"):
         joints = "worst direction"
     else:
-        joints = f"joint {s['joints'][0] + 1}" if len(s["joints"]) == 1 else "both joints"
+        joints = f"joint {s['joints'][0] + 1}" if len(s["joints"]) == 1 else "every joint"
     if s["shape"] == "pulse":
         ms = 1e3 * s["duration"]
         return f"pulse {s['amplitude']:g} N m, {ms:g} ms at {s['start']:g} s, {joints}"

@@ -53,11 +53,13 @@ import numpy as np
 from fjr_drake.analysis.metrics import CHATTER_METRICS, METRIC_NAMES
 from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures
 from fjr_drake.design.tuning import torque_scale
+from fjr_drake.model.dynamics import is_chain
 from fjr_drake.output.jsonio import jsonable
 from fjr_drake.output.plotting import rates_figure
 from fjr_drake.output.report import fmt
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import CONTROLLERS, PAPER_CASES, Scenario
+from fjr_drake.sim.arm import arm_improved
 from fjr_drake.studies.paper import run_cases
 
 __all__ = [
@@ -118,16 +120,25 @@ def rate_scenarios(
             if case not in PAPER_CASES:
                 raise ValueError(f"unknown case {case!r}; the cases are {tuple(PAPER_CASES)}")
             for controller in controllers:
-                runs.append(
-                    replace(
-                        base,
-                        name=f"{case}_{rate:g}hz",
-                        controller=controller,
-                        plant=PAPER_CASES[case],
-                        realism=realism,
-                    )
+                sc = replace(
+                    base,
+                    name=f"{case}_{rate:g}hz",
+                    controller=controller,
+                    plant=PAPER_CASES[case],
+                    realism=realism,
                 )
+                if controller == "improved" and is_chain(base.nominal):
+                    sc = _chain_improved_at_rate(sc)
+                runs.append(sc)
     return runs
+
+
+def _chain_improved_at_rate(scenario: Scenario) -> Scenario:
+    """The improved law on an arm of n joints designed for the scenario's control rate:
+    its design (H = [cap M(q_f); 0], the cap from the rate's design period) is the rate's
+    own, computed once per rate and cached (`sim.arm.arm_improved`), not the base's."""
+    fresh = replace(scenario, improved=replace(scenario.improved, design=""))
+    return arm_improved(fresh, progress=print)[0]
 
 
 def stability(t, q, q_desired, tau, ok: bool, error: str = "", scale: float = 1.0):
@@ -153,7 +164,8 @@ def judge_run(row: dict, run_npz: str | Path, scale: float = 1.0) -> dict:
     """The study's row of one run: its metrics (from `analysis.evaluate`), the stable
     flag from its log, and the perturbed-case targets (the torque scaled by `scale`)."""
     with np.load(run_npz) as log:
-        t, q, q_d, tau = log["t"], log["x"][0:2], log["q_desired"], log["tau"]
+        q_d = log["q_desired"]
+        t, q, tau = log["t"], log["x"][0 : q_d.shape[0]], log["tau"]
         stable, why = stability(t, q, q_d, tau, row["ok"], row["error"], scale)
     metrics = {k: row.get(k, math.nan) for k in (*METRIC_NAMES, *CHATTER_METRICS)}
     failures = target_failures(metrics, False, scale) if stable else [why]

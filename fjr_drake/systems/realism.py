@@ -16,20 +16,22 @@ __all__ = ["EncoderQuantizer", "SensorNoise"]
 
 
 class EncoderQuantizer(LeafSystem):
-    """Rounds the four angles of the 8-vector "x" to multiples of `resolution` (rad): "y"."""
+    """Rounds the 2 n angles of the state "x" (4 n: [q, theta, dq, dtheta]; the paper's
+    arm: 8) to multiples of `resolution` (rad): "y"."""
 
-    def __init__(self, resolution: float):
+    def __init__(self, resolution: float, size: int = N_STATE):
         super().__init__()
         self.resolution = float(resolution)
-        self.input_port = self.DeclareVectorInputPort("x", N_STATE)
-        self.output_port = self.DeclareVectorOutputPort("y", N_STATE, self._calc)
+        self.input_port = self.DeclareVectorInputPort("x", size)
+        self.output_port = self.DeclareVectorOutputPort("y", size, self._calc)
 
     def _calc(self, context, output):
         output.SetFromVector(quantize_angles(self.input_port.Eval(context), self.resolution))
 
 
 class SensorNoise(LeafSystem):
-    """Seeded Gaussian measurement noise on the 8 states, one sample per `period`, held.
+    """Seeded Gaussian measurement noise on the 4 n states (one `std` each), one sample
+    per `period`, held.
 
     Output "noise" at time t is row `sample_index(t, period)` of
     `noise_table(seed, ...)`, a function of the time alone (no state: nothing
@@ -43,7 +45,7 @@ class SensorNoise(LeafSystem):
         self._table = noise_table(seed, n, std)
         self.output_port = self.DeclareVectorOutputPort(
             "noise",
-            BasicVector(N_STATE),
+            BasicVector(self._table.shape[1]),
             self._calc,
             prerequisites_of_calc={self.time_ticket()},
         )

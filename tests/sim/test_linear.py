@@ -54,3 +54,24 @@ def test_a_loop_that_does_not_settle_is_refused(diverging):
     sc = Scenario(controller="paper_robust", backstepping=diverging)
     with pytest.raises(ValueError, match="does not settle"):
         linearize_at_rest(sc, (0.0, 0.0))
+
+
+@pytest.mark.parametrize("controller", ["proposed", "baseline"])
+def test_the_central_differences_of_a_chain_are_drakes_linearize_on_the_paper_arm(controller, gain):
+    """An arm of n joints is linearised by `central_differences` (its MultibodyPlant
+    links do not convert to AutoDiffXd): on the paper's arm they give Linearize's A, B, C,
+    D (the error that of the step at the robust term's kink, 3e-5 relative)."""
+    from fjr_drake.sim.linear import central_differences
+
+    sc = Scenario(controller=controller)
+    pose = (0.0, math.pi / 2)
+    model = linearize_at_rest(sc, pose, gain)
+    diagram = closed_loop_at_rest(sc, pose, gain)
+    context = diagram.CreateDefaultContext()
+    diagram.get_input_port(0).FixValue(context, np.zeros(2))
+    context.SetContinuousState(model.x0)
+    for mine, drakes in zip(
+        central_differences(diagram, context), (model.A, model.B, model.C, model.D), strict=True
+    ):
+        scale = max(np.abs(drakes).max(), 1e-12)
+        np.testing.assert_allclose(mine, drakes, rtol=1e-3, atol=1e-6 * scale)
