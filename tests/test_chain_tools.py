@@ -281,3 +281,12 @@ def test_fjr_l2gain_on_a_chain(small_chain, tmp_path, capsys):
     assert all(row["stable"] and math.isfinite(row["hinf_norm"]) for row in linear)
     assert "central differences" in (tmp_path / "l2gain.md").read_text()
     assert (tmp_path / "l2gain_pose.png").is_file()
+
+
+def test_a_two_link_arm_takes_two_torque_limits():
+    from fjr_drake.scenario.realism import RealismSpec
+    from fjr_drake.scenario.scenario import Scenario
+
+    with pytest.raises(ValueError, match="2 values on this two-link arm"):
+        Scenario(realism=RealismSpec(control_period=1e-3, torque_limit=[50.0, 50.0, 50.0]))
+    assert Scenario(realism=RealismSpec(control_period=1e-3, torque_limit=[50.0, 50.0]))

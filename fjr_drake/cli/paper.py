@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
         "target's verdict), the figures fig1..fig4, tracking_errors.png and torques.png, "
         "the logs runs/*.npz, scenario.json (the base scenario as run: `--scenario` with it "
         "repeats the experiment) and the block diagram. On another arm (--scenario with an "
-        "`arm:`) the paper's law and the baseline only, and OUT/arm.json.",
+        "`arm:`, two joints or n) the paper's law, the baseline and the improved law (III.C as "
+        "written keeps constants sized on the paper's arm), and OUT/arm.json.",
     )
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--workers", type=int, default=2, help="worker processes")

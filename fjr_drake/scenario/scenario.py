@@ -202,6 +202,12 @@ class Scenario:
                 "realism (control_period, torque_limit, encoder, noise) is not supported by "
                 "engine 'fused'; use engine: auto, compiled or python"
             )
+        limit = self.realism.torque_limit
+        if limit and not self.arm.model and len(limit) != 2:  # a model file's arm: its loader
+            raise ValueError(
+                f"realism.torque_limit must be one limit per joint (2 values on this two-link "
+                f"arm), got {limit!r}"
+            )
         if self.realism.control_period > self.t_end:
             raise ValueError(
                 f"realism.control_period must be <= t_end = {self.t_end:g} s, "
