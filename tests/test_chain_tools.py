@@ -124,8 +124,8 @@ def test_paper_robust_is_refused_on_a_chain_in_one_line(small_chain, tmp_path, c
 
 
 def test_fjr_lmi_arm_prints_the_chains_sampled_certificate(small_chain, tmp_path, capsys):
-    """`fjr lmi --arm` on a chain: its sampled design and certificate, written as JSON; a
-    --solver other than the cached design's solves it again with that solver first."""
+    """`fjr lmi --arm` on a chain: its sampled design and certificate, written as JSON;
+    with --period the improved law's; one-line refusals."""
     out = tmp_path / "d.json"
     assert cli.main(["lmi", "--arm", str(small_chain), "--out", str(out)]) == 0
     text = capsys.readouterr().out
@@ -136,17 +136,16 @@ def test_fjr_lmi_arm_prints_the_chains_sampled_certificate(small_chain, tmp_path
     assert cert["n_samples"] >= 10_000
     assert cert["worst_sampled_eig"] < 0 and cert["adversarial_eig"] < 0
     assert data["solver"] == "clarabel"
-    out2 = tmp_path / "g.json"
-    gamma = round(1.5 * data["gamma"], 3)
-    assert cli.main(["lmi", "--arm", str(small_chain), "--gamma", str(gamma), "--no-compare",
-                     "--out", str(out2)]) == 0  # fmt: skip
-    again = json.loads(out2.read_text())
-    assert again["gamma"] == pytest.approx(gamma) and again["gamma"] != data["gamma"]
-    assert "solving it again with --gamma" in capsys.readouterr().out
     assert (
         cli.main(["lmi", "--arm", str(small_chain), "--backend", "cvxpy", "--out", str(out)]) == 2
     )
     assert "--backend cvxpy" in capsys.readouterr().err
+    # --period: the improved law's design for that period, with the rule's numbers
+    argv = ["lmi", "--arm", str(small_chain), "--period", "1e-3", "--no-compare", "--out", str(out)]
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "the improved law's design for T = 0.001 s" in text and "period rule: T_d = 1 ms" in text
+    assert json.loads(out.read_text())["certificate"]["adversarial_eig"] < 0
 
 
 @pytest.mark.slow
@@ -290,3 +289,18 @@ def test_a_two_link_arm_takes_two_torque_limits():
     with pytest.raises(ValueError, match="2 values on this two-link arm"):
         Scenario(realism=RealismSpec(control_period=1e-3, torque_limit=[50.0, 50.0, 50.0]))
     assert Scenario(realism=RealismSpec(control_period=1e-3, torque_limit=[50.0, 50.0]))
+
+
+@pytest.mark.slow
+def test_fjr_lmi_arm_solves_a_chain_again_for_another_gamma(small_chain, tmp_path, capsys):
+    """--gamma other than the cached design's: solved again at that gamma."""
+    out = tmp_path / "d.json"
+    assert cli.main(["lmi", "--arm", str(small_chain), "--no-compare", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    out2 = tmp_path / "g.json"
+    gamma = round(1.5 * data["gamma"], 3)
+    assert cli.main(["lmi", "--arm", str(small_chain), "--gamma", str(gamma), "--no-compare",
+                     "--out", str(out2)]) == 0  # fmt: skip
+    again = json.loads(out2.read_text())
+    assert again["gamma"] == pytest.approx(gamma) and again["gamma"] != data["gamma"]
+    assert "solving it again with --gamma" in capsys.readouterr().out
