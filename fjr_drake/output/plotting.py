@@ -248,7 +248,11 @@ def _time_figure(
                 ax.set_title(f"{name}: zoom on the disturbance", fontsize=9)
                 _autoscale_visible(ax)
             else:
-                ax.set_ylabel(ylabel.format(name=name, j=j + 1))
+                if name.startswith("norm"):  # "dq{j} [rad/s]" -> "|dq| [rad/s]"
+                    symbol, _, unit = ylabel.format(name=name, j="").partition(" ")
+                    ax.set_ylabel(f"|{symbol}| {unit}")
+                else:
+                    ax.set_ylabel(ylabel.format(name=name, j=j + 1))
                 ax.set_title(name, fontsize=9)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -386,7 +390,8 @@ def _grid_figure(runs_dir: Path, path: Path, what: str):
     fig, axes = plt.subplots(
         len(runs_by_case),
         panels * per_joint,
-        figsize=((7.0 if zoom else 5.0) * panels, 1.4 + 2.0 * len(runs_by_case)),
+        # at least 9 in wide: one panel pair (the norm over n joints) holds the legend's row
+        figsize=(max(9.0, (7.0 if zoom else 5.0) * panels), 1.4 + 2.0 * len(runs_by_case)),
         sharex="col",
         squeeze=False,
         gridspec_kw={"width_ratios": [3, 2] * panels if zoom else [1] * panels},
@@ -406,12 +411,18 @@ def _grid_figure(runs_dir: Path, path: Path, what: str):
                 if what == "error":
                     _error_axis(ax)
                 else:
-                    _torque_limits(ax, {c: p for c, p in peaks[k].items() if np.isfinite(p)})
+                    _torque_limits(
+                        ax,
+                        {c: p for c, p in peaks[k].items() if np.isfinite(p)},
+                        norm=name.startswith("norm"),
+                    )
                 ax.grid(alpha=0.3)
             pair[0].set_title(f"{_case_text(case)}, {name}", fontsize=9)
             if zoom:
                 pair[1].set_xlim(*zoom)
-                pair[1].set_title(f"{name}: zoom on the disturbance", fontsize=9)
+                # one pair (the norm over n joints): the row's title names it already
+                zoom_title = "zoom on the disturbance" if panels == 1 else f"{name}: zoom"
+                pair[1].set_title(zoom_title, fontsize=9)
     handles = _controller_handles([c for runs in runs_by_case.values() for c in runs])
     if what == "error":
         handles.append(_band_handle())
@@ -428,12 +439,13 @@ def _grid_figure(runs_dir: Path, path: Path, what: str):
     return _save(fig, path, 110)
 
 
-def _torque_limits(ax, peaks: dict[str, float]) -> None:
-    """The panel's scale from its curves, the outliers off scale and said so."""
+def _torque_limits(ax, peaks: dict[str, float], norm: bool = False) -> None:
+    """The panel's scale from its curves, the outliers off scale and said so; a norm over
+    the joints (`norm`) is never negative: from 0."""
     if not peaks:
         return
     limit, off = off_scale(peaks)
-    ax.set_ylim(-limit, limit)
+    ax.set_ylim(0.0 if norm else -limit, limit)
     if off:
         text = "; ".join(f"{c} off scale (peak {peaks[c]:.0f} N m)" for c in off)
         ax.text(
