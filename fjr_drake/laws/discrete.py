@@ -75,9 +75,9 @@ from fjr_drake.laws.backstepping import (
 )
 from fjr_drake.laws.baseline import BaselineConstants, baseline_torque
 from fjr_drake.laws.improved import (
-    IMPROVED_STATE_SIZE,
     ImprovedGains,
     improved_law,
+    improved_state_size,
     initial_observer_state,
 )
 from fjr_drake.laws.reference import split_reference
@@ -188,7 +188,7 @@ class StateLayout(NamedTuple):
 
 def _law_state_size(law: DiscreteLaw) -> int:
     if law.controller == "improved":
-        return IMPROVED_STATE_SIZE  # the observers, the estimates and their references
+        return improved_state_size(law.n_joints)  # the observers, estimates, references
     if law.controller == "baseline":
         return law.n_joints  # the integral of theta_d - theta
     return 0
