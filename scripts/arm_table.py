@@ -104,8 +104,29 @@ def summarize(name: str, rows: list[dict], record: dict) -> dict:
             "oscillations": max(r["oscillations"] for r in runs),
             "final_error_rad": max(r["final_error"] for r in runs),
             "peak_torque_Nm": max(r["peak_torque"] for r in runs),
+            # the measured reason of each case's misses (`analysis.evaluate.miss_reason`)
+            "why": {
+                r["case"]: r["miss_reason"]
+                for r in sorted(runs, key=lambda r: -r["peak_torque"])
+                if r.get("miss_reason")
+            },
         }
     return entry
+
+
+def reasons_markdown(entries: list[dict]) -> str:
+    """The measured reasons of the misses, one line per arm and controller: of the cases
+    that have one, the one with the largest peak torque (`why` is in that order)."""
+    lines = []
+    for e in entries:
+        for controller, c in e["controllers"].items():
+            if controller == "baseline" or not c.get("why"):
+                continue
+            case, why = next(iter(c["why"].items()))
+            others = len(c["why"]) - 1
+            more = f" (and {others} other case{'s' * (others > 1)})" if others else ""
+            lines.append(f"- {e['arm']}, {controller}, {case}{more}: {why}")
+    return "\n".join(lines) + ("\n" if lines else "")
 
 
 def table_markdown(entries: list[dict]) -> str:
@@ -184,7 +205,7 @@ def main(argv=None) -> int:
             f"{c} {v['met']}/5" for c, v in entries[-1]["controllers"].items() if c != "baseline"
         ))  # fmt: skip
     (out / "table.json").write_text(json.dumps(entries, indent=2))
-    (out / "table.md").write_text(table_markdown(entries))
+    (out / "table.md").write_text(table_markdown(entries) + "\n" + reasons_markdown(entries))
     print(f"wrote {out / 'table.md'}")
     return 0
 

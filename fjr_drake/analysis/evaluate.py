@@ -20,19 +20,23 @@ from fjr_drake.analysis.metrics import (
     METRIC_NAMES,
     compute_metrics,
     saturated_fraction,
+    torque_split,
     torque_variation,
     torque_variation_ratio,
 )
-from fjr_drake.analysis.targets import target_failures, torque_scale
+from fjr_drake.analysis.reasons import recovery_reason, torque_reason
+from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, target_failures, torque_scale
+from fjr_drake.design.period import improved_record
 from fjr_drake.laws.backstepping import LAWS, HinfGain
-from fjr_drake.scenario.designs import improved_rule
+from fjr_drake.model import dynamics as dyn
+from fjr_drake.scenario.designs import chain_improved_rule, improved_base, improved_rule
 from fjr_drake.scenario.realism import RealismSpec
 from fjr_drake.scenario.scenario import PlantSpec, Scenario, dump_scenario, scenario_from_yaml
 from fjr_drake.sim.diagram import scenario_design
 from fjr_drake.sim.results import SimResult
 from fjr_drake.sim.simulate import simulate
 
-__all__ = ["evaluate", "is_reference", "reference_scenario", "reference_variation"]
+__all__ = ["evaluate", "is_reference", "miss_reason", "reference_scenario", "reference_variation"]
 
 
 def reference_scenario(scenario: Scenario) -> Scenario:
@@ -141,6 +145,7 @@ def evaluate(result: SimResult, reference: float | None = None) -> dict:
         failures = target_failures(metrics, sc.plant == PlantSpec(), torque_scale(sc.nominal))
         row["targets_met"] = not failures
         row["target_failures"] = failures
+        row["miss_reason"] = miss_reason(result, failures)
     elif sc.controller in LAWS:
         row["targets_met"] = False
         row["target_failures"] = [f"run failed: {result.error}"]
@@ -156,4 +161,39 @@ def evaluate(result: SimResult, reference: float | None = None) -> dict:
         )
         row["targets_met"] = not failures
         row["target_failures"] = failures
+        row["miss_reason"] = miss_reason(result, failures) if result.ok else ""
     return row
+
+
+def miss_reason(result: SimResult, failures: list[str]) -> str:
+    """The measured reasons of the missed targets that have a known cause, one line
+    (`analysis.reasons`; empty when none applies): the peak torque's split at its peak,
+    and the improved law's e-loop rate behind a missed recovery."""
+    sc = result.scenario
+    missed = {f.split(" ")[0] for f in failures}
+    reasons = []
+    if "peak_torque" in missed:
+        arm = sc.nominal
+        side = sc.disturbance.side
+        split = torque_split(
+            result.x,
+            result.tau,
+            dyn.stiffness(result.params),
+            dyn.damping(result.params),
+            tau_motor=result.disturbance if side in ("motor", "both") else None,
+        )
+        limit = PEAK_TORQUE_LIMIT * torque_scale(arm)
+        pulse = float(np.max(np.abs(result.disturbance))) if result.disturbance.size else 0.0
+        reasons.append(torque_reason(split, limit, arm, pulse))
+    if "recovery_time" in missed and sc.controller == "improved":
+        reasons.append(recovery_reason(*_improved_numbers(sc)))
+    return "; ".join(reasons)
+
+
+def _improved_numbers(sc: Scenario):
+    """(gains, record) of the improved law's period rule on the scenario's arm."""
+    if dyn.is_chain(sc.nominal):
+        gains, _, record = chain_improved_rule(sc)
+        return gains, record
+    gains, _ = improved_rule(sc)
+    return gains, improved_record(sc.improved, sc.realism.control_period, improved_base(sc))

@@ -90,6 +90,7 @@ __all__ = [
     "rms_error",
     "saturated_fraction",
     "settle_time",
+    "torque_split",
     "torque_variation",
     "torque_variation_ratio",
     "tracking_error",
@@ -425,6 +426,36 @@ def torque_variation_ratio(variation: float, reference: float) -> float:
     if not (math.isfinite(variation) and math.isfinite(reference) and reference > 0.0):
         return math.nan
     return variation / reference
+
+
+def torque_split(x: ArrayLike, tau: ArrayLike, stiffness, damping, tau_motor=None) -> dict:
+    """Where the peak torque goes: at the sample and joint of ``max |tau|``, the motor
+    equation (14) ``tau + tau_m = J ddtheta + B dtheta + K (theta - q)`` split into its
+    terms, read off the logged state ``x = [q, theta, dq, dtheta]`` (shape ``(4 n, N)``).
+
+    Returns ``{"sample", "joint" (0-based), "torque", "motor_inertia" (J ddtheta, N m: the
+    rest of the equation, exact without a model of J), "spring" (K (theta - q)),
+    "damping" (B dtheta)}``; ``stiffness``, ``damping`` per joint, ``tau_motor`` the
+    motor-side disturbance's log (``(n, N)``; None: none). ``nan`` entries for a run with
+    a non-finite sample."""
+    tau = _as_signal(tau, "tau")
+    x = _as_signal(x, "x", tau.shape[1])
+    n = tau.shape[0]
+    if x.shape[0] != 4 * n:
+        raise ValueError(f"x must have 4 n = {4 * n} rows for {n} torques, got {x.shape[0]}")
+    if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(x))):
+        nan = math.nan
+        return {"sample": -1, "joint": -1, "torque": nan, "motor_inertia": nan,
+                "spring": nan, "damping": nan}  # fmt: skip
+    joint, sample = np.unravel_index(int(np.argmax(np.abs(tau))), tau.shape)
+    q, theta, dtheta = x[joint, sample], x[n + joint, sample], x[3 * n + joint, sample]
+    spring = float(np.asarray(stiffness, dtype=float)[joint] * (theta - q))
+    damp = float(np.asarray(damping, dtype=float)[joint] * dtheta)
+    torque = float(tau[joint, sample])
+    extra = 0.0 if tau_motor is None else float(np.asarray(tau_motor)[joint, sample])
+    return {"sample": int(sample), "joint": int(joint), "torque": torque,
+            "motor_inertia": torque + extra - spring - damp, "spring": spring,
+            "damping": damp}  # fmt: skip
 
 
 def compute_metrics(

@@ -118,6 +118,8 @@ def metrics_markdown(
             verdict = (
                 "met" if row["targets_met"] else "MISSED: " + "; ".join(row["target_failures"])
             )
+            if row.get("miss_reason"):
+                verdict += f" (why: {row['miss_reason']})"
         else:
             verdict = "(not a target)"
         if not row.get("ok", True):
@@ -184,6 +186,8 @@ def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> st
         verdict = f"the run FAILED: {row.get('error', '')}"
     else:
         parts = ["MISSED: " + "; ".join(missed)] if missed else []
+        if missed and row.get("miss_reason"):  # measured, `analysis.evaluate.miss_reason`
+            parts[0] += f" (why: {row['miss_reason']})"
         if unjudged:
             parts.append(
                 ("" if missed else "met where judged; ")
