@@ -76,8 +76,9 @@ def arm_scenarios(out: Path) -> dict[str, Path]:
     return found
 
 
-def summarize(name: str, rows: list[dict], record: dict) -> dict:
-    """The table's entry of one arm from `fjr paper`'s rows and arm.json."""
+def summarize(name: str, rows: list[dict], record: dict, limit: float) -> dict:
+    """The table's entry of one arm from `fjr paper`'s rows and arm.json; `limit` the
+    targets' torque limit on the arm (N m)."""
     arm = record["arm"]
     design, improved = record["design"], record.get("improved", {})
     entry = {
@@ -87,6 +88,7 @@ def summarize(name: str, rows: list[dict], record: dict) -> dict:
         "gamma": design["gamma"],
         "dq_max": design["bounds"]["dq_max"],
         "design_s": design.get("seconds"),
+        "torque_limit_Nm": limit,
         "improved": improved,
         "controllers": {},
     }
@@ -132,7 +134,7 @@ def reasons_markdown(entries: list[dict]) -> str:
 def table_markdown(entries: list[dict]) -> str:
     lines = [
         "| arm | mass [kg] | design | improved law's rule | controller | met (of 5) | worst "
-        "recovery [s] | osc. | final err. [rad] | peak tau [N m] |",
+        "recovery [s] | osc. | final err. [rad] | peak tau [N m] (limit) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in entries:
@@ -161,7 +163,7 @@ def table_markdown(entries: list[dict]) -> str:
                         f"{c['recovery_s']:.3g}",
                         f"{c['oscillations']}",
                         f"{c['final_error_rad']:.2g}",
-                        f"{c['peak_torque_Nm']:.4g}",
+                        f"{c['peak_torque_Nm']:.4g} ({e['torque_limit_Nm']:.4g})",
                     ]
                 )
                 + " |"
@@ -177,6 +179,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="the first arm, 2.5 s, fused")
     args = parser.parse_args(argv)
 
+    from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, torque_scale
     from fjr_drake.scenario.scenario import load_scenario
     from fjr_drake.sim.arm import resolve_scenario
     from fjr_drake.studies.paper import run_paper
@@ -200,7 +203,8 @@ def main(argv=None) -> int:
             out / name, base=base, workers=args.workers, arm_record=record, progress=False
         )
         arm_json = json.loads((out / name / "arm.json").read_text())
-        entries.append(summarize(name, rows, arm_json))
+        limit = PEAK_TORQUE_LIMIT * torque_scale(base.nominal)
+        entries.append(summarize(name, rows, arm_json, limit))
         print(f"{name}: " + ", ".join(
             f"{c} {v['met']}/5" for c, v in entries[-1]["controllers"].items() if c != "baseline"
         ))  # fmt: skip

@@ -46,7 +46,11 @@ def main(argv=None) -> int:
     for ratio in ratios:
         period.MOTOR_ALPHA_RATIO = ratio
         os.environ["FJR_CACHE_DIR"] = str(root / f"r{ratio:g}")
-        improved, record = arm_improved(dataclasses.replace(base, controller="improved"))
+        try:
+            improved, record = arm_improved(dataclasses.replace(base, controller="improved"))
+        except ValueError as exc:  # the rule's own refusal (Lambda below its floor)
+            print(f"{ratio:g} | refused: {exc}", flush=True)
+            continue
         for case in cases:
             sc = dataclasses.replace(improved, name=case, plant=PAPER_CASES[case])
             row = evaluate(simulate(sc))

@@ -14,6 +14,7 @@ import math
 from fjr_drake.design.tuning import torque_scale
 
 __all__ = [
+    "BOUND_RTOL",
     "CHATTER_TARGETS",
     "CORNER_TARGETS",
     "NOMINAL_TARGETS",
@@ -21,6 +22,7 @@ __all__ = [
     "PERTURBED_TARGETS",
     "STEP_TARGETS",
     "SWEEP_TARGETS",
+    "exceeds",
     "missed",
     "target_failures",
     "targets_for",
@@ -65,6 +67,18 @@ CORNER_TARGETS = {"final_error": 1e-3, "oscillations": 2, "recovery_time": 0.3}
 SWEEP_TARGETS = {0.2: 0.995, 0.5: 0.90}
 
 
+#: A value within this relative distance of its bound meets it: a recovery time is a
+#: difference of logged times (2.6 - 2.3 = 0.30000000000000027 s), and a run that recovers
+#: on the 300th 1 ms sample meets a 0.3 s target (round-off is ~1e-16 relative, far below
+#: any difference a metric resolves).
+BOUND_RTOL = 1e-9
+
+
+def exceeds(value: float, bound: float) -> bool:
+    """Whether `value` is above its upper `bound` by more than round-off (`BOUND_RTOL`)."""
+    return value > bound + BOUND_RTOL * abs(bound)
+
+
 def missed(metrics: dict, targets: dict[str, float]) -> list[str]:
     """The `targets` (metric -> upper bound) that `metrics` misses, as readable strings."""
     failures = []
@@ -72,7 +86,7 @@ def missed(metrics: dict, targets: dict[str, float]) -> list[str]:
         value = metrics.get(key, float("nan"))
         if not (isinstance(value, int | float) and math.isfinite(value)):
             failures.append(f"{key} is not finite")
-        elif value > bound:
+        elif exceeds(value, bound):
             failures.append(f"{key} = {value:.4g} > {bound:g}")
     return failures
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from fjr_drake.analysis.targets import exceeds
+
 __all__ = ["COLUMNS", "CONTROLLER_TEXT", "METRIC_TEXT", "fmt", "metrics_markdown", "run_summary"]
 
 COLUMNS = (
@@ -168,7 +170,7 @@ def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> st
             if not finite:
                 target = f"<= {bound:g}: not judged"
                 unjudged.append(key)
-            elif value > bound:
+            elif exceeds(value, bound):
                 target = f"<= {bound:g}: MISSED"
                 missed.append(f"{key} = {value:.4g} > {bound:g}")
             else:

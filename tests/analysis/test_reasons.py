@@ -14,6 +14,7 @@ import pytest
 
 from fjr_drake.analysis import metrics as m
 from fjr_drake.analysis.reasons import recovery_reason, torque_reason
+from fjr_drake.analysis.targets import target_failures
 from fjr_drake.model.params import ArmParams
 from fjr_drake.output.report import metrics_markdown, run_summary
 
@@ -118,3 +119,16 @@ def test_a_run_on_heavy_motors_says_where_its_torque_goes():
     assert "not with its motors' inertia" in row["miss_reason"]
     peak = float(row["miss_reason"].split("the peak, ")[1].split(" N m")[0])
     assert peak == pytest.approx(row["peak_torque"], rel=1e-3)
+
+
+def test_a_recovery_on_the_targets_own_sample_meets_it():
+    """2.6 - 2.3 s is 0.30000000000000027 in floats: the run recovered on the 300th 1 ms
+    sample, at the 0.3 s target (the Acrobot's improved law was judged to miss by that)."""
+    metrics = {"oscillations": 0, "recovery_time": 2.6 - 2.3, "final_error": 0.0,
+               "max_error_motion": 0.0, "peak_torque": 1.0, "saturated_fraction": 0.0,
+               "torque_variation_ratio": 1.0}  # fmt: skip
+    assert metrics["recovery_time"] > 0.3 and target_failures(metrics, nominal=True) == []
+    late = target_failures({**metrics, "recovery_time": 0.301}, nominal=True)
+    assert late == ["recovery_time = 0.301 > 0.3"]
+    row = {"ok": True, **metrics}
+    assert run_summary(row, {"recovery_time": 0.3}).endswith("verdict: targets met")
