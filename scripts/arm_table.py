@@ -12,7 +12,9 @@ Writes OUT/NAME/ (fjr paper's files) for each arm, OUT/table.md and OUT/table.js
 arm its mass, its design (d, gamma, the speed box; the improved law's design period and
 Lambda, or why its rule refuses the arm), the design's seconds, and per controller how
 many of the five cases meet the paper's targets (the torque limit scaled to the arm) and
-the worst recovery, oscillation count, final error and peak torque. `--quick`: the first
+the worst recovery, oscillation count, final error and peak torque (and the arm's torque
+limit), and under the table the measured reason of each law's misses (the runs'
+`miss_reason`, `analysis.evaluate.miss_reason`). `--quick`: the first
 arm only, on a 2.5 s horizon with the fused engine (what the test suite runs).
 """
 

@@ -167,11 +167,12 @@ def evaluate(result: SimResult, reference: float | None = None) -> dict:
 
 def miss_reason(result: SimResult, failures: list[str]) -> str:
     """The measured reasons of the missed targets that have a known cause, one line
-    (`analysis.reasons`; empty when none applies): the peak torque's split at its peak,
-    and the improved law's e-loop rate behind a missed recovery."""
+    (`analysis.reasons`; empty when none applies), each after its target's name: the peak
+    torque's split at its peak, and the improved law's e-loop rate behind a missed
+    recovery."""
     sc = result.scenario
-    missed = {f.split(" ")[0] for f in failures}
-    reasons = []
+    missed = [f.split(" ")[0] for f in failures]
+    reasons = {}
     if "peak_torque" in missed:
         arm = sc.nominal
         side = sc.disturbance.side
@@ -184,10 +185,11 @@ def miss_reason(result: SimResult, failures: list[str]) -> str:
         )
         limit = PEAK_TORQUE_LIMIT * torque_scale(arm)
         pulse = float(np.max(np.abs(result.disturbance))) if result.disturbance.size else 0.0
-        reasons.append(torque_reason(split, limit, arm, pulse))
+        reasons["peak_torque"] = torque_reason(split, limit, arm, pulse)
     if "recovery_time" in missed and sc.controller == "improved":
-        reasons.append(recovery_reason(*_improved_numbers(sc)))
-    return "; ".join(reasons)
+        reasons["recovery_time"] = recovery_reason(*_improved_numbers(sc))
+    # in the order of the verdict's misses, each named
+    return "; ".join(f"{key}: {reasons[key]}" for key in missed if key in reasons)
 
 
 def _improved_numbers(sc: Scenario):

@@ -115,6 +115,7 @@ def test_a_run_on_heavy_motors_says_where_its_torque_goes():
     sc, _ = arm_improved(dataclasses.replace(base, controller="improved"))
     row = evaluate(simulate(sc))
     assert "peak_torque" in " ".join(row["target_failures"])
+    assert row["miss_reason"].startswith("peak_torque: the peak, ")
     assert "accelerating motor" in row["miss_reason"]
     assert "not with its motors' inertia" in row["miss_reason"]
     peak = float(row["miss_reason"].split("the peak, ")[1].split(" N m")[0])
