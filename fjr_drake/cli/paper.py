@@ -37,6 +37,7 @@ def add_parser(sub) -> None:
 def command(args) -> int:
     import time
 
+    from fjr_drake.output import report
     from fjr_drake.sim.arm import arm_model
     from fjr_drake.studies.paper import run_paper
 
@@ -59,7 +60,11 @@ def command(args) -> int:
         if not row.get("ok", True):
             verdict = f"run failed: {row.get('error', '')}"
         elif "targets_met" in row:
-            verdict = "targets met" if row["targets_met"] else "; ".join(row["target_failures"])
+            verdict = (
+                "targets met"
+                if row["targets_met"]
+                else "; ".join(row["target_failures"]) + report.why(row)
+            )
         else:
             verdict = (
                 f"(the comparison, no targets) recovery {row['recovery_time']:.3g} s, "

@@ -6,7 +6,15 @@ import math
 
 from fjr_drake.analysis.targets import exceeds
 
-__all__ = ["COLUMNS", "CONTROLLER_TEXT", "METRIC_TEXT", "fmt", "metrics_markdown", "run_summary"]
+__all__ = [
+    "COLUMNS",
+    "CONTROLLER_TEXT",
+    "METRIC_TEXT",
+    "fmt",
+    "metrics_markdown",
+    "run_summary",
+    "why",
+]
 
 COLUMNS = (
     ("rms_error", "RMS err [rad]"),
@@ -104,8 +112,8 @@ def metrics_markdown(
         "The L2 gain is sqrt(int |z|^2 / int |w|^2) along the run, beside the certified gamma"
         + (" (the improved law's compressed s-loop has none)." if "improved" in present else "."),
     ]
-    for controller, why in (left_out or {}).items():
-        lines.append(f"`{controller}` is not in the table: {why}.")
+    for controller, reason in (left_out or {}).items():
+        lines.append(f"`{controller}` is not in the table: {reason}.")
     lines += [
         "Every run is also judged on its torque: at its limit at most 1 % of the run, and its",
         "variation at most 100 times the same law's continuous run on the nominal plant",
@@ -120,8 +128,7 @@ def metrics_markdown(
             verdict = (
                 "met" if row["targets_met"] else "MISSED: " + "; ".join(row["target_failures"])
             )
-            if row.get("miss_reason"):
-                verdict += f" (why: {row['miss_reason']})"
+            verdict += why(row)
         else:
             verdict = "(not a target)"
         if not row.get("ok", True):
@@ -148,6 +155,13 @@ def metrics_markdown(
         "",
     ]
     return "\n".join(lines)
+
+
+def why(row: dict) -> str:
+    """The measured reason of a row's missed targets (`analysis.evaluate.miss_reason`)
+    as the verdict's tail, `" (why: ...)"`, or "" when it has none."""
+    reason = row.get("miss_reason")
+    return f" (why: {reason})" if reason else ""
 
 
 def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> str:
@@ -188,8 +202,8 @@ def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> st
         verdict = f"the run FAILED: {row.get('error', '')}"
     else:
         parts = ["MISSED: " + "; ".join(missed)] if missed else []
-        if missed and row.get("miss_reason"):  # measured, `analysis.evaluate.miss_reason`
-            parts[0] += f" (why: {row['miss_reason']})"
+        if missed:
+            parts[0] += why(row)
         if unjudged:
             parts.append(
                 ("" if missed else "met where judged; ")
