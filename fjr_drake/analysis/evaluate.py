@@ -185,7 +185,7 @@ def miss_reason(result: SimResult, failures: list[str]) -> str:
         )
         limit = PEAK_TORQUE_LIMIT * torque_scale(arm)
         pulse = float(np.max(np.abs(result.disturbance))) if result.disturbance.size else 0.0
-        reasons["peak_torque"] = torque_reason(split, limit, arm, pulse)
+        reasons["peak_torque"] = torque_reason(split, limit, arm, pulse, result.params)
     if "recovery_time" in missed and sc.controller == "improved":
         reasons["recovery_time"] = recovery_reason(*_improved_numbers(sc))
     # in the order of the verdict's misses, each named

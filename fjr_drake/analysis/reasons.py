@@ -33,16 +33,18 @@ PAPER_PULSE = DisturbanceSpec().amplitude
 PULSE_EXCESS = 1.05
 
 
-def torque_reason(split: dict, limit: float, arm, pulse: float) -> str:
+def torque_reason(split: dict, limit: float, arm, pulse: float, plant=None) -> str:
     """The measured reason of a peak torque above `limit` (N m), one line: `split` is
     `analysis.metrics.torque_split` of the run, `arm` its nominal arm (the one the limit
-    is scaled to), `pulse` the largest |disturbance| of the run (N m)."""
+    is scaled to), `pulse` the largest |disturbance| of the run (N m), `plant` the true
+    plant whose motor is named (default: `arm`)."""
     torque = split["torque"]
     if not math.isfinite(torque):
         return "the run's torque is not finite"
     j = split["joint"]
-    J = float(dyn.motor_inertia(arm)[j])
-    K = float(dyn.stiffness(arm)[j])
+    motor = arm if plant is None else plant
+    J = float(dyn.motor_inertia(motor)[j])
+    K = float(dyn.stiffness(motor)[j])
     scale = torque_scale(arm)
     head = (
         f"the peak, {abs(torque):.4g} N m on joint {j + 1}, is {split['motor_inertia']:.4g} N m "

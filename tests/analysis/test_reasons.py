@@ -63,6 +63,9 @@ def test_a_peak_in_the_motors_inertia_is_named_as_such():
     assert "scales with the arm's gravity torque (x1), not with its motors' inertia" in line
     assert "pulse" not in line  # the paper's pulse on the paper's links: not a cause
     assert "\n" not in line
+    # the motor named is the true plant's (a perturbed plant's motor inertia)
+    heavier = ArmParams(J1=1.0, J2=2.0)
+    assert "J = 2 kg m^2" in torque_reason(split, 300.0, HEAVY_MOTORS, 100.0, plant=heavier)
 
 
 def test_a_pulse_larger_than_the_one_sized_for_the_arm_is_named():
