@@ -13,7 +13,9 @@ Writes OUT/NAME/ (fjr paper's files) for each arm, OUT/table.md and OUT/table.js
 arm its mass, its design (d, gamma, the speed box; the improved law's design period and
 Lambda, or why its rule refuses the arm), the design's seconds, and per controller how
 many of the five cases meet the paper's targets (the torque limit scaled to the arm) and
-the worst recovery, oscillation count, final error and peak torque. `--quick`: the first
+the worst recovery, oscillation count, final error and peak torque (and the arm's torque
+limit), and under the table the measured reason of each law's misses (the runs'
+`miss_reason`, `analysis.evaluate.miss_reason`). `--quick`: the first
 arm only, on a 2.5 s horizon with the fused engine (what the test suite runs).
 
 `--chains`: the arms of n joints instead (the table of docs/arm.md's n-joint section):
@@ -195,8 +197,9 @@ def chain_table_markdown(entries: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summarize(name: str, rows: list[dict], record: dict) -> dict:
-    """The table's entry of one arm from `fjr paper`'s rows and arm.json."""
+def summarize(name: str, rows: list[dict], record: dict, limit: float) -> dict:
+    """The table's entry of one arm from `fjr paper`'s rows and arm.json; `limit` the
+    targets' torque limit on the arm (N m)."""
     arm = record["arm"]
     design, improved = record["design"], record.get("improved", {})
     entry = {
@@ -206,16 +209,38 @@ def summarize(name: str, rows: list[dict], record: dict) -> dict:
         "gamma": design["gamma"],
         "dq_max": design["bounds"]["dq_max"],
         "design_s": design.get("seconds"),
+        "torque_limit_Nm": limit,
         "improved": improved,
         "controllers": _controllers(rows),
     }
+    for controller, summary in entry["controllers"].items():
+        runs = sorted(
+            (r for r in rows if r["controller"] == controller), key=lambda r: -r["peak_torque"]
+        )
+        # the measured reason of each case's misses (`analysis.evaluate.miss_reason`)
+        summary["why"] = {r["case"]: r["miss_reason"] for r in runs if r.get("miss_reason")}
     return entry
+
+
+def reasons_markdown(entries: list[dict]) -> str:
+    """The measured reasons of the misses, one line per arm and controller: of the cases
+    that have one, the one with the largest peak torque (`why` is in that order)."""
+    lines = []
+    for e in entries:
+        for controller, c in e["controllers"].items():
+            if controller == "baseline" or not c.get("why"):
+                continue
+            case, why = next(iter(c["why"].items()))
+            others = len(c["why"]) - 1
+            more = f" (and {others} other case{'s' * (others > 1)})" if others else ""
+            lines.append(f"- {e['arm']}, {controller}, {case}{more}: {why}")
+    return "\n".join(lines) + ("\n" if lines else "")
 
 
 def table_markdown(entries: list[dict]) -> str:
     lines = [
         "| arm | mass [kg] | design | improved law's rule | controller | met (of 5) | worst "
-        "recovery [s] | osc. | final err. [rad] | peak tau [N m] |",
+        "recovery [s] | osc. | final err. [rad] | peak tau [N m] (limit) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in entries:
@@ -244,7 +269,7 @@ def table_markdown(entries: list[dict]) -> str:
                         f"{c['recovery_s']:.3g}",
                         f"{c['oscillations']}",
                         f"{c['final_error_rad']:.2g}",
-                        f"{c['peak_torque_Nm']:.4g}",
+                        f"{c['peak_torque_Nm']:.4g} ({e['torque_limit_Nm']:.4g})",
                     ]
                 )
                 + " |"
@@ -262,6 +287,7 @@ def main(argv=None) -> int:
     parser.add_argument("--summarize", action="store_true", help="tabulate OUT's outputs only")
     args = parser.parse_args(argv)
 
+    from fjr_drake.analysis.targets import PEAK_TORQUE_LIMIT, torque_scale
     from fjr_drake.scenario.scenario import load_scenario
     from fjr_drake.sim.arm import resolve_scenario
     from fjr_drake.studies.paper import run_paper
@@ -293,14 +319,19 @@ def main(argv=None) -> int:
             out / name, base=base, workers=args.workers, arm_record=record, progress=False
         )
         arm_json = json.loads((out / name / "arm.json").read_text())
-        entries.append((summarize_chain if args.chains else summarize)(name, rows, arm_json))
+        if args.chains:
+            entries.append(summarize_chain(name, rows, arm_json))
+        else:
+            limit = PEAK_TORQUE_LIMIT * torque_scale(base.nominal)
+            entries.append(summarize(name, rows, arm_json, limit))
         print(f"{name}: " + ", ".join(
             f"{c} {v['met']}/5" for c, v in entries[-1]["controllers"].items() if c != "baseline"
         ))  # fmt: skip
     (out / "table.json").write_text(json.dumps(entries, indent=2))
-    (out / "table.md").write_text(
-        (chain_table_markdown if args.chains else table_markdown)(entries)
-    )
+    if args.chains:
+        (out / "table.md").write_text(chain_table_markdown(entries))
+    else:
+        (out / "table.md").write_text(table_markdown(entries) + "\n" + reasons_markdown(entries))
     print(f"wrote {out / 'table.md'}")
     return 0
 

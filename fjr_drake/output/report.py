@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["COLUMNS", "CONTROLLER_TEXT", "METRIC_TEXT", "fmt", "metrics_markdown", "run_summary"]
+from fjr_drake.analysis.targets import exceeds
+
+__all__ = [
+    "COLUMNS",
+    "CONTROLLER_TEXT",
+    "METRIC_TEXT",
+    "fmt",
+    "metrics_markdown",
+    "run_summary",
+    "why",
+]
 
 COLUMNS = (
     ("rms_error", "RMS err [rad]"),
@@ -102,8 +112,8 @@ def metrics_markdown(
         "The L2 gain is sqrt(int |z|^2 / int |w|^2) along the run, beside the certified gamma"
         + (" (the improved law's compressed s-loop has none)." if "improved" in present else "."),
     ]
-    for controller, why in (left_out or {}).items():
-        lines.append(f"`{controller}` is not in the table: {why}.")
+    for controller, reason in (left_out or {}).items():
+        lines.append(f"`{controller}` is not in the table: {reason}.")
     lines += [
         "Every run is also judged on its torque: at its limit at most 1 % of the run, and its",
         "variation at most 100 times the same law's continuous run on the nominal plant",
@@ -118,6 +128,7 @@ def metrics_markdown(
             verdict = (
                 "met" if row["targets_met"] else "MISSED: " + "; ".join(row["target_failures"])
             )
+            verdict += why(row)
         else:
             verdict = "(not a target)"
         if not row.get("ok", True):
@@ -146,6 +157,13 @@ def metrics_markdown(
     return "\n".join(lines)
 
 
+def why(row: dict) -> str:
+    """The measured reason of a row's missed targets (`analysis.evaluate.miss_reason`)
+    as the verdict's tail, `" (why: ...)"`, or "" when it has none."""
+    reason = row.get("miss_reason")
+    return f" (why: {reason})" if reason else ""
+
+
 def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> str:
     """One run's metrics as a table with units and each target (`fjr run`), and the
     verdict on the last line.
@@ -166,7 +184,7 @@ def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> st
             if not finite:
                 target = f"<= {bound:g}: not judged"
                 unjudged.append(key)
-            elif value > bound:
+            elif exceeds(value, bound):
                 target = f"<= {bound:g}: MISSED"
                 missed.append(f"{key} = {value:.4g} > {bound:g}")
             else:
@@ -184,6 +202,8 @@ def run_summary(row: dict, targets: dict[str, float], judged: bool = True) -> st
         verdict = f"the run FAILED: {row.get('error', '')}"
     else:
         parts = ["MISSED: " + "; ".join(missed)] if missed else []
+        if missed:
+            parts[0] += why(row)
         if unjudged:
             parts.append(
                 ("" if missed else "met where judged; ")
