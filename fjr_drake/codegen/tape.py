@@ -18,7 +18,9 @@ Each operation is also recorded with its operands (`Tape.ops`), so that
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
+import itertools
 import math
 import numbers
 import os
@@ -42,6 +44,7 @@ __all__ = [
     "compile_tape",
     "compiler",
     "load_library",
+    "row_slots",
     "source_digest",
 ]
 
@@ -194,12 +197,17 @@ class Compiled:
         n = inputs.size // self.n_in
         if inputs.size != n * self.n_in or outputs.size != n * self.n_out:
             raise ValueError(f"{self.name}: buffers do not hold whole rows")
-        p_in, p_out = inputs.ctypes.data_as(self._ptr), outputs.ctypes.data_as(self._ptr)
-        many, count = self._many, ctypes.c_long(n)
-
-        def call() -> None:
-            many(count, p_in, p_out)
-
+        # A handle of its own without argtypes, its arguments made once: ctypes then
+        # passes them as they are, where the POINTER argtypes of `_many` check and
+        # convert each argument on every call (0.46 against 1.03 us a call, measured).
+        many = self._lib[self.name + "_batch"]  # CDLL's [] gives a new handle
+        many.restype = None
+        call = functools.partial(
+            many,
+            ctypes.c_long(n),
+            ctypes.c_void_p(inputs.ctypes.data),
+            ctypes.c_void_p(outputs.ctypes.data),
+        )
         call.keepalive = (inputs, outputs)  # the pointers are only valid while these live
         return call
 
@@ -211,6 +219,13 @@ class Compiled:
         out = np.empty((inputs.shape[0], self.n_out))
         self._many(inputs.shape[0], inputs.ctypes.data_as(self._ptr), out.ctypes.data_as(self._ptr))
         return out
+
+
+def row_slots(*sizes: int) -> list[slice]:
+    """The consecutive slices of a compiled call's input row that hold parts of `sizes`
+    (made once, so that the hot loop fills the row without arithmetic)."""
+    ends = np.cumsum([0, *sizes])
+    return [slice(int(a), int(b)) for a, b in itertools.pairwise(ends)]
 
 
 def compiler() -> str | None:

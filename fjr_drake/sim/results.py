@@ -25,6 +25,9 @@ __all__ = ["BatchResult", "DivergenceMonitor", "SimResult", "failure_text"]
 #: Longest error text kept from an exception (the last line of Drake's messages is
 #: the informative one; some are pages long).
 ERROR_CHARS = 300
+#: What the monitor returns after a good step, made once: the monitor runs after every
+#: step, and each pydrake call costs about 1 us (Drake copies the status it is given).
+_SUCCEEDED = EventStatus.Succeeded()
 
 
 def failure_text(exc: BaseException) -> str:
@@ -65,7 +68,7 @@ class DivergenceMonitor:
         elif time.perf_counter() - self.started > self.budget_s:
             self.reasons.append(f"wall-clock budget of {self.budget_s:g} s spent")
         else:
-            return EventStatus.Succeeded()
+            return _SUCCEEDED
         return EventStatus.ReachedTermination(self.system, self.reasons[-1])
 
 

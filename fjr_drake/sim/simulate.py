@@ -95,8 +95,10 @@ def make_simulator(
     plant = parts.plant
     # Stop a diverging run early instead of letting the integrator crawl; with log
     # "steps", it also records the diagram's continuous state after every step.
+    # (the state through the plant's "state" port: one pydrake call where the context's
+    # vector and its copy are two; the monitor runs after every step)
     monitor = DivergenceMonitor(
-        lambda root: plant.GetMyContextFromRoot(root).get_continuous_state_vector().CopyToVector(),
+        lambda root: plant.state_port.Eval(plant.GetMyContextFromRoot(root)),
         scenario.divergence_bound,
         scenario.max_wall_s,
         plant,

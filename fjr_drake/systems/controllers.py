@@ -34,6 +34,7 @@ from fjr_drake.codegen.functions import (
     baseline_function,
     improved_function,
 )
+from fjr_drake.codegen.tape import row_slots
 from fjr_drake.laws.backstepping import (
     LAWS,
     BacksteppingConstants,
@@ -106,8 +107,11 @@ def BacksteppingController_(T):
                 self._buffer = np.zeros((1, self._compiled.n_in))
                 self._tau = np.zeros((1, self._compiled.n_out))
                 self._call = self._compiled.bind(self._buffer, self._tau)
+                self._row, self._tau_row = self._buffer[0], self._tau[0]
             self.state_port = self.DeclareVectorInputPort("state", 8)
             self.reference_port = self.DeclareVectorInputPort("reference", REFERENCE_SIZE)
+            if self._compiled is not None:  # the row's layout: the state, the reference
+                self._slots = row_slots(self.state_port.size(), self.reference_port.size())
             self.tau_port = self.DeclareVectorOutputPort("tau", 2, self._calc_tau)
             self.z_port = _declare_performance_port(self, gain, constants.lam)
 
@@ -117,14 +121,15 @@ def BacksteppingController_(T):
             )
 
         def _calc_tau(self, context, output):
+            if self._compiled is not None:  # each input once, into the call's row
+                row, (xs, rs) = self._row, self._slots
+                row[xs] = self.state_port.Eval(context)
+                row[rs] = self.reference_port.Eval(context)
+                self._call()
+                output.SetFromVector(self._tau_row)
+                return
             x = self.state_port.Eval(context)
             ref = self.reference_port.Eval(context)
-            if self._compiled is not None:
-                buf = self._buffer[0]
-                buf[0:8], buf[8:18] = x, ref
-                self._call()
-                output.SetFromVector(self._tau[0])
-                return
             tau, _ = backstepping_torque(x, ref, self.nominal, self.gain, self.constants, self.law)
             output.SetFromVector(tau)
 

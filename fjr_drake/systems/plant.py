@@ -25,6 +25,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from fjr_drake.codegen.functions import plant_function
+from fjr_drake.codegen.tape import row_slots
 from fjr_drake.model import dynamics
 from fjr_drake.model.params import ArmParams, ParamsView
 
@@ -43,14 +44,6 @@ def FlexibleJointArm_(T):
             self, params: ArmParams | None = None, q0=None, compiled=False, converter=None
         ):
             LeafSystem_[T].__init__(self, converter)
-            # The compiled C version of the same equations (float only; codegen.functions).
-            self._compiled = None
-            if compiled and T is float:
-                self._compiled = plant_function()
-                # preallocated rows and a bound call: no allocation per evaluation
-                self._buffer = np.zeros((1, self._compiled.n_in))
-                self._xdot = np.zeros((1, self._compiled.n_out))
-                self._call = self._compiled.bind(self._buffer, self._xdot)
             self.params = ArmParams() if params is None else params
             self.q0 = np.zeros(2) if q0 is None else np.asarray(q0, dtype=float)
             if not isinstance(self.params, ArmParams):
@@ -67,6 +60,19 @@ def FlexibleJointArm_(T):
             self.motor_disturbance_port = self.DeclareVectorInputPort("motor_disturbance", 2)
             # computed by Drake (C++), not by a Python callback
             self.state_port = self.DeclareStateOutputPort("state", self._state_index)
+            # The compiled C version of the same equations (float only; codegen.functions).
+            self._compiled = None
+            if compiled and T is float:
+                self._compiled = plant_function()
+                # preallocated rows and a bound call: no allocation per evaluation
+                self._buffer = np.zeros((1, self._compiled.n_in))
+                self._xdot = np.zeros((1, self._compiled.n_out))
+                self._call = self._compiled.bind(self._buffer, self._xdot)
+                self._row, self._xdot_row = self._buffer[0], self._xdot[0]
+                # the input row's layout (`plant_function`): x, tau, tau_ext, tau_m, params
+                nx, nu = self.state_port.size(), self.tau_port.size()
+                n_par = self._compiled.n_in - nx - 3 * nu
+                self._slots = row_slots(nx, nu, nu, nu, n_par)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, other.q0, converter=converter)
@@ -85,6 +91,22 @@ def FlexibleJointArm_(T):
             context.SetContinuousState(np.asarray(x))
 
         def DoCalcTimeDerivatives(self, context, derivatives):
+            if self._compiled is not None:
+                # The hot loop of the default path: each pydrake call here costs about
+                # 1 us, so every input is read once, straight into the compiled call's
+                # row (the state from the port Drake computes: one call, where the
+                # context's vector and its copy are two), and the result is written
+                # by the derivatives' own SetFromVector (one call, not two).
+                row, (xs, us, es, ms, ps) = self._row, self._slots
+                row[xs] = self.state_port.Eval(context)
+                row[us] = self.tau_port.Eval(context)
+                d, m = self.disturbance_port, self.motor_disturbance_port
+                row[es] = d.Eval(context) if d.HasValue(context) else 0.0
+                row[ms] = m.Eval(context) if m.HasValue(context) else 0.0
+                row[ps] = context.get_numeric_parameter(self._param_index).get_value()
+                self._call()
+                derivatives.SetFromVector(self._xdot_row)
+                return
             x = context.get_continuous_state_vector().CopyToVector()
             tau = self.tau_port.Eval(context)
             tau_ext = tau_motor = None
@@ -92,15 +114,6 @@ def FlexibleJointArm_(T):
                 tau_ext = self.disturbance_port.Eval(context)
             if self.motor_disturbance_port.HasValue(context):
                 tau_motor = self.motor_disturbance_port.Eval(context)
-            if self._compiled is not None:
-                buf = self._buffer[0]
-                buf[0:8], buf[8:10] = x, tau
-                buf[10:12] = 0.0 if tau_ext is None else tau_ext
-                buf[12:14] = 0.0 if tau_motor is None else tau_motor
-                buf[14:] = context.get_numeric_parameter(self._param_index).get_value()
-                self._call()
-                derivatives.get_mutable_vector().SetFromVector(self._xdot[0])
-                return
             xdot = dynamics.state_derivative(x, tau, self.params_view(context), tau_ext, tau_motor)
             derivatives.get_mutable_vector().SetFromVector(xdot)
 
