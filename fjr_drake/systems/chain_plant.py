@@ -119,6 +119,7 @@ class ChainArm(Diagram):
         builder.ExportInput(motor_in.get_input_port(1), "motor_disturbance")
         builder.ExportOutput(state.get_output_port(), "state")
         builder.BuildInto(self)
+        self.state_port = self.GetOutputPort("state")  # as the planar plant names it
         # at rest at the static equilibrium of q0
         x0 = dynamics.static_equilibrium(self.q0, params)
         for joint, value in zip(self.joints, self.q0, strict=True):
