@@ -1,13 +1,19 @@
-"""What the sweep tests share: a short base scenario and a row's identity."""
+"""What the sweep tests (and `scripts/fault_table.py`) share: a short base scenario, a
+row's identity, a DB's rows and statuses, a driver's local workers."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
+
+import psutil
+
+from fjr_drake.studies.sweep import store as sweep_store
 
 #: The short base run of the sweep tests: 0.3 s, a 0.1 s motion, a 20 N m pulse at 0.15 s.
 SHORT_YAML = """\
@@ -33,6 +39,49 @@ def row_identity(row: dict) -> tuple:
         json.dumps(row["params"], sort_keys=True),
         json.dumps(row["metrics"], sort_keys=True),
     )
+
+
+def identities(db) -> dict[int, tuple]:
+    """Each stored row's `row_identity`, by sample id."""
+    with sweep_store.SweepStore(db, create=False) as store:
+        return {r["sample_id"]: row_identity(r) for r in store.rows()}
+
+
+def statuses(db) -> dict[str, int]:
+    """How many rows of the DB have each status."""
+    with sqlite3.connect(db, timeout=30) as conn:
+        return dict(conn.execute("SELECT status, COUNT(*) FROM samples GROUP BY status"))
+
+
+def row_count(db) -> int:
+    """The DB's rows; 0 while it or its tables do not exist yet."""
+    if not Path(db).exists():
+        return 0
+    try:
+        with sqlite3.connect(db, timeout=30) as conn:
+            return conn.execute("SELECT COUNT(*) FROM samples").fetchone()[0]
+    except sqlite3.OperationalError:  # tables not created yet
+        return 0
+
+
+def local_workers(pid: int) -> list[psutil.Process]:
+    """The local Dask worker processes of the `fjr sweep` driver `pid`: its children forked
+    from it (the command's own command line, `studies.sweep.local`), or spawned
+    (`spawn_main`) where the platform has no fork; not multiprocessing's resource tracker."""
+    try:
+        driver = psutil.Process(pid)
+        children, own = driver.children(recursive=True), driver.cmdline()
+    except psutil.Error:
+        return []
+    found = []
+    for child in children:
+        try:
+            cmdline = child.cmdline()
+            if cmdline == own or "spawn_main" in " ".join(cmdline):
+                found.append(child)
+        except psutil.Error:
+            pass
+    return found
 
 
 def dask_command(*args) -> list[str]:

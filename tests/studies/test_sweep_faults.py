@@ -27,7 +27,16 @@ from pathlib import Path
 
 import psutil
 import pytest
-from sweep_common import SHORT_YAML, dask_command, row_identity, stop_processes
+from sweep_common import (
+    SHORT_YAML,
+    dask_command,
+    local_workers,
+    row_identity,
+    stop_processes,
+)
+from sweep_common import identities as _rows
+from sweep_common import row_count as _count
+from sweep_common import statuses as _statuses
 
 from fjr_drake.cli import build_parser, main
 from fjr_drake.cli import sweep as sweep_cli
@@ -45,26 +54,6 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
 
 SEED, LEVEL = 11, 0.3
-
-
-def _rows(db) -> dict[int, tuple]:
-    with sweep_store.SweepStore(db, create=False) as store:
-        return {r["sample_id"]: row_identity(r) for r in store.rows()}
-
-
-def _statuses(db) -> dict[str, int]:
-    with sqlite3.connect(db, timeout=30) as conn:
-        return dict(conn.execute("SELECT status, COUNT(*) FROM samples GROUP BY status"))
-
-
-def _count(db) -> int:
-    if not Path(db).exists():
-        return 0
-    try:
-        with sqlite3.connect(db, timeout=30) as conn:
-            return conn.execute("SELECT COUNT(*) FROM samples").fetchone()[0]
-    except sqlite3.OperationalError:  # tables not created yet
-        return 0
 
 
 def _md5(path: Path) -> str:
@@ -144,23 +133,8 @@ class Driver:
         )
 
     def workers(self) -> list[psutil.Process]:
-        """The driver's local Dask worker processes: its children forked from it (the
-        command's own command line, `studies.sweep.local`), or spawned (`spawn_main`)
-        where the platform has no fork; not multiprocessing's resource tracker."""
-        try:
-            driver = psutil.Process(self.proc.pid)
-            children, own = driver.children(recursive=True), driver.cmdline()
-        except psutil.Error:
-            return []
-        found = []
-        for child in children:
-            try:
-                cmdline = child.cmdline()
-                if cmdline == own or "spawn_main" in " ".join(cmdline):
-                    found.append(child)
-            except psutil.Error:
-                pass
-        return found
+        """The driver's local Dask worker processes (`sweep_common.local_workers`)."""
+        return local_workers(self.proc.pid)
 
     def kill(self) -> None:
         """SIGKILL the driver and its workers, and reap it (no zombie)."""
@@ -986,7 +960,8 @@ def test_a_lock_held_by_a_stopped_process_is_waited_out_then_named(
         message = str(err.value)
         assert "locked for" in message and f"process {holder.pid} (" in message
         assert ", stopped)" in message and "kill -CONT" in message
-        assert f"held by process {holder.pid}" in capsys.readouterr().err
+        notice = capsys.readouterr().err  # one line, though the holder's -c script has several
+        assert f"held by process {holder.pid}" in notice and notice.count("\n") == 1, notice
     finally:
         holder.kill()
         holder.wait(timeout=30)
