@@ -279,7 +279,7 @@ def broken_libraries(bench: Bench, name: str, text: str, cut: Callable[[bytes], 
         lib.write_bytes(cut(lib.read_bytes()))
     db = bench.work / f"{name}.db"
     first = bench.run(bench.base(db), db, bench.env(FJR_CACHE_DIR=str(cache)))
-    row = Row(name, f"{text} ({len(libs)} compiled steppers in a copy of the warm cache)", first)
+    row = Row(name, f"{text} (in a copy of the warm cache: {len(libs)} file(s))", first)
     row.identical = bench.compare(db)
     return row
 
@@ -303,7 +303,7 @@ def broken_design(bench: Bench, name: str, text: str, change: Callable[[str], st
     db = bench.work / f"{name}.db"
     first = bench.run(bench.base(db, "--scenario", str(ACROBOT)), db,
                       bench.env(FJR_CACHE_DIR=str(cache)))  # fmt: skip
-    row = Row(name, f"{text}, Acrobot scenario ({len(designs)} designs)", first)
+    row = Row(name, f"{text}, the Acrobot's scenario ({len(designs)} file(s))", first)
     row.identical = bench.compare(db, "acrobot")
     return row
 
@@ -457,7 +457,8 @@ def _rows_text(rows: dict[str, int] | None) -> str:
 
 def _short(text: str, bench: Bench) -> str:
     """Paths in the working folder as the user's relative ones; `|` escaped for Markdown."""
-    return text.replace(f"{bench.work}/", "").replace(str(bench.out), "OUT").replace("|", "\\|")
+    text = text.replace(f"{bench.work}/", "").replace(str(bench.out), "OUT")
+    return text.replace(f"{ROOT}/", "").replace("|", "\\|")
 
 
 def _command(run: Run, bench: Bench) -> str:
@@ -470,8 +471,9 @@ def _command(run: Run, bench: Bench) -> str:
 
 def _said(run: Run, bench: Bench) -> str:
     text = _short(" / ".join(run.said), bench)
-    text = (text[:240] + " ...") if len(text) > 240 else text or "(nothing)"
-    return text + (f" (and {run.others} lines of Dask's log)" if run.others else "")
+    text = (text[:360] + " ...") if len(text) > 360 else text or "(nothing)"
+    lines = f"{run.others} line{'s' if run.others != 1 else ''}"
+    return text + (f" (and {lines} of Dask's log)" if run.others else "")
 
 
 def _exit(run: Run) -> str:
@@ -482,7 +484,12 @@ def table(rows: list[Row], bench: Bench, conditions: str) -> str:
     lines = [
         f"Measured with `scripts/fault_table.py` ({conditions}). BASE = `fjr sweep --samples "
         f"{bench.samples} --workers {bench.workers} --db D --no-progress` (the default scenario, "
-        "seed 0, +-20 %, the fused engine); times are whole commands, start-up included.",
+        "seed 0, +-20 %, the fused engine), each into a new DB D; times are whole commands, "
+        f"start-up included. Mid-sweep faults are injected once the DB holds {ROWS_BEFORE_FAULT} "
+        f"rows, with tasks of {MID_SWEEP_CHUNK} samples so that most of the sweep is still in "
+        "flight. A next command follows where the first did not complete the sweep; the last "
+        "column compares every row (sample, seed, status, error, parameters, metrics) with "
+        "the undisturbed run's.",
         "",
         "| fault | command | exit | time | rows | what it printed | next command: exit, time, rows "
         "| rows = undisturbed run |",

@@ -118,3 +118,48 @@ def test_arm_table_script_quick(tmp_path, run_python):
         "proposed", "improved", "baseline"
     }  # fmt: skip
     assert entries[0]["arm"] in proc.stdout and (tmp_path / "table.md").is_file()
+
+
+@pytest.mark.slow  # six commands, and a fresh cache compiles its stepper
+def test_fault_table_script_measures_and_compares(tmp_path, run_python):
+    """scripts/fault_table.py (README, "Faults"): two input faults on a 3-sample sweep in
+    this process; each refused (exit 2, no DB), the corrected command's rows equal the
+    undisturbed run's; and a row changed afterwards is reported as differing."""
+    import sqlite3
+
+    out = tmp_path / "faults"
+    args = ["--samples", "3", "--workers", "0", "--only", "design_file_missing,huge_input"]
+    proc = run_python("scripts/fault_table.py", "--out", out, *args)
+    table = (out / "fault_table.md").read_text()
+    assert table in proc.stdout
+    rows = [line for line in table.splitlines() if line.startswith("| `design") or "MB" in line]
+    assert len(rows) == 2, table
+    for line in rows:
+        cells = [c.strip() for c in line.split(" | ")]
+        assert cells[2:5:2] == ["2", "no DB"] and cells[-1] == "yes (3 of 3) |", line
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import fault_table
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    bench = fault_table.Bench(out, 3, 0)
+    bench.references["default"] = {
+        "rows": fault_table.identities(out / "work" / "undisturbed_default.db")
+    }
+    db = out / "work" / "huge_input.db"
+    assert bench.compare(db) == "yes (3 of 3)"
+    with sqlite3.connect(db) as conn:
+        conn.execute("UPDATE samples SET metrics_json = '{}' WHERE sample_id = 1")
+    assert bench.compare(db) == "no: 0 missing, 1 differ (samples [1])"
+
+
+@pytest.mark.slow
+def test_tls_rate_script_runs(tmp_path, run_python):
+    """scripts/tls_rate.py (README, "Performance"): one round of both kinds of cluster."""
+    out = tmp_path / "tls"
+    proc = run_python("scripts/tls_rate.py", "--out", out, "--samples", "4", "--rounds", "1")
+    summary = json.loads((out / "tls_rate.json").read_text())
+    for kind in ("local", "recipe"):
+        assert summary[kind]["tls_rate"] > 0 and summary[kind]["plain_rate"] > 0
+        assert f"{kind}: TLS " in proc.stdout
+    assert (out / "ca.pem").is_file() and (out / "node.pem").is_file()

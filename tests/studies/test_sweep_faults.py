@@ -962,6 +962,7 @@ def test_a_lock_held_by_a_stopped_process_is_waited_out_then_named(
         assert ", stopped)" in message and "kill -CONT" in message
         notice = capsys.readouterr().err  # one line, though the holder's -c script has several
         assert f"held by process {holder.pid}" in notice and notice.count("\n") == 1, notice
+        assert "\0" not in notice and f"({sys.executable} -c import os," in notice, notice
     finally:
         holder.kill()
         holder.wait(timeout=30)

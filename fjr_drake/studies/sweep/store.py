@@ -766,7 +766,8 @@ def lock_holders(path: Path) -> str:
 def _describe(pid: int) -> str:
     try:
         # one line whatever the holder's arguments hold (`python -c` with a script: newlines)
-        command = " ".join(Path(f"/proc/{pid}/cmdline").read_bytes().decode().split())
+        arguments = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        command = " ".join(arguments.decode().split())
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
     except OSError:
         return f"process {pid}"
