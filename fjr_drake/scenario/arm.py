@@ -128,6 +128,9 @@ class ArmSpec:
     # processes without parsing the file again; empty until then. Not for users.
     extracted: list[float] = field(default_factory=list)
     extracted_frames: list[float] = field(default_factory=list)
+    # A chain's design box from the file's joint limits, [lower, upper] per joint (rad),
+    # written with `extracted` so that a worker designs in the same box. Not for users.
+    extracted_limits: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, str):

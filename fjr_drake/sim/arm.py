@@ -87,7 +87,7 @@ def _load(spec_json: str):
     from fjr_drake.scenario.arm import ArmSpec
 
     mapping = json.loads(spec_json)
-    for key in ("extracted", "extracted_frames"):
+    for key in ("extracted", "extracted_frames", "extracted_limits"):
         mapping.pop(key, None)
     spec = ArmSpec.from_mapping(mapping)
     if spec.dynamics == "chain" or spec.joints or spec.weld:

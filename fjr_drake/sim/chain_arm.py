@@ -100,7 +100,7 @@ def _load(spec_json: str) -> ChainModel:
     from fjr_drake.scenario.arm import ArmSpec
 
     mapping = json.loads(spec_json)
-    for key in ("extracted", "extracted_frames"):
+    for key in ("extracted", "extracted_frames", "extracted_limits"):
         mapping.pop(key, None)
     spec = ArmSpec.from_mapping(mapping)
     return load_chain_model(spec.model, **spec.chain_options())
@@ -120,6 +120,7 @@ def with_extracted(scenario: Scenario, model: ChainModel) -> Scenario:
         extracted=model.params.to_vector(),
         extracted_frames=structure_frames(model.params.structure),
         joints=list(model.joint_names),
+        extracted_limits=np.asarray(model.limits, float).ravel().tolist(),
     )
     return dataclasses.replace(scenario, arm=arm)
 
@@ -429,7 +430,10 @@ def resolve_chain_scenario(
                 name: {"value": constants[name][0], "rule": constants[name][1]}
                 for name in scenario.by_rule
             }
-    limits = None if model is None else model.limits
+    # the file's limits, or in a worker those the loader wrote beside the extracted chain
+    limits = model.limits if model is not None else sc.arm.extracted_limits or None
+    if limits is not None:
+        limits = np.asarray(limits, float).reshape(arm.n, 2)
     if model is not None:
         check_limits(sc, model)
     if not sc.design.file:

@@ -4,6 +4,8 @@ modular diagram, against the paper's perturbed-case targets."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,21 @@ def test_the_default_path_integrates_the_stiff_laws_implicitly(scenario):
     assert scenario("ce").simulator.integration_scheme == "radau3"
     assert scenario("improved").simulator.integration_scheme == "runge_kutta3"
     assert scenario("baseline").simulator.integration_scheme == "runge_kutta3"
+
+
+def test_a_worker_designs_in_the_box_of_the_file(scenario):
+    """A resolved scenario dumped to a worker (no file parsed there) carries the file's
+    joint limits, so its improved law is designed in the same box as in the driver."""
+    import dataclasses
+
+    from fjr_drake.scenario.scenario import dump_scenario, scenario_from_yaml
+
+    sc = scenario("proposed")
+    assert len(sc.arm.extracted_limits) == 2 * 3
+    driver = scenario("improved")
+    unresolved = dataclasses.replace(
+        sc, controller="improved", improved=dataclasses.replace(sc.improved, design="")
+    )
+    worker = resolve_scenario(scenario_from_yaml(dump_scenario(unresolved)))
+    # the same design (its cache key names the file; the cache folders differ here)
+    assert Path(worker.improved.design).name == Path(driver.improved.design).name
