@@ -33,7 +33,11 @@ def test_fjr_run_says_whether_the_targets_are_met(tmp_path, capsys):
     assert cli.main(["run", "--scenario", str(scenario), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out.splitlines()
     verdict = [x for x in out if x.startswith("verdict: ")]
-    assert verdict == ["verdict: targets MISSED: final_error = 0.0001812 > 0.0001"]
+    # the final error is 1.812e-4 rad to within the fused engine's integration error
+    # (its 4th digit moved with the stepper's defaults, issue 23)
+    (line,) = verdict
+    assert line.startswith("verdict: targets MISSED: final_error = ") and line.endswith(" > 0.0001")
+    assert float(line.split(" = ")[1].split(" >")[0]) == pytest.approx(1.812e-4, abs=1e-6)
     line = next(x for x in out if x.lstrip().startswith("final error"))
     assert line.split()[-2:] == ["0.0001:", "MISSED"]
 
