@@ -60,6 +60,13 @@ _ZERO = 1e-14
 
 
 def _is_zero(x) -> bool:
+    # the two common types first: the ABC check of numbers.Real costs ~1 us, and the
+    # passes make ~3,700 of these tests per call (measured: 33 s of a 7-joint design)
+    kind = type(x)
+    if kind is float:
+        return x == 0.0
+    if kind is np.ndarray:
+        return False  # a batch is never a structural zero (as numbers.Real says)
     return isinstance(x, numbers.Real) and not isinstance(x, bool) and x == 0.0
 
 
