@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fjr_drake.design.polytope import hji_matrix, mismatch_factor
+from fjr_drake.design.sdp import solver_options
 from fjr_drake.errors import InfeasibleDesign, SolverStatusError, VerificationError
 from fjr_drake.model import rigid_body
 from fjr_drake.model.chain import ChainParams
@@ -52,10 +53,6 @@ __all__ = [
 ]
 
 SAMPLED_FORMAT = "fjr_drake.sampled_design/1"
-#: Solver accuracy (as for the vertex design, `design.sdp`).
-_CLARABEL_TOL = 1e-9
-_SCS_EPS = 1e-8
-_SCS_MAX_ITERS = 200_000
 #: A state stays in the next round's SDP while its block is within this of binding (scaled
 #: units; the blocks are of order one): the states far inside are left out, and come back
 #: from the pool if an answer violates them.
@@ -325,35 +322,6 @@ def _lmi_data(spec: SampledSpec, states: _States, scale: float):
     return F0, Fi, F_mu
 
 
-def _solver(name: str):
-    from pydrake.solvers import (
-        ClarabelSolver,
-        CsdpSolver,
-        RemoveFreeVariableMethod,
-        ScsSolver,
-        SolverOptions,
-    )
-
-    options = SolverOptions()
-    if name == "clarabel":
-        solver = ClarabelSolver()
-        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
-            options.SetOption(ClarabelSolver.id(), key, _CLARABEL_TOL)
-    elif name == "scs":
-        solver = ScsSolver()
-        for key in ("eps_abs", "eps_rel"):
-            options.SetOption(ScsSolver.id(), key, _SCS_EPS)
-        options.SetOption(ScsSolver.id(), "max_iters", _SCS_MAX_ITERS)
-    else:
-        solver = CsdpSolver()
-        options.SetOption(
-            CsdpSolver.id(),
-            "drake::RemoveFreeVariableMethod",
-            int(RemoveFreeVariableMethod.kTwoSlackVariables),
-        )
-    return solver, options
-
-
 @dataclass
 class _Solved:
     outcome: str  # "solved", "infeasible", "failed"
@@ -392,8 +360,9 @@ def _solve(spec: SampledSpec, data, mu: float | None, solver_name: str) -> _Solv
     else:
         prog.AddBoundingBoxConstraint(0.0, np.inf, extra[0])
     prog.AddLinearCost(-extra[0])
-    solver, options = _solver(solver_name)
-    if not solver.available() or not solver.enabled():
+    try:
+        solver, options = solver_options(solver_name)
+    except SolverStatusError:
         return _Solved("failed", f"{solver_name} is not available", solver=solver_name)
     start = time.perf_counter()
     result = solver.Solve(prog, None, options)

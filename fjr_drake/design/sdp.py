@@ -56,6 +56,7 @@ __all__ = [
     "solve_P",
     "solve_design",
     "solve_design_cvxpy",
+    "solver_options",
     "solver_order",
 ]
 
@@ -133,7 +134,9 @@ def sdp_units(spec: DesignSpec) -> SdpUnits:
     return SdpUnits(q=_decade(q), sigma=_decade(sigma))
 
 
-def _solver_options_drake(name: str, fallback: bool = False):
+def solver_options(name: str, fallback: bool = False):
+    """(Drake solver, its SolverOptions) of `name` at this package's accuracy; raises
+    SolverStatusError where this Drake build lacks it."""
     from pydrake.solvers import (
         ClarabelSolver,
         CsdpSolver,
@@ -218,7 +221,7 @@ def _solve_stage_drake(spec: DesignSpec, vertices, stage: _Stage, solver_name: s
     # silenced here only.
     with np.errstate(invalid="ignore"):
         prog, Q_hat, mu, units = _drake_program(spec, vertices, stage)
-    solver, options = _solver_options_drake(solver_name, fallback)
+    solver, options = solver_options(solver_name, fallback)
     start = time.perf_counter()
     result = solver.Solve(prog, None, options)
     elapsed = time.perf_counter() - start

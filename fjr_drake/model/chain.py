@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from fjr_drake.model.params import check_factors
 
 __all__ = [
     "PARAMS_PER_BODY",
@@ -205,16 +206,7 @@ class ChainParams:
         """A copy with scaled parameters: `mass` scales every link's mass and inertia (the
         centres of mass stay), `stiffness` every k, `motor_inertia` every J, `damping`
         every b (the paper's "mass varies by 20 %", ...)."""
-        for name, factor in (
-            ("mass", mass),
-            ("stiffness", stiffness),
-            ("motor_inertia", motor_inertia),
-            ("damping", damping),
-        ):
-            if not (math.isfinite(factor) and factor > 0.0):
-                raise ValueError(
-                    f"perturbation factor {name} must be finite and > 0, got {factor!r}"
-                )
+        check_factors(mass=mass, stiffness=stiffness, motor_inertia=motor_inertia, damping=damping)
         return dataclasses.replace(
             self,
             mass=self.mass * mass,

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from pydrake.common.containers import namedview
 
-__all__ = ["PARAM_FIELDS", "ArmParams", "ParamsView"]
+__all__ = ["PARAM_FIELDS", "ArmParams", "ParamsView", "check_factors"]
 
 # Fields that must be strictly positive (masses, lengths, inertias, stiffnesses, g).
 _POSITIVE = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "k1", "k2", "J1", "J2", "g")
@@ -34,6 +34,13 @@ PARAM_FIELDS = (
 ParamsView = namedview("ParamsView", PARAM_FIELDS)
 
 _M1, _M2, _L1, _L2 = 6.0, 4.0, 0.3, 0.3
+
+
+def check_factors(**factors: float) -> None:
+    """Raise ValueError unless every perturbation factor is finite and > 0."""
+    for name, factor in factors.items():
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise ValueError(f"perturbation factor {name} must be finite and > 0, got {factor!r}")
 
 
 @dataclass(frozen=True)
@@ -87,16 +94,7 @@ class ArmParams:
         `mass` scales m1, m2 and with them I1, I2; `stiffness` scales k1, k2;
         `motor_inertia` scales J1, J2; `damping` scales b1, b2.
         """
-        for name, factor in (
-            ("mass", mass),
-            ("stiffness", stiffness),
-            ("motor_inertia", motor_inertia),
-            ("damping", damping),
-        ):
-            if not (math.isfinite(factor) and factor > 0.0):
-                raise ValueError(
-                    f"perturbation factor {name} must be finite and > 0, got {factor!r}"
-                )
+        check_factors(mass=mass, stiffness=stiffness, motor_inertia=motor_inertia, damping=damping)
         return dataclasses.replace(
             self,
             m1=self.m1 * mass,

@@ -49,6 +49,7 @@ __all__ = [
     "scenario_from_yaml",
     "scenario_json",
     "validate",
+    "with_rule_values",
 ]
 
 #: Every controller, by the one name a scenario, a command line and a file use.
@@ -127,6 +128,23 @@ class PlantSpec:
             motor_inertia=self.motor_inertia,
             damping=self.damping,
         )
+
+
+def with_rule_values(scenario: "Scenario", constants: dict) -> tuple["Scenario", dict]:
+    """(the scenario with each of its `by_rule` constants set to the rule's value, and
+    {name: {"value", "rule"}} of them); `constants` is {"section.field": (value, reason)}
+    (`sim.arm.tuned_constants`, `sim.chain_arm.chain_tuned_constants`)."""
+    sections = {"backstepping": scenario.backstepping, "baseline": scenario.baseline,
+                "improved": scenario.improved}  # fmt: skip
+    changes: dict[str, dict] = {name: {} for name in sections}
+    for name in scenario.by_rule:
+        section, key = name.split(".")
+        changes[section][key] = constants[name][0]
+    sections = {k: replace(v, **changes[k]) for k, v in sections.items()}
+    tuned = {
+        name: {"value": constants[name][0], "rule": constants[name][1]} for name in scenario.by_rule
+    }
+    return replace(scenario, by_rule=[], **sections), tuned
 
 
 def default_simulator_config() -> SimulatorConfig:

@@ -41,7 +41,7 @@ from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.designs import DesignChoice
-from fjr_drake.scenario.scenario import Scenario
+from fjr_drake.scenario.scenario import Scenario, with_rule_values
 from fjr_drake.scenario.signals import make_trajectory
 from fjr_drake.sim.chain_arm import chain_improved, chain_summary, resolve_chain_scenario
 from fjr_drake.systems.arm_file import dropped_text, load_arm_model
@@ -353,23 +353,9 @@ def resolve_scenario(scenario: Scenario, progress=None, record: dict | None = No
     if record is not None:
         record["arm"] = arm.to_mapping()
     if sc.by_rule:
-        constants = tuned_constants(sc, arm)
-        sections = {
-            "backstepping": sc.backstepping,
-            "baseline": sc.baseline,
-            "improved": sc.improved,
-        }
-        changes: dict[str, dict] = {name: {} for name in sections}
-        for name in sc.by_rule:
-            section, key = name.split(".")
-            changes[section][key] = constants[name][0]
-        sections = {k: dataclasses.replace(v, **changes[k]) for k, v in sections.items()}
-        sc = dataclasses.replace(sc, by_rule=[], **sections)
+        sc, tuned = with_rule_values(sc, tuned_constants(sc, arm))
         if record is not None:
-            record["tuned"] = {
-                name: {"value": constants[name][0], "rule": constants[name][1]}
-                for name in scenario.by_rule
-            }
+            record["tuned"] = tuned
     if not sc.design.file:
         design, path, design_record = arm_design(sc, progress)
         sc = dataclasses.replace(sc, design=DesignChoice(file=str(path)))

@@ -51,7 +51,7 @@ from fjr_drake.laws.baseline import best_omega, least_damping_ratio
 from fjr_drake.model import dynamics as dyn
 from fjr_drake.model.chain import ChainParams
 from fjr_drake.scenario.arm import structure_frames
-from fjr_drake.scenario.scenario import Scenario, default_simulator_config
+from fjr_drake.scenario.scenario import Scenario, default_simulator_config, with_rule_values
 from fjr_drake.scenario.signals import make_trajectory
 from fjr_drake.systems.chain_file import ChainModel, load_chain_model
 
@@ -416,20 +416,9 @@ def resolve_chain_scenario(
         if model is not None:
             record["dropped"] = model.dropped()
     if sc.by_rule:
-        constants = chain_tuned_constants(sc, arm)
-        sections = {"backstepping": sc.backstepping, "baseline": sc.baseline,
-                    "improved": sc.improved}  # fmt: skip
-        changes: dict[str, dict] = {name: {} for name in sections}
-        for name in sc.by_rule:
-            section, key = name.split(".")
-            changes[section][key] = constants[name][0]
-        sections = {k: dataclasses.replace(v, **changes[k]) for k, v in sections.items()}
-        sc = dataclasses.replace(sc, by_rule=[], **sections)
+        sc, tuned = with_rule_values(sc, chain_tuned_constants(sc, arm))
         if record is not None:
-            record["tuned"] = {
-                name: {"value": constants[name][0], "rule": constants[name][1]}
-                for name in scenario.by_rule
-            }
+            record["tuned"] = tuned
     # the file's limits, or in a worker those the loader wrote beside the extracted chain
     limits = model.limits if model is not None else sc.arm.extracted_limits or None
     if limits is not None:
