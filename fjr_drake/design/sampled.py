@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fjr_drake.design.polytope import hji_matrix, mismatch_factor
-from fjr_drake.design.sdp import solver_options
+from fjr_drake.design.sdp import solver_options, solver_status
 from fjr_drake.errors import InfeasibleDesign, SolverStatusError, VerificationError
 from fjr_drake.model import rigid_body
 from fjr_drake.model.chain import ChainParams
@@ -368,14 +368,7 @@ def _solve(spec: SampledSpec, data, mu: float | None, solver_name: str) -> _Solv
     result = solver.Solve(prog, None, options)
     seconds = time.perf_counter() - start
     code = result.get_solution_result()
-    details = result.get_solver_details()
-    native = {
-        "clarabel": lambda: (details.status, details.status == "Solved"),
-        "scs": lambda: (f"scs_status {details.scs_status}", details.scs_status == 1),
-        "csdp": lambda: (f"return_code {details.return_code}", details.return_code == 0),
-    }[solver_name]
-    native_status, native_ok = native()
-    status = f"{code.name} ({native_status})"
+    status, native_ok = solver_status(result, solver_name)
     if code == SolutionResult.kSolutionFound:
         values = result.GetSolution(variables)
         Q = sum(v * E for v, E in zip(values[:-1], basis, strict=True))

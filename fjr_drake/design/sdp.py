@@ -58,6 +58,7 @@ __all__ = [
     "solve_design_cvxpy",
     "solver_options",
     "solver_order",
+    "solver_status",
 ]
 
 # Solver accuracy, far below lmi_margin. Clarabel at 1e-10 ends some of the
@@ -170,6 +171,21 @@ def solver_options(name: str, fallback: bool = False):
     return solver, options
 
 
+def solver_status(result, solver_name: str) -> tuple[str, bool]:
+    """(Drake's result code with the solver's own status, as text; whether the solver
+    itself calls it solved). Drake's kSolutionFound may cover a reduced-accuracy
+    answer; the solver says (Clarabel "Solved", SCS status 1 = SCS_SOLVED, CSDP return
+    code 0)."""
+    details = result.get_solver_details()
+    native = {
+        "clarabel": lambda: (details.status, details.status == "Solved"),
+        "scs": lambda: (f"scs_status {details.scs_status}", details.scs_status == 1),
+        "csdp": lambda: (f"return_code {details.return_code}", details.return_code == 0),
+    }[solver_name]
+    native_status, solved = native()
+    return f"{result.get_solution_result().name} ({native_status})", solved
+
+
 def _drake_program(spec: DesignSpec, vertices: Sequence[Vertex], stage: _Stage):
     """The stage as a MathematicalProgram in the units of `sdp_units`: one LMI per vertex,
     from `vertex_matrix`. Returns (prog, Q^ (the decision variables), mu, units)."""
@@ -226,16 +242,7 @@ def _solve_stage_drake(spec: DesignSpec, vertices, stage: _Stage, solver_name: s
     result = solver.Solve(prog, None, options)
     elapsed = time.perf_counter() - start
     code = result.get_solution_result()
-    details = result.get_solver_details()
-    # Drake's kSolutionFound may cover a reduced-accuracy answer; ask the solver
-    # itself (Clarabel "Solved", SCS status 1 = SCS_SOLVED, CSDP return code 0).
-    native = {
-        "clarabel": lambda: (details.status, details.status == "Solved"),
-        "scs": lambda: (f"scs_status {details.scs_status}", details.scs_status == 1),
-        "csdp": lambda: (f"return_code {details.return_code}", details.return_code == 0),
-    }[solver_name]
-    native_status, native_solved = native()
-    status = f"{code.name} ({native_status})"
+    status, native_solved = solver_status(result, solver_name)
     if code == SolutionResult.kSolutionFound:
         Qv = units.q * np.asarray(result.GetSolution(Q_hat), dtype=float)
         muv = float(result.GetSolution(mu)) if stage.mu is None else stage.mu

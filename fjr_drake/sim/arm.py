@@ -43,7 +43,12 @@ from fjr_drake.model.params import ArmParams
 from fjr_drake.scenario.designs import DesignChoice
 from fjr_drake.scenario.scenario import Scenario, with_rule_values
 from fjr_drake.scenario.signals import make_trajectory
-from fjr_drake.sim.chain_arm import chain_improved, chain_summary, resolve_chain_scenario
+from fjr_drake.sim.chain_arm import (
+    chain_improved,
+    chain_summary,
+    resolve_chain_scenario,
+    tuned_lines,
+)
 from fjr_drake.systems.arm_file import dropped_text, load_arm_model
 from fjr_drake.systems.chain_file import ChainModel, load_chain_model
 
@@ -470,10 +475,7 @@ def arm_summary(record: dict) -> str:
         return chain_summary(record)
     arm = record.get("arm", {})
     lines = ["arm: " + ", ".join(f"{k} = {v:.4g}" for k, v in arm.items())]
-    for name, entry in record.get("tuned", {}).items():
-        value = entry["value"]
-        shown = ", ".join(f"{v:.4g}" for v in value) if isinstance(value, list) else f"{value:.4g}"
-        lines.append(f"  {name} = {shown}: {entry['rule']}")
+    lines += tuned_lines(record)
     design = record.get("design")
     if design:
         b = design["bounds"]

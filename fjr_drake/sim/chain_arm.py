@@ -66,6 +66,7 @@ __all__ = [
     "chain_tuned_constants",
     "check_limits",
     "resolve_chain_scenario",
+    "tuned_lines",
 ]
 
 CHAIN_DESIGN_FORMAT = "fjr_drake.chain_design/3"
@@ -454,6 +455,16 @@ def resolve_chain_scenario(
     return sc
 
 
+def tuned_lines(record: dict) -> list[str]:
+    """The constants the rules set (`record["tuned"]`), one summary line each."""
+    lines = []
+    for name, entry in record.get("tuned", {}).items():
+        value = entry["value"]
+        shown = ", ".join(f"{v:.4g}" for v in value) if isinstance(value, list) else f"{value:.4g}"
+        lines.append(f"  {name} = {shown}: {entry['rule']}")
+    return lines
+
+
 def chain_summary(record: dict) -> str:
     """What `resolve_chain_scenario` derived (its `record`), as text lines."""
     arm = record.get("arm", {})
@@ -464,10 +475,7 @@ def chain_summary(record: dict) -> str:
             lines.append(f"  {key}: {', '.join(f'{v:.4g}' for v in arm[key])}")
     for line in record.get("dropped", []):
         lines.append(f"  {line}")
-    for name, entry in record.get("tuned", {}).items():
-        value = entry["value"]
-        shown = ", ".join(f"{v:.4g}" for v in value) if isinstance(value, list) else f"{value:.4g}"
-        lines.append(f"  {name} = {shown}: {entry['rule']}")
+    lines += tuned_lines(record)
     design = record.get("design")
     if design:
         b = design["bounds"]
